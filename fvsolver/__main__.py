@@ -1,0 +1,7 @@
+"""``python -m fvsolver`` -> :func:`fvsolver.cli.main`."""
+
+import sys
+
+from .cli import main
+
+sys.exit(main())

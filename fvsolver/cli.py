@@ -1,0 +1,124 @@
+"""Command line: ``fvsolver run | validate | bench``.  A thin layer over the Python API.
+
+Exit codes: 0 success, 2 invalid input (one line naming the key, nothing written),
+3 a solver did not converge (nothing written as if valid).
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from pathlib import Path
+
+from . import __version__  # noqa: F401  (argparse --version)
+from .errors import CaseError, ConvergenceError, GeometryError
+
+log = logging.getLogger("fvsolver")
+
+
+class _Progress:
+    """Solver iterations on one rewritten stderr line, only when stderr is a terminal."""
+
+    def __init__(self, enabled: bool):
+        self.enabled = enabled and sys.stderr.isatty()
+        self.active = False
+
+    def __call__(self, stage: str, iteration: int, residual: float) -> None:
+        if self.enabled and iteration % 5 == 0:
+            sys.stderr.write(f"\r{stage}: iteration {iteration:4d}, residual {residual:.2e}  ")
+            sys.stderr.flush()
+            self.active = True
+
+    def done(self) -> None:
+        if self.active:
+            sys.stderr.write("\n")
+            self.active = False
+
+
+class _ArgumentParser(argparse.ArgumentParser):
+    def error(self, message):  # usage errors are invalid input too: exit 2, one line
+        sys.stderr.write(f"fvsolver: error: {message}\n")
+        sys.exit(2)
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = _ArgumentParser(prog="fvsolver", description=__doc__.splitlines()[0])
+    p.add_argument("--version", action="version", version=f"fvsolver {__version__}")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_ArgumentParser)
+    run = sub.add_parser("run", help="solve a case (or every point of its sweep)")
+    run.add_argument("case", help="case file (TOML)")
+    run.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                     help="override a dotted key with a TOML literal (repeatable)")
+    run.add_argument("--out", help="output folder (default output/<case name>)")
+    for name, helptext in (("validate", "verification cases: measured vs expected"),
+                           ("bench", "time the standard workloads")):
+        sp = sub.add_parser(name, help=helptext)
+        sp.add_argument("--quick", action="store_true", help="coarse grids only (seconds)")
+        sp.add_argument("--out", help=f"output folder (default output/{name})")
+    for sp in sub.choices.values():
+        sp.add_argument("--quiet", action="store_true", help="no progress or log on stderr")
+    return p
+
+
+def _run(args, progress) -> int:
+    from .case import load_case, parse_override
+    from .pipeline import run_case, run_sweep, write_sweep
+
+    overrides = dict(parse_override(s) for s in args.set)
+    case = load_case(args.case, overrides)
+    out = Path(args.out) if args.out else Path("output") / case.name
+    if case.sweep:
+        results = run_sweep(case, progress=progress)
+        progress.done()
+        written = write_sweep(results, out)
+        log.info("sweep of %d points written to %s", len(results), out)
+    else:
+        summary = run_case(case, progress=progress)
+        progress.done()
+        written = summary.write(out)
+        f = summary.flow
+        if f is not None:
+            print(f"{case.name}: {summary.geometry.fluid_cells} fluid cells, "
+                  f"Q = {f.flow_rate:.4e} m^3/s, pressure drop {f.pressure_drop:.4e} Pa"
+                  + (f" ({f.pressure_drop / f.pressure_drop_empty:.4f} x empty vessel)"
+                     if summary.geometry.robots else "")
+                  + f", {summary.timing['total']:.1f} s")
+    for p in written:
+        log.info("wrote %s", p)
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    logging.basicConfig(level=logging.WARNING if args.quiet else logging.INFO,
+                        format="%(message)s", stream=sys.stderr)
+    progress = _Progress(not args.quiet)
+    try:
+        if args.command == "run":
+            return _run(args, progress)
+        if args.command == "validate":
+            from .validate import main as validate_main
+
+            return validate_main(quick=args.quick, out=args.out, progress=progress)
+        if args.command == "bench":
+            from .bench import main as bench_main
+
+            return bench_main(quick=args.quick, out=args.out)
+    except (CaseError, GeometryError) as err:
+        progress.done()
+        sys.stderr.write(f"fvsolver: error: {err}\n")
+        return 2
+    except ConvergenceError as err:
+        progress.done()
+        sys.stderr.write(f"fvsolver: {err}; no results written\n")
+        return 3
+    except KeyboardInterrupt:
+        progress.done()
+        sys.stderr.write("fvsolver: interrupted\n")
+        return 130
+    return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,184 @@
+"""Flow stage: Stokes assembly and solve -> :class:`FlowField`."""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..linalg import SolveInfo, solve_saddle
+from .stokes import (EndCondition, StokesSystem, assemble_stokes, axial_coarse_space,
+                     cross_section_profile)
+
+log = logging.getLogger(__name__)
+
+__all__ = ["FlowField", "solve_flow", "assemble_stokes", "cross_section_profile",
+           "EndCondition", "StokesSystem"]
+
+
+@dataclass(frozen=True)
+class FlowField:
+    """Steady flow on the grid.
+
+    velocity_faces[a]: face-normal velocity on the faces normal to axis a, shape
+    grid.face_shape(a), m/s (0 on non-fluid faces).  pressure: shape grid.shape, Pa, on the
+    pressure cells (0 elsewhere; ``pressure_cells`` marks them).
+    """
+
+    velocity_faces: tuple
+    pressure: np.ndarray
+    pressure_cells: np.ndarray
+    flow_rate: float  # through the inlet plane [m^3/s]
+    outflow_rate: float  # through the outlet plane [m^3/s]
+    pressure_drop: float  # mean inlet-plane minus mean outlet-plane pressure [Pa]
+    pressure_drop_empty: float  # same vessel without robots, same flow rate [Pa]
+    divergence_max: float  # max |discrete div u| over pressure cells [1/s]
+    branch_flows: dict
+    info: SolveInfo | None
+
+    def cell_velocity(self) -> np.ndarray:
+        """Cell-centred velocity, shape grid.shape + (3,): mean of each cell's two faces."""
+        comps = []
+        for a, uf in enumerate(self.velocity_faces):
+            lo = [slice(None)] * 3
+            hi = [slice(None)] * 3
+            lo[a] = slice(0, -1)
+            hi[a] = slice(1, None)
+            comps.append(0.5 * (uf[tuple(lo)] + uf[tuple(hi)]))
+        return np.stack(comps, axis=-1)
+
+    def summary(self) -> dict:
+        out = {"flow_rate": self.flow_rate, "outflow_rate": self.outflow_rate,
+               "pressure_drop": self.pressure_drop,
+               "pressure_drop_empty": self.pressure_drop_empty,
+               "resistance_ratio": (self.pressure_drop / self.pressure_drop_empty
+                                    if self.pressure_drop_empty else None),
+               "divergence_max": self.divergence_max,
+               "flow_balance_relative_error": abs(self.flow_rate - self.outflow_rate)
+               / max(abs(self.flow_rate), 1e-300)}
+        if self.branch_flows:
+            out["branch_flows"] = self.branch_flows
+            out["branch_split"] = {k: v / self.flow_rate for k, v in self.branch_flows.items()}
+        if self.info is not None:
+            out["solver"] = {"method": self.info.method, "iterations": self.info.iterations,
+                             "residual": self.info.residual, "rtol": self.info.rtol,
+                             "setup_seconds": self.info.setup_seconds,
+                             "solve_seconds": self.info.solve_seconds}
+        return out
+
+
+def _layer_mean(p, cells, fluid, k):
+    m = cells[:, :, k] & fluid[:, :, k]
+    return float(p[:, :, k][m].mean())
+
+
+def _end_pressure(p, cells, fluid, k0, k1, cond):
+    """Pressure on an end plane: given (pressure end) or extrapolated linearly from the mean
+    pressure of the two nearest cell layers (exact for fully developed flow)."""
+    if cond.kind == "pressure":
+        return cond.pressure
+    return 1.5 * _layer_mean(p, cells, fluid, k0) - 0.5 * _layer_mean(p, cells, fluid, k1)
+
+
+def _empty_pressure_drop(geometry, mu, flow_rate):
+    """Pressure drop of the robot-free straight tube at the same grid and flow rate.
+
+    The discrete robot-free tube is solved exactly by the z-invariant field (see
+    :mod:`fvsolver.flow.stokes`), so dp0 = G L with G = mu Q / sum(phi) dx dy from the 2-D
+    cross-section problem: no 3-D solve is needed.
+    """
+    from dataclasses import replace
+
+    empty = replace(geometry, robots=(), _cache={})
+    _, phi_flux = cross_section_profile(empty, 0, flow_rate)
+    return mu * flow_rate / phi_flux * geometry.length
+
+
+def solve_flow(geometry, flow_cfg, *, callback=None) -> FlowField:
+    """Solve the flow of ``flow_cfg`` (a :class:`~fvsolver.case.FlowConfig`) in ``geometry``."""
+    grid = geometry.grid
+    nx, ny, nz = grid.shape
+    h = np.asarray(grid.spacing)
+    mu = flow_cfg.viscosity
+    U = flow_cfg.mean_speed
+    straight = geometry.kind in ("capillary", "straight_vein")
+    fluid = geometry.fluid_mask()
+    if flow_cfg.model == "poiseuille":
+        return _poiseuille(geometry, flow_cfg)
+    conds = {}
+    for end, kind, k, area in (("inlet", flow_cfg.inlet, 0, geometry.inlet_area),
+                               ("outlet", flow_cfg.outlet, nz, geometry.outlet_area)):
+        if kind == "profile":
+            prof, _ = cross_section_profile(geometry, k, U * area)
+            conds[end] = EndCondition("profile", prof)
+        else:
+            conds[end] = EndCondition("pressure", pressure=0.0)
+    system = assemble_stokes(geometry, mu, conds["inlet"], conds["outlet"])
+    # Scaled unknowns: momentum rows / mu, pressure q = p / (mu s), continuity rows * s with
+    # s = 1 / h_min, so every row of the residual is in units of (m/s) / m^2.
+    s = 1.0 / h.min()
+    B = -s * system.D
+    A_scaled = [a / mu for a in system.A]
+    rhs = np.concatenate([system.f / mu, -s * system.g])
+    Z, T = axial_coarse_space(geometry, system, conds["inlet"], conds["outlet"])
+    log.info("stokes: %d velocity + %d pressure unknowns", sum(system.sizes), B.shape[0])
+    x, info = solve_saddle(A_scaled, B.tocsr(), rhs, rtol=flow_cfg.rtol,
+                           maxiter=flow_cfg.maxiter, callback=callback,
+                           coarse=(Z, T * (s * s * mu)), workers=flow_cfg.workers)
+    n_u = sum(system.sizes)
+    u = x[:n_u]
+    p_cells = x[n_u:] * mu * s
+    div = system.D @ u - system.g
+    cuts = np.cumsum([0] + list(system.sizes))
+    faces = []
+    for a in range(3):
+        arr = np.zeros(grid.face_shape(a))
+        arr.flat[system.face_index[a]] = u[cuts[a]:cuts[a + 1]]
+        kidx, kval = system.known[a]
+        arr.flat[kidx] = kval
+        faces.append(arr)
+    pressure = np.zeros(grid.shape)
+    pressure.flat[system.cell_index] = p_cells
+    pcells = np.zeros(grid.shape, bool)
+    pcells.flat[system.cell_index] = True
+    dA = h[0] * h[1]
+    q_in = float(faces[2][:, :, 0].sum() * dA)
+    q_out = float(faces[2][:, :, nz].sum() * dA)
+    dp = (_end_pressure(pressure, pcells, fluid, 0, 1, conds["inlet"])
+          - _end_pressure(pressure, pcells, fluid, nz - 1, nz - 2, conds["outlet"]))
+    if straight and geometry.robots:
+        dp0 = _empty_pressure_drop(geometry, mu, q_in)
+    else:
+        dp0 = dp
+    branches = {}
+    if geometry.inlet_branches:
+        x_c = grid.centers(0)
+        for name, sign in geometry.inlet_branches:
+            sel = np.sign(x_c) == sign
+            branches[name] = float(faces[2][sel, :, 0].sum() * dA)
+    log.info("stokes: %d iterations, residual %.2e, Q = %.4e m^3/s, dp = %.4e Pa",
+             info.iterations, info.residual, q_in, dp)
+    return FlowField(tuple(faces), pressure, pcells, q_in, q_out, float(dp), float(dp0),
+                     float(np.abs(div).max()) if div.size else 0.0, branches, info)
+
+
+def _poiseuille(geometry, flow_cfg) -> FlowField:
+    """The exact profile u_z = 2U (1 - r^2/R^2) on the z-faces of a straight tube (no solve);
+    the pressure is the exact linear field p = G (L - z), G = 8 mu U / R^2."""
+    grid = geometry.grid
+    R, U, mu = geometry.radius, flow_cfg.mean_speed, flow_cfg.viscosity
+    x, y, z = grid.points(2)
+    r2 = x * x + y * y
+    uz = np.broadcast_to(np.where(r2 < R * R, 2 * U * (1 - r2 / (R * R)), 0.0),
+                         grid.face_shape(2)).copy()
+    uz[~geometry.fluid_mask(2)] = 0.0
+    faces = (np.zeros(grid.face_shape(0)), np.zeros(grid.face_shape(1)), uz)
+    G = 8 * mu * U / (R * R)
+    xc, yc, zc = grid.points()
+    fluid = geometry.fluid_mask()
+    pressure = np.where(fluid, G * (geometry.length - zc), 0.0)
+    q = math.pi * R * R * U
+    dp = G * geometry.length
+    return FlowField(faces, pressure, fluid.copy(), q, q, dp, dp, 0.0, {}, None)

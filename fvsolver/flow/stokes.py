@@ -1,0 +1,357 @@
+"""Steady Stokes flow on the voxel grid: staggered (MAC) finite volumes with cut-cell walls.
+
+Unknowns (see :mod:`fvsolver.grid` for the index conventions)
+    u_a  on the fluid faces normal to axis a (face centre inside the fluid, phi < 0);
+    p    on the pressure cells: cells adjacent to at least one fluid face.
+
+Momentum, at a fluid face f of axis a (divided by the cell volume):
+
+    -mu sum_b (1/h_b) [ (u_{f+b} - u_f)/d_{f,+b} - (u_f - u_{f-b})/d_{f,-b} ] + (p_R - p_L)/h_a = 0
+
+where d_{f,+-b} = h_b when the neighbour face is fluid, and d = theta h_b when the segment to
+the neighbour crosses a wall (vessel or robot) at the fraction theta in (0, 1] (found from the
+sign change of the geometry's phi).  There u = 0 (no-slip at the *true* wall).  This is the
+symmetric cut-cell discretisation of Gibou, Fedkiw, Cheng & Kang (J. Comput. Phys. 176, 2002):
+O(h) truncation error in the cut rows, O(h^2) error of the solution, a symmetric positive
+definite M-matrix per velocity component.  theta is floored at ``THETA_MIN`` so the matrix
+stays bounded (a face within 1e-3 h of the wall then carries ~no flow, as it should).
+
+Open ends (z = z_min inlet, z = z_max outlet; the box sides are walls):
+    profile   u_z on the end plane's fluid faces is given (Dirichlet); u_x = u_y = 0 there,
+              i.e. a wall-type condition at theta = 1/2 for the cell-centred tangential faces.
+    pressure  the end plane's u_z faces are unknowns on half control volumes [0, h_z/2]
+              with the do-nothing condition du_z/dz = 0 and p = p_end on the plane:
+              (1/2) [-mu lap_xy u_f] - mu (u_{f+z} - u_f)/h_z^2 + (p_0 - p_end)/h_z = 0
+              (row scaled by the half volume, which keeps the matrix symmetric);
+              tangential components get du/dz = 0 (no contribution).
+
+Continuity, at a pressure cell c:   sum_faces (+-u_f)/h_a = 0     i.e.  D u = g
+with the Dirichlet faces moved to g.  The gradient is exactly G = -D^T, so the system
+
+    [ A    -D^T ] [u]   [f]
+    [ -D    0   ] [p] = [-g]
+
+is symmetric indefinite (MINRES).  A straight, robot-free tube is solved exactly by the
+z-invariant field u_z = w(x, y), linear p, where w solves the 2-D version of the same operator
+(:func:`cross_section_profile`): the inlet profile is the discrete fully developed flow.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components
+
+log = logging.getLogger(__name__)
+
+THETA_MIN = 1e-3
+
+
+@dataclass(frozen=True)
+class EndCondition:
+    """Condition on an open end: ``kind`` 'profile' (values on the end plane's z-faces, shape
+    (nx, ny)) or 'pressure' (``pressure`` on the plane)."""
+
+    kind: str
+    values: np.ndarray | None = None
+    pressure: float = 0.0
+
+
+@dataclass(frozen=True)
+class StokesSystem:
+    """The assembled saddle-point system and the maps back to the grid."""
+
+    A: tuple  # per-component velocity matrices, A[a] shape (n_a, n_a), SPD
+    D: sp.csr_matrix  # divergence, shape (n_p, n_u) with n_u = sum n_a, rows per unit volume
+    f: np.ndarray  # momentum right-hand side, shape (n_u,)
+    g: np.ndarray  # continuity right-hand side D u = g, shape (n_p,)
+    face_index: tuple  # per component: flat face-grid indices of the unknowns, shape (n_a,)
+    known: tuple  # per component: (flat face indices, values) of Dirichlet faces
+    cell_index: np.ndarray  # flat cell indices of the pressure unknowns, shape (n_p,)
+    mu: float
+
+    @property
+    def sizes(self) -> tuple[int, ...]:
+        return tuple(a.shape[0] for a in self.A)
+
+
+def _connected_faces(geometry, masks):
+    """Drop fluid faces in pockets not connected to an open end (their pressure is undefined)."""
+    g = geometry.grid
+    n = g.n_cells
+    cid = np.arange(n).reshape(g.shape)
+    rows, cols = [], []
+    for a in range(3):
+        m = masks[a]
+        sl_lo = [slice(None)] * 3
+        sl_hi = [slice(None)] * 3
+        sl_lo[a] = slice(0, -1)
+        sl_hi[a] = slice(1, None)
+        inner = [slice(None)] * 3
+        inner[a] = slice(1, -1)
+        mi = m[tuple(inner)]
+        rows.append(cid[tuple(sl_lo)][mi])
+        cols.append(cid[tuple(sl_hi)][mi])
+    rows, cols = np.concatenate(rows), np.concatenate(cols)
+    graph = sp.coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(n, n))
+    _, labels = connected_components(graph, directed=False)
+    labels = labels.reshape(g.shape)
+    ends = np.concatenate([labels[:, :, 0][masks[2][:, :, 0]], labels[:, :, -1][masks[2][:, :, -1]]])
+    keep = np.zeros(labels.max() + 1, bool)
+    keep[np.unique(ends)] = True
+    alive = keep[labels]
+    out = []
+    for a in range(3):
+        m = masks[a].copy()
+        lo = np.zeros(g.face_shape(a), bool)
+        hi = np.zeros(g.face_shape(a), bool)
+        s_lo = [slice(None)] * 3
+        s_hi = [slice(None)] * 3
+        s_lo[a] = slice(1, None)  # faces 1..n have a low-side cell 0..n-1
+        s_hi[a] = slice(0, -1)  # faces 0..n-1 have a high-side cell
+        lo[tuple(s_lo)] = alive
+        hi[tuple(s_hi)] = alive
+        m &= lo | hi
+        out.append(m)
+    dropped = sum(int(masks[a].sum() - out[a].sum()) for a in range(3))
+    if dropped:
+        log.info("dropped %d fluid faces in pockets with no path to an open end", dropped)
+    return out
+
+
+def assemble_stokes(geometry, mu: float, inlet: EndCondition, outlet: EndCondition) -> StokesSystem:
+    """Assemble the MAC Stokes system of the module docstring for ``geometry``."""
+    grid = geometry.grid
+    h = np.asarray(grid.spacing)
+    nx, ny, nz = grid.shape
+    masks = _connected_faces(geometry, [geometry.fluid_mask(a) for a in range(3)])
+    ends = {0: inlet, nz: outlet}
+
+    # unknown faces and Dirichlet faces per component
+    unknown, known, numbers = [], [], []
+    for a in range(3):
+        m = masks[a].copy()
+        kn = np.zeros_like(m)
+        kval = np.zeros(m.shape)
+        if a == 2:
+            for k, cond in ends.items():
+                if cond.kind == "profile":
+                    kn[:, :, k] = m[:, :, k]
+                    kval[:, :, k] = np.where(m[:, :, k], cond.values, 0.0)
+                    m[:, :, k] = False
+        num = np.full(m.shape, -1, dtype=np.int64)
+        num[m] = np.arange(int(m.sum()))
+        unknown.append(m)
+        numbers.append(num)
+        known.append((kn, kval))
+
+    offsets = np.cumsum([0] + [int(m.sum()) for m in unknown])
+    # pressure cells: cells touching an unknown or Dirichlet face
+    pcell = np.zeros(grid.shape, bool)
+    for a in range(3):
+        touch = unknown[a] | known[a][0]
+        s_lo = [slice(None)] * 3
+        s_hi = [slice(None)] * 3
+        s_lo[a] = slice(1, None)
+        s_hi[a] = slice(0, -1)
+        pcell |= touch[tuple(s_lo)] | touch[tuple(s_hi)]
+    pnum = np.full(grid.shape, -1, dtype=np.int64)
+    pnum[pcell] = np.arange(int(pcell.sum()))
+
+    A_blocks, f_parts = [], []
+    D_rows, D_cols, D_vals = [], [], []
+    g_vec = np.zeros(int(pcell.sum()))
+    for a in range(3):
+        fshape = grid.face_shape(a)
+        idx = np.nonzero(unknown[a])
+        n_a = len(idx[0])
+        coords = grid.axes_coords(a)
+        pts = np.column_stack([coords[b][idx[b]] for b in range(3)])
+        diag = np.zeros(n_a)
+        rhs = np.zeros(n_a)
+        rows, cols, vals = [], [], []
+        half = np.ones(n_a)
+        if a == 2:
+            half[(idx[2] == 0) | (idx[2] == nz)] = 0.5
+        kn, kval = known[a]
+        for b in range(3):
+            hb2 = h[b] * h[b]
+            for s in (-1, 1):
+                nb = [idx[0], idx[1], idx[2]]
+                nb[b] = idx[b] + s
+                out_z = (nb[2] < 0) | (nb[2] >= fshape[2])
+                in_range = ~out_z
+                for c in (0, 1):
+                    in_range &= (nb[c] >= 0) & (nb[c] < fshape[c])
+                safe = [np.clip(nb[c], 0, fshape[c] - 1) for c in range(3)]
+                nnum = numbers[a][tuple(safe)]
+                is_unk = in_range & (nnum >= 0)
+                is_known = in_range & kn[tuple(safe)]
+                coef = np.full(n_a, mu / hb2)
+                if b == 2:
+                    coef[half < 1] *= 2.0  # half control volume: the z-gap is h_z / 2 ... h_z
+                # (ii) neighbour unknown: off-diagonal
+                rows.append(np.nonzero(is_unk)[0])
+                cols.append(nnum[is_unk])
+                vals.append(-coef[is_unk])
+                diag[is_unk] += coef[is_unk]
+                # (iii) neighbour is a Dirichlet face
+                diag[is_known] += coef[is_known]
+                rhs[is_known] += coef[is_known] * kval[tuple(safe)][is_known]
+                # (i) beyond an open end (tangential components, or end faces themselves)
+                if b == 2:
+                    for end_k, cond in ((-1, inlet), (fshape[2], outlet)):
+                        at = out_z & (nb[2] == end_k)
+                        if cond.kind == "profile" and a != 2:
+                            diag[at] += 2.0 * coef[at]  # u = 0 on the plane, theta = 1/2
+                        # pressure end: du/dz = 0, nothing to add
+                # (iv) a wall between: Gibou cut-cell coefficient mu / (theta h^2)
+                wall = ~(is_unk | is_known | out_z)
+                if wall.any():
+                    p = pts[wall]
+                    q = p.copy()
+                    q[:, b] += s * h[b]
+                    theta = np.maximum(geometry.wall_fraction(p, q), THETA_MIN)
+                    diag[wall] += coef[wall] / theta
+        rows = np.concatenate(rows)
+        cols = np.concatenate(cols)
+        vals = np.concatenate(vals)
+        A = sp.coo_matrix((np.concatenate([vals * half[rows], diag * half]),
+                           (np.concatenate([rows, np.arange(n_a)]),
+                            np.concatenate([cols, np.arange(n_a)]))), shape=(n_a, n_a)).tocsr()
+        rhs *= half
+        # pressure gradient / divergence couplings
+        for side, shift in (("low", -1), ("high", 0)):
+            # the face's low-side cell is idx_a - 1 (face is that cell's high face, D = +1/h)
+            cell = [idx[0], idx[1], idx[2]]
+            cell[a] = idx[a] + shift
+            ok = (cell[a] >= 0) & (cell[a] < grid.shape[a])
+            cnum = pnum[tuple(np.clip(cell[c], 0, grid.shape[c] - 1) for c in range(3))]
+            ok &= cnum >= 0
+            sign = 1.0 if side == "low" else -1.0
+            D_rows.append(cnum[ok])
+            D_cols.append(offsets[a] + np.nonzero(ok)[0])
+            D_vals.append(np.full(int(ok.sum()), sign / h[a]))
+        if a == 2:
+            for k, cond, sign in ((0, inlet, 1.0), (nz, outlet, -1.0)):
+                if cond.kind == "pressure":
+                    at = idx[2] == k
+                    rhs[at] += sign * cond.pressure / h[2]
+            for k, cond, cell_k, sign in ((0, inlet, 0, -1.0), (nz, outlet, nz - 1, 1.0)):
+                if cond.kind == "profile":
+                    ki, kj = np.nonzero(kn[:, :, k])
+                    cnum = pnum[ki, kj, cell_k]
+                    np.add.at(g_vec, cnum, -sign * kval[ki, kj, k] / h[2])
+        A_blocks.append(A)
+        f_parts.append(rhs)
+    n_u = int(offsets[-1])
+    D = sp.coo_matrix((np.concatenate(D_vals), (np.concatenate(D_rows), np.concatenate(D_cols))),
+                      shape=(len(g_vec), n_u)).tocsr()
+    face_index = tuple(np.ravel_multi_index(np.nonzero(unknown[a]), grid.face_shape(a))
+                       for a in range(3))
+    known_out = tuple((np.ravel_multi_index(np.nonzero(known[a][0]), grid.face_shape(a)),
+                       known[a][1][known[a][0]]) for a in range(3))
+    return StokesSystem(tuple(A_blocks), D, np.concatenate(f_parts), g_vec, face_index,
+                        known_out, np.flatnonzero(pcell), mu)
+
+
+def cross_section_profile(geometry, plane_k: int, flow_rate: float) -> tuple[np.ndarray, float]:
+    """Discrete fully developed axial profile on the z-faces of plane ``plane_k``.
+
+    Solves the 2-D version of the momentum operator, -lap_xy w = 1 on the plane's fluid faces
+    with the same cut-cell wall treatment, and scales w so that sum(w) dx dy = ``flow_rate``.
+    Returns the (nx, ny) array (0 off the fluid) and ``sum(phi) dx dy`` of the unscaled
+    solution phi of -lap phi = 1: the fully developed flow has u = (G / mu) phi for the
+    pressure gradient -G, so G = mu Q / sum(phi) dx dy.
+    """
+    grid = geometry.grid
+    h = grid.spacing
+    m = geometry.fluid_mask(2)[:, :, plane_k].copy()
+    cx, cy, cz = grid.axes_coords(2)
+    idx = np.nonzero(m)
+    n = len(idx[0])
+    if n == 0:
+        return np.zeros(m.shape), 0.0
+    num = np.full(m.shape, -1, np.int64)
+    num[m] = np.arange(n)
+    z = cz[plane_k]
+    pts = np.column_stack([cx[idx[0]], cy[idx[1]], np.full(n, z)])
+    diag = np.zeros(n)
+    rows, cols = [], []
+    for b in (0, 1):
+        for s in (-1, 1):
+            nb = [idx[0], idx[1]]
+            nb[b] = idx[b] + s
+            ok = (nb[b] >= 0) & (nb[b] < m.shape[b])
+            safe = [np.clip(nb[c], 0, m.shape[c] - 1) for c in (0, 1)]
+            nn = num[safe[0], safe[1]]
+            unk = ok & (nn >= 0)
+            rows.append(np.nonzero(unk)[0])
+            cols.append(nn[unk])
+            diag[unk] += 1.0 / h[b] ** 2
+            wall = ~unk
+            if wall.any():
+                p = pts[wall]
+                q = p.copy()
+                q[:, b] += s * h[b]
+                theta = np.maximum(geometry.wall_fraction(p, q), THETA_MIN)
+                diag[wall] += 1.0 / (theta * h[b] ** 2)
+    rows = np.concatenate(rows)
+    cols = np.concatenate(cols)
+    bx, by = (1.0 / h[0] ** 2, 1.0 / h[1] ** 2)
+    offv = np.where(np.abs(idx[0][rows] - idx[0][cols]) == 1, -bx, -by)
+    L = sp.coo_matrix((np.concatenate([offv, diag]), (np.concatenate([rows, np.arange(n)]),
+                                                      np.concatenate([cols, np.arange(n)]))),
+                      shape=(n, n)).tocsc()
+    from scipy.sparse.linalg import spsolve
+
+    w = spsolve(L, np.ones(n))
+    phi_flux = float(w.sum() * h[0] * h[1])
+    out = np.zeros(m.shape)
+    out[m] = w * flow_rate / phi_flux
+    return out, phi_flux
+
+
+def axial_coarse_space(geometry, system: StokesSystem, inlet: EndCondition,
+                       outlet: EndCondition) -> tuple[sp.csr_matrix, sp.csr_matrix]:
+    """Coarse space for the pressure Schur complement: layer-constant pressures along z.
+
+    In a long vessel the slowest pressure modes vary along the axis, and there the Schur
+    complement S = D A^{-1} D^T is the 1-D Poiseuille resistance operator, far below the
+    local estimate (its ratio to ~1/mu is ~ (pi R / L)^2 / 8).  For layer-constant pressures
+    P_k, fully developed flux through z-plane k+1/2 is c (P_k - P_{k+1}) / h_z with the 2-D
+    conductance c = sum(phi) dx dy / mu of that plane (:func:`cross_section_profile`), so
+
+        Z^T S Z ~ T,   T = tridiag(-c_{k-1/2}, c_{k-1/2} + c_{k+1/2}, -c_{k+1/2}) / (h_z^2 dx dy)
+
+    with a pressure end adding 2 c / (h_z^2 dx dy) to its layer (the plane is h_z/2 away) and
+    a profile end adding nothing (Neumann).  Z (n_p x nz) maps layers to pressure cells.
+    Identical plane masks share one 2-D solve.  Returns (Z, T) in physical units.
+    """
+    grid = geometry.grid
+    nz = grid.shape[2]
+    h = grid.spacing
+    mask = geometry.fluid_mask(2)
+    cache: dict[bytes, float] = {}
+    cond = np.zeros(nz + 1)
+    for k in range(nz + 1):
+        key = np.packbits(mask[:, :, k]).tobytes()
+        if key not in cache:
+            cache[key] = cross_section_profile(geometry, k, 1.0)[1] / system.mu
+        cond[k] = cache[key]
+    main = np.zeros(nz)
+    main[:-1] += cond[1:nz]
+    main[1:] += cond[1:nz]
+    if inlet.kind == "pressure":
+        main[0] += 2 * cond[0]
+    if outlet.kind == "pressure":
+        main[-1] += 2 * cond[nz]
+    scale = 1.0 / (h[2] ** 2 * h[0] * h[1])
+    T = sp.diags([main, -cond[1:nz], -cond[1:nz]], [0, 1, -1], format="csr") * scale
+    layer = system.cell_index % nz
+    Z = sp.csr_matrix((np.ones(len(layer)), (np.arange(len(layer)), layer)),
+                      shape=(len(layer), nz))
+    return Z, T

@@ -1,0 +1,102 @@
+"""Robot placement in a straight tube along z, and the checks every placement must pass."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import GeometryError
+
+#: Minimum number of voxels per robot radius for the absorbing surface to be resolved.
+MIN_VOXELS_PER_RADIUS = 4.0
+
+
+@dataclass(frozen=True)
+class Robot:
+    index: int
+    center: tuple[float, float, float]
+    radius: float
+
+
+def axial_positions(count: int, length: float, layout: str, spacing: float,
+                    first_gap: float) -> np.ndarray:
+    """Axial centres z_k of the robot group, centred in a tube of ``length``.
+
+    uniform:   z_k = L/2 + (k - (n-1)/2) s
+    quadratic: gaps g_m = g_0 + m delta (m = 0..n-2) growing linearly with the same span
+               (n-1) s as uniform, so delta = 2 ((n-1) s - (n-1) g_0) / ((n-1)(n-2)).
+               For the paper's 5 robots (s = 5.5 um, g_0 = 2.5 um): gaps 2.5, 4.5, 6.5, 8.5 um.
+    """
+    if count == 0:
+        return np.zeros(0)
+    span = (count - 1) * spacing
+    if layout == "uniform" or count == 1:
+        offsets = np.arange(count) * spacing
+    elif layout == "quadratic":
+        if count == 2:
+            gaps = np.array([span])
+        else:
+            delta = 2.0 * (span - (count - 1) * first_gap) / ((count - 1) * (count - 2))
+            gaps = first_gap + delta * np.arange(count - 1)
+            if gaps.min() <= 0:
+                raise GeometryError("robots.first_gap", f"{first_gap} makes a gap <= 0 for the "
+                                    f"span {span} of {count} robots")
+        offsets = np.concatenate([[0.0], np.cumsum(gaps)])
+    else:
+        raise GeometryError("robots.layout", f"unsupported for this geometry: {layout!r}")
+    return 0.5 * length - 0.5 * span + offsets
+
+
+def tube_robots(robots_cfg, tube_radius: float, length: float) -> tuple[Robot, ...]:
+    """Robots against the wall of a tube of radius R on the z axis, z in [0, length].
+
+    Robot k sits at azimuth k*theta, its centre at radius R - a - standoff (touching the wall
+    from inside when standoff = 0).
+    """
+    r = robots_cfg
+    if r.count == 0:
+        return ()
+    if r.layout == "explicit":
+        return tuple(Robot(i, tuple(c), r.radius) for i, c in enumerate(r.centers))
+    rc = tube_radius - r.radius - r.standoff
+    if rc < 0:
+        raise GeometryError("robots.radius", f"a robot of radius {r.radius:g} m with standoff "
+                            f"{r.standoff:g} m does not fit in a vessel of radius "
+                            f"{tube_radius:g} m")
+    zs = axial_positions(r.count, length, r.layout, r.spacing, r.first_gap)
+    phis = np.deg2rad(r.theta_deg) * np.arange(r.count)
+    return tuple(Robot(k, (float(rc * np.cos(p)), float(rc * np.sin(p)), float(z)), r.radius)
+                 for k, (p, z) in enumerate(zip(phis, zs)))
+
+
+def check_robots(robots: tuple[Robot, ...], lumen, lo, hi, spacing) -> None:
+    """Refuse robots outside the vessel or the grid, overlapping robots, too coarse a grid."""
+    if not robots:
+        return
+    tol = 1e-9
+    a = robots[0].radius
+    for rb in robots:
+        c = np.asarray(rb.center)
+        if np.any(c - rb.radius < np.asarray(lo) - tol * a) or np.any(
+                c + rb.radius > np.asarray(hi) + tol * a):
+            raise GeometryError("robots", f"robot {rb.index} at {list(c)} sticks out of the "
+                                f"computational box")
+        phi = float(lumen(c[0], c[1], c[2]))
+        if phi > -rb.radius * (1 - tol):
+            raise GeometryError("robots", f"robot {rb.index} at {list(c)} is not inside the "
+                                f"vessel (centre {-phi:g} m from the wall, radius {rb.radius:g} m)")
+    centers = np.array([rb.center for rb in robots])
+    radii = np.array([rb.radius for rb in robots])
+    for i in range(len(robots)):
+        d = np.linalg.norm(centers[i + 1:] - centers[i], axis=1)
+        bad = np.nonzero(d < (radii[i + 1:] + radii[i]) * (1 - tol))[0]
+        if bad.size:
+            j = i + 1 + int(bad[0])
+            raise GeometryError("robots", f"robots {i} and {j} overlap (centres {d[bad[0]]:g} m "
+                                f"apart, radii sum {radii[i] + radii[j]:g} m)")
+    hmax = max(spacing)
+    if a / hmax < MIN_VOXELS_PER_RADIUS * (1 - 1e-9):
+        raise GeometryError("grid.spacing", f"{hmax:g} m resolves the robot radius {a:g} m with "
+                            f"{a / hmax:.2f} voxels; use spacing <= {a / MIN_VOXELS_PER_RADIUS:g}"
+                            f" m ({MIN_VOXELS_PER_RADIUS:g} voxels per radius)")

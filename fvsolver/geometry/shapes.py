@@ -1,0 +1,126 @@
+"""Signed-distance shapes.
+
+Every shape is a callable ``phi(x, y, z)`` on broadcastable arrays with ``phi < 0`` inside,
+``phi = 0`` on the surface and ``phi > 0`` outside.  Tubes, spheres and capsules return the
+exact Euclidean signed distance; unions (``min``) and differences (``max(a, -b)``) keep the
+exact zero level set, which is all the sub-voxel boundary location needs (it finds where
+``phi`` changes sign along a grid line), and are a lower bound of the distance elsewhere.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Tube:
+    """Infinite circular cylinder through ``point`` along unit vector ``direction``."""
+
+    point: tuple[float, float, float]
+    direction: tuple[float, float, float]
+    radius: float
+
+    def __call__(self, x, y, z):
+        p = np.asarray(self.point, float)
+        d = np.asarray(self.direction, float)
+        d = d / np.linalg.norm(d)
+        rx, ry, rz = x - p[0], y - p[1], z - p[2]
+        t = rx * d[0] + ry * d[1] + rz * d[2]
+        ox, oy, oz = rx - t * d[0], ry - t * d[1], rz - t * d[2]
+        return np.sqrt(ox * ox + oy * oy + oz * oz) - self.radius
+
+
+@dataclass(frozen=True)
+class Capsule:
+    """All points within ``radius`` of the segment ``a``-``b`` (a tube with round ends)."""
+
+    a: tuple[float, float, float]
+    b: tuple[float, float, float]
+    radius: float
+
+    def __call__(self, x, y, z):
+        a = np.asarray(self.a, float)
+        ab = np.asarray(self.b, float) - a
+        rx, ry, rz = x - a[0], y - a[1], z - a[2]
+        t = np.clip((rx * ab[0] + ry * ab[1] + rz * ab[2]) / ab.dot(ab), 0.0, 1.0)
+        ox, oy, oz = rx - t * ab[0], ry - t * ab[1], rz - t * ab[2]
+        return np.sqrt(ox * ox + oy * oy + oz * oz) - self.radius
+
+
+@dataclass(frozen=True)
+class Sphere:
+    center: tuple[float, float, float]
+    radius: float
+
+    def __call__(self, x, y, z):
+        c = self.center
+        return np.sqrt((x - c[0]) ** 2 + (y - c[1]) ** 2 + (z - c[2]) ** 2) - self.radius
+
+
+@dataclass(frozen=True)
+class Box:
+    """Axis-aligned box [lo, hi] (exact signed distance)."""
+
+    lo: tuple[float, float, float]
+    hi: tuple[float, float, float]
+
+    def __call__(self, x, y, z):
+        q = []
+        for v, lo, hi in zip((x, y, z), self.lo, self.hi):
+            c, h = 0.5 * (lo + hi), 0.5 * (hi - lo)
+            q.append(np.abs(v - c) - h)
+        outside = np.sqrt(sum(np.maximum(qi, 0.0) ** 2 for qi in q))
+        inside = np.minimum(np.maximum(np.maximum(q[0], q[1]), q[2]), 0.0)
+        return outside + inside
+
+
+@dataclass(frozen=True)
+class Union:
+    parts: tuple
+
+    def __call__(self, x, y, z):
+        out = self.parts[0](x, y, z)
+        for p in self.parts[1:]:
+            out = np.minimum(out, p(x, y, z))
+        return out
+
+
+@dataclass(frozen=True)
+class Difference:
+    """``keep`` minus ``cut``: phi = max(phi_keep, -phi_cut)."""
+
+    keep: object
+    cut: object
+
+    def __call__(self, x, y, z):
+        return np.maximum(self.keep(x, y, z), -self.cut(x, y, z))
+
+
+@dataclass(frozen=True)
+class Everything:
+    """The whole space (phi = -inf): the lumen of a box filled with fluid."""
+
+    def __call__(self, x, y, z):
+        return np.full(np.broadcast(x, y, z).shape, -np.inf)
+
+
+def crossing_fraction(phi, p, q, iterations: int = 40) -> np.ndarray:
+    """Where the surface ``phi = 0`` cuts the segments p -> q, as a fraction t in (0, 1].
+
+    ``p`` and ``q`` are ``(n, 3)`` arrays with ``phi(p) < 0 <= phi(q)``.  Bisection on the sign
+    of phi (robust for unions and differences, whose values are not distances away from the
+    surface); 40 halvings resolve t to 1e-12.
+    """
+    p, q = np.asarray(p, float), np.asarray(q, float)
+    lo = np.zeros(len(p))
+    hi = np.ones(len(p))
+    d = q - p
+    for _ in range(iterations):
+        mid = 0.5 * (lo + hi)
+        x = p + mid[:, None] * d
+        inside = phi(x[:, 0], x[:, 1], x[:, 2]) < 0
+        lo = np.where(inside, mid, lo)
+        hi = np.where(inside, hi, mid)
+    return hi

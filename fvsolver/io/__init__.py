@@ -1,0 +1,1 @@
+"""Writers and readers: VTK ImageData (pyvista), JSON and CSV results, PNG figures."""

@@ -1,0 +1,150 @@
+"""case -> geometry -> flow -> Summary.  No argument parsing and no printing here.
+
+>>> from fvsolver import load_case, run_case
+>>> summary = run_case(load_case("cases/capillary.toml", {"robots.theta_deg": 180}))
+>>> summary.flow.pressure_drop / summary.flow.pressure_drop_empty
+"""
+
+from __future__ import annotations
+
+import logging
+import resource
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from .case import Case
+from .flow import FlowField, solve_flow
+from .geometry import Geometry, build_geometry
+
+log = logging.getLogger(__name__)
+
+Progress = Callable[[str, int, float], None]  # (stage, iteration, relative residual)
+
+
+def peak_memory_bytes() -> int:
+    """Peak resident memory of this process plus its finished helper processes [bytes]."""
+    own = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    kids = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    return int((own + kids) * 1024)
+
+
+@dataclass(frozen=True)
+class Summary:
+    """Everything one run computed; ``to_dict()`` is the content of summary.json."""
+
+    case: Case
+    geometry: Geometry
+    flow: FlowField | None
+    timing: dict
+    peak_memory: int
+    extra: dict = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        g = self.geometry
+        out = {
+            "case": self.case.to_dict(),
+            "grid": {"shape": list(g.grid.shape), "spacing": list(g.grid.spacing),
+                     "origin": list(g.grid.origin), "fluid_cells": g.fluid_cells,
+                     "cells": g.grid.n_cells},
+            "robots": [{"index": r.index, "center": list(r.center), "radius": r.radius}
+                       for r in g.robots],
+            "flow": self.flow.summary() if self.flow is not None else None,
+            "oxygen": None,
+            "timing": self.timing,
+            "peak_memory": self.peak_memory,
+        }
+        out.update(self.extra)
+        return out
+
+    def fields(self) -> dict[str, np.ndarray]:
+        """Cell arrays for fields.vti (INTERFACE.md names)."""
+        g = self.geometry
+        arrays = {"fluid": g.fluid_mask().astype(np.uint8),
+                  "robot": g.robot_labels()}
+        if self.flow is not None:
+            arrays["velocity"] = self.flow.cell_velocity()
+            arrays["pressure"] = self.flow.pressure
+        return arrays
+
+    def write(self, out_dir: str | Path) -> list[Path]:
+        """Write summary.json, fields.vti (output.vtk) and figures (output.plots)."""
+        from .io.results import write_json
+
+        out_dir = Path(out_dir)
+        out_dir.mkdir(parents=True, exist_ok=True)
+        written = [write_json(out_dir / "summary.json", self.to_dict())]
+        if self.case.output.vtk:
+            from .io.vtk import write_vti
+
+            written.append(write_vti(out_dir / "fields.vti", self.geometry.grid, self.fields()))
+        if self.case.output.plots and self.flow is not None:
+            from .io.plots import flow_figure
+
+            written.append(flow_figure(self, out_dir / "flow_slice.png"))
+        return written
+
+
+def run_case(case: Case, *, progress: Progress | None = None) -> Summary:
+    """Solve one case (no sweep) and return its :class:`Summary`.  Writes nothing."""
+    t0 = time.perf_counter()
+    geometry = build_geometry(case)
+    geometry.fluid_mask()
+    t1 = time.perf_counter()
+    log.info("geometry: %s, grid %s, %d fluid cells, %d robots", geometry.kind,
+             "x".join(map(str, geometry.grid.shape)), geometry.fluid_cells,
+             len(geometry.robots))
+    flow = None
+    if case.flow.model != "none" and geometry.open_ends:
+        cb = None if progress is None else (lambda it, res: progress("stokes", it, res))
+        flow = solve_flow(geometry, case.flow, callback=cb)
+    t2 = time.perf_counter()
+    timing = {"geometry": t1 - t0, "flow": t2 - t1, "oxygen": 0.0, "total": t2 - t0}
+    return Summary(case, geometry, flow, timing, peak_memory_bytes())
+
+
+def point_name(point: dict) -> str:
+    """Folder name of a sweep point: key=value joined by '_' (last key component only)."""
+    parts = []
+    for k, v in point.items():
+        parts.append(f"{k.split('.')[-1]}={v}")
+    return "_".join(parts).replace("/", "-")
+
+
+def run_sweep(case: Case, *, progress: Progress | None = None) -> list[tuple[dict, Summary]]:
+    """Solve every point of the case's sweep.  All points are built (and so checked) first."""
+    points = case.sweep_points()
+    cases = [case.with_overrides(p) for p in points]
+    for c in cases:
+        build_geometry(c)  # refuse a bad point before any solve
+    out = []
+    for i, (p, c) in enumerate(zip(points, cases)):
+        log.info("sweep point %d/%d: %s", i + 1, len(points), p)
+        out.append((p, run_case(c, progress=progress)))
+    return out
+
+
+def sweep_row(point: dict, summary: Summary) -> dict:
+    """One row of sweep.csv: the swept values, then the flow results."""
+    row = dict(point)
+    if summary.flow is not None:
+        f = summary.flow.summary()
+        for k in ("flow_rate", "pressure_drop", "pressure_drop_empty", "resistance_ratio"):
+            row[k] = f[k]
+    return row
+
+
+def write_sweep(results: list[tuple[dict, Summary]], out_dir: str | Path) -> list[Path]:
+    from .io.results import write_csv, write_json
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    written = [write_csv(out_dir / "sweep.csv", [sweep_row(p, s) for p, s in results])]
+    for p, s in results:
+        d = out_dir / "runs" / point_name(p)
+        d.mkdir(parents=True, exist_ok=True)
+        written.append(write_json(d / "summary.json", s.to_dict()))
+    return written
