@@ -119,10 +119,11 @@ def _y_vein(case) -> Geometry:
     g, h = case.geometry, case.grid.spacing
     Rb, Rm = 0.5 * g.branch_diameter, 0.5 * g.main_diameter
     a1, a2 = np.deg2rad(g.branch_angles_deg)
-    # Both branch inlets lie in one plane z = z_in, chosen so the branch with the smaller angle
-    # is exactly branch_length long (the steeper one is longer): equal-pressure inlets then sit
-    # on one grid plane.
-    z_in = -g.branch_length * math.cos(min(a1, a2))
+    # Both branch inlets lie in one grid plane z = z_in, chosen so the branch with the smaller
+    # angle is branch_length long (to within dz/2: z_in is rounded to whole voxels below the
+    # outlet plane) and the steeper one longer: equal-pressure inlets then share one plane.
+    nz = max(1, round((g.main_length + g.branch_length * math.cos(min(a1, a2))) / h[2]))
+    z_in = g.main_length - nz * h[2]
     d1 = np.array([math.sin(a1), 0.0, -math.cos(a1)])
     d2 = np.array([-math.sin(a2), 0.0, -math.cos(a2)])
     ext = 2.0 * max(Rb, Rm)
@@ -138,12 +139,8 @@ def _y_vein(case) -> Geometry:
     lo = (min(min(xs), -Rm), -max(Rb, Rm), z_in)
     hi = (max(max(xs), Rm), max(Rb, Rm), g.main_length)
     grid = VoxelGrid.covering(lo, hi, h)
-    grid = VoxelGrid(grid.shape, grid.spacing, (grid.origin[0], grid.origin[1], z_in))
-    nz = round((g.main_length - z_in) / h[2])
-    if abs(nz * h[2] - (g.main_length - z_in)) > 1e-6 * (g.main_length - z_in):
-        raise GeometryError("grid.spacing", f"dz = {h[2]:g} m does not divide the y_vein height "
-                            f"{g.main_length - z_in:g} m into whole voxels")
-    grid = VoxelGrid((grid.shape[0], grid.shape[1], nz), grid.spacing, grid.origin)
+    grid = VoxelGrid((grid.shape[0], grid.shape[1], nz), grid.spacing,
+                     (grid.origin[0], grid.origin[1], z_in))
     if case.robots.count and case.robots.layout != "explicit":
         raise GeometryError("robots.layout", "y_vein takes only explicit robot centres")
     robots = tube_robots(case.robots, Rb, 0.0) if case.robots.count else ()

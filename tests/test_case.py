@@ -1,0 +1,81 @@
+import dataclasses
+
+import pytest
+
+from fvsolver.case import case_from_dict, load_case, parse_override
+from fvsolver.errors import CaseError
+
+
+def test_every_shipped_case_loads(root):
+    for path in sorted((root / "cases").glob("*.toml")):
+        case = load_case(path)
+        assert case.name == path.stem
+
+
+def test_defaults_are_the_paper_values():
+    c = case_from_dict({})
+    assert c.geometry.kind == "capillary"
+    assert (c.geometry.diameter, c.geometry.length) == (8e-6, 34e-6)
+    assert (c.robots.count, c.robots.radius, c.robots.spacing) == (5, 1e-6, 5.5e-6)
+    assert c.oxygen.diffusivity == 2e-9
+    assert c.oxygen.c_max == 1e25 and c.oxygen.c_half == pytest.approx(3500 / 1.6e-19)
+    assert c.flow.viscosity == 1.2e-3
+    assert c.population.blood_volume == 5.4e-3
+    vein = case_from_dict({"geometry": {"kind": "straight_vein"}})
+    assert (vein.geometry.diameter, vein.geometry.length) == (2e-3, 40e-3)
+    assert vein.flow.mean_speed == 2.5e-3 and vein.population.count == 1e12
+    assert vein.robots.count == 0 and vein.oxygen.inlet == 0.5e22
+
+
+def test_case_is_frozen():
+    c = case_from_dict({})
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        c.robots.count = 3
+
+
+def test_include_and_override(root):
+    c = load_case(root / "cases" / "capillary.toml", {"robots.theta_deg": 180, "grid.spacing": [2e-7, 2e-7, 2.5e-7]})
+    assert c.geometry.diameter == 8e-6  # from geometries/capillary.toml
+    assert c.robots.theta_deg == 180.0
+    assert c.grid.spacing == (2e-7, 2e-7, 2.5e-7)
+
+
+@pytest.mark.parametrize("raw, key", [
+    ({"grid": {"spacng": 1e-7}}, "grid.spacng"),
+    ({"robotz": {}}, "robotz"),
+    ({"robots": {"radius": -1e-6}}, "robots.radius"),
+    ({"robots": {"radius": 0.0}}, "robots.radius"),
+    ({"robots": {"count": -2}}, "robots.count"),
+    ({"robots": {"count": 2.5}}, "robots.count"),
+    ({"geometry": {"kind": "torus"}}, "geometry.kind"),
+    ({"flow": {"mean_speed": "fast"}}, "flow.mean_speed"),
+    ({"oxygen": {"hematocrit": 1.5}}, "oxygen.hematocrit"),
+    ({"oxygen": {"scheme": "centralish"}}, "oxygen.scheme"),
+    ({"grid": {"spacing": [1e-7, 1e-7]}}, "grid.spacing"),
+    ({"flow": {"inlet": "pressure", "outlet": "pressure"}}, "flow.outlet"),
+    ({"robots": {"layout": "explicit", "count": 2, "centers": [[0, 0, 1e-5]]}}, "robots.centers"),
+    ({"sweep": {"robots.theta_deg": []}}, "sweep.robots.theta_deg"),
+    ({"sweep": {"robots.radius": [1e-6, -1.0]}}, "sweep.robots.radius"),
+])
+def test_bad_values_name_the_key(raw, key):
+    with pytest.raises(CaseError) as err:
+        case_from_dict(raw)
+    assert err.value.key == key
+    assert str(err.value).startswith(key + ":")
+
+
+def test_parse_override():
+    assert parse_override("robots.theta_deg=180") == ("robots.theta_deg", 180)
+    assert parse_override("oxygen.red_cells=true") == ("oxygen.red_cells", True)
+    assert parse_override('sweep."robots.theta_deg"=[0,90]') == ("sweep.robots.theta_deg", [0, 90])
+    assert parse_override("geometry.kind=y_vein") == ("geometry.kind", "y_vein")
+    with pytest.raises(CaseError):
+        parse_override("robots.theta_deg")
+
+
+def test_sweep_points():
+    c = case_from_dict({"sweep": {"robots.theta_deg": [0, 90], "flow.mean_speed": [2e-4, 1e-3]}})
+    pts = c.sweep_points()
+    assert len(pts) == 4 and pts[0] == {"robots.theta_deg": 0, "flow.mean_speed": 2e-4}
+    p = c.with_overrides(pts[3])
+    assert p.robots.theta_deg == 90 and p.flow.mean_speed == 1e-3

@@ -1,0 +1,77 @@
+import json
+import subprocess
+import sys
+
+import pytest
+
+from fvsolver.cli import main
+from fvsolver.io.vtk import read_vti
+
+SMALL = ["--set", "geometry.length=6e-6", "--set", "robots.count=1",
+         "--set", "robots.layout='explicit'", "--set", "robots.centers=[[2.9e-6, 0, 3e-6]]",
+         "--set", "output.plots=false"]
+
+
+@pytest.mark.parametrize("overrides, key", [
+    (["robots.radius=5e-6", "grid.spacing=1e-6"], "robots.radius"),
+    (["robots.layout='explicit'", "robots.count=2",
+      "robots.centers=[[0,0,1e-5],[0,0,1.05e-5]]"], "robots"),
+    (["flow.mean_speed=-1e-3"], "flow.mean_speed"),
+    (["geometry.diameter=0"], "geometry.diameter"),
+    (["geometry.kind='torus'"], "geometry.kind"),
+    (["robots.thetadeg=10"], "robots.thetadeg"),
+    (["robots.count=-1"], "robots.count"),
+])
+def test_bad_input_exits_2_with_one_line_and_writes_nothing(root, tmp_path, overrides, key):
+    out = tmp_path / "out"
+    args = [sys.executable, "-m", "fvsolver", "run", str(root / "cases" / "capillary.toml"),
+            "--out", str(out)]
+    for o in overrides:
+        args += ["--set", o]
+    proc = subprocess.run(args, capture_output=True, text=True)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in proc.stderr
+    assert lines[0].startswith(f"fvsolver: error: {key}:")
+    assert not out.exists()
+
+
+def test_missing_case_file_exits_2(tmp_path, capsys):
+    assert main(["run", str(tmp_path / "nope.toml"), "--out", str(tmp_path / "o")]) == 2
+    assert "file not found" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
+
+
+def test_non_convergence_exits_3_and_writes_nothing(root, tmp_path, capsys):
+    out = tmp_path / "out"
+    code = main(["run", str(root / "cases" / "capillary.toml"), "--out", str(out), "--quiet",
+                 *SMALL, "--set", "flow.maxiter=2"])
+    assert code == 3
+    assert "did not converge" in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_run_writes_summary_and_fields(root, tmp_path):
+    out = tmp_path / "out"
+    assert main(["run", str(root / "cases" / "capillary.toml"), "--out", str(out), "--quiet",
+                 *SMALL]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["grid"]["shape"] == [32, 32, 24]
+    assert s["case"]["robots"]["count"] == 1
+    for key in ("flow_rate", "pressure_drop", "pressure_drop_empty"):
+        assert s["flow"][key] > 0
+    assert s["flow"]["pressure_drop"] > s["flow"]["pressure_drop_empty"]
+    assert set(s["timing"]) >= {"geometry", "flow", "oxygen", "total"} and s["peak_memory"] > 0
+    shape, arrays = read_vti(out / "fields.vti")
+    assert shape == (32, 32, 24)
+    assert {"fluid", "robot", "velocity", "pressure"} <= set(arrays)
+    assert arrays["fluid"].sum() == s["grid"]["fluid_cells"]
+
+
+def test_sweep_writes_csv_and_points(root, tmp_path):
+    out = tmp_path / "sw"
+    assert main(["run", str(root / "cases" / "capillary.toml"), "--out", str(out), "--quiet",
+                 *SMALL, "--set", 'sweep."flow.mean_speed"=[2e-4, 1e-3]']) == 0
+    rows = (out / "sweep.csv").read_text().splitlines()
+    assert rows[0].startswith("flow.mean_speed,") and len(rows) == 3
+    assert len(list((out / "runs").glob("*/summary.json"))) == 2
