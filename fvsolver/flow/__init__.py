@@ -126,7 +126,8 @@ def solve_flow(geometry, flow_cfg, *, callback=None) -> FlowField:
     log.info("stokes: %d velocity + %d pressure unknowns", sum(system.sizes), B.shape[0])
     x, info = solve_saddle(A_scaled, B.tocsr(), rhs, rtol=flow_cfg.rtol,
                            maxiter=flow_cfg.maxiter, callback=callback,
-                           coarse=(Z, T * (s * s * mu)), workers=flow_cfg.workers)
+                           coarse=(Z, T * (s * s * mu)), workers=flow_cfg.workers,
+                           masks=system.unknown_masks(grid))
     n_u = sum(system.sizes)
     u = x[:n_u]
     p_cells = x[n_u:] * mu * s

@@ -77,6 +77,15 @@ class StokesSystem:
     def sizes(self) -> tuple[int, ...]:
         return tuple(a.shape[0] for a in self.A)
 
+    def unknown_masks(self, grid) -> list[np.ndarray]:
+        """Per component, the bool face-grid mask of the unknowns (rows of A[a] in C order)."""
+        out = []
+        for a in range(3):
+            m = np.zeros(grid.face_shape(a), bool)
+            m.flat[self.face_index[a]] = True
+            out.append(m)
+        return out
+
 
 def _connected_faces(geometry, masks):
     """Drop fluid faces in pockets not connected to an open end (their pressure is undefined)."""
@@ -166,8 +175,10 @@ def assemble_stokes(geometry, mu: float, inlet: EndCondition, outlet: EndConditi
     g_vec = np.zeros(int(pcell.sum()))
     for a in range(3):
         fshape = grid.face_shape(a)
-        idx = np.nonzero(unknown[a])
-        n_a = len(idx[0])
+        flat = np.flatnonzero(unknown[a])  # C order, the numbering of the unknowns
+        idx = np.unravel_index(flat, fshape)
+        strides = (fshape[1] * fshape[2], fshape[2], 1)
+        n_a = len(flat)
         coords = grid.axes_coords(a)
         pts = np.column_stack([coords[b][idx[b]] for b in range(3)])
         diag = np.zeros(n_a)
@@ -177,36 +188,39 @@ def assemble_stokes(geometry, mu: float, inlet: EndCondition, outlet: EndConditi
         if a == 2:
             half[(idx[2] == 0) | (idx[2] == nz)] = 0.5
         kn, kval = known[a]
+        num_flat = numbers[a].ravel()
+        kn_flat, kval_flat = kn.ravel(), kval.ravel()
         for b in range(3):
             hb2 = h[b] * h[b]
+            coef0 = mu / hb2
             for s in (-1, 1):
-                nb = [idx[0], idx[1], idx[2]]
-                nb[b] = idx[b] + s
-                out_z = (nb[2] < 0) | (nb[2] >= fshape[2])
-                in_range = ~out_z
-                for c in (0, 1):
-                    in_range &= (nb[c] >= 0) & (nb[c] < fshape[c])
-                safe = [np.clip(nb[c], 0, fshape[c] - 1) for c in range(3)]
-                nnum = numbers[a][tuple(safe)]
-                is_unk = in_range & (nnum >= 0)
-                is_known = in_range & kn[tuple(safe)]
-                coef = np.full(n_a, mu / hb2)
-                if b == 2:
+                nb_b = idx[b] + s
+                in_range = (nb_b >= 0) & (nb_b < fshape[b])
+                out_z = ~in_range if b == 2 else np.zeros(n_a, bool)
+                nb_flat = np.where(in_range, flat + s * strides[b], 0)
+                nnum = np.where(in_range, num_flat.take(nb_flat), -1)
+                is_unk = nnum >= 0
+                if a == 2 and b == 2:
+                    is_known = in_range & kn_flat.take(nb_flat)
+                else:
+                    is_known = np.zeros(n_a, bool)
+                coef = np.full(n_a, coef0)
+                if b == 2 and a == 2:
                     coef[half < 1] *= 2.0  # half control volume: the z-gap is h_z / 2 ... h_z
                 # (ii) neighbour unknown: off-diagonal
-                rows.append(np.nonzero(is_unk)[0])
+                rows.append(np.flatnonzero(is_unk))
                 cols.append(nnum[is_unk])
                 vals.append(-coef[is_unk])
                 diag[is_unk] += coef[is_unk]
                 # (iii) neighbour is a Dirichlet face
-                diag[is_known] += coef[is_known]
-                rhs[is_known] += coef[is_known] * kval[tuple(safe)][is_known]
+                if is_known.any():
+                    diag[is_known] += coef[is_known]
+                    rhs[is_known] += coef[is_known] * kval_flat.take(nb_flat[is_known])
                 # (i) beyond an open end (tangential components, or end faces themselves)
-                if b == 2:
-                    for end_k, cond in ((-1, inlet), (fshape[2], outlet)):
-                        at = out_z & (nb[2] == end_k)
-                        if cond.kind == "profile" and a != 2:
-                            diag[at] += 2.0 * coef[at]  # u = 0 on the plane, theta = 1/2
+                if b == 2 and a != 2:
+                    for side, cond in ((-1, inlet), (1, outlet)):
+                        if cond.kind == "profile" and s == side:
+                            diag[out_z] += 2.0 * coef[out_z]  # u = 0 on the plane, theta = 1/2
                         # pressure end: du/dz = 0, nothing to add
                 # (iv) a wall between: Gibou cut-cell coefficient mu / (theta h^2)
                 wall = ~(is_unk | is_known | out_z)
