@@ -83,6 +83,7 @@ def _run(args, progress) -> int:
                   f"Q = {f.flow_rate:.4e} m^3/s, pressure drop {f.pressure_drop:.4e} Pa"
                   + (f" ({f.pressure_drop / f.pressure_drop_empty:.4f} x empty vessel)"
                      if summary.geometry.robots else "")
+                  + ("".join(f", {k} {v / f.flow_rate:.4f}" for k, v in f.branch_flows.items()))
                   + f", {summary.timing['total']:.1f} s")
     for p in written:
         log.info("wrote %s", p)
