@@ -95,3 +95,49 @@ def y_vein_flow(dx: float = 0.2e-3) -> dict:
             "balance": abs(q_in - q_out) / q_out,
             "divergence": f.divergence_max * dx / case.flow.mean_speed,
             "flow": f, "geometry": geom}
+
+
+def convection_diffusion_1d(n_cells: int, scheme: str, *, peclet: float = 50.0,
+                            damkohler: float = 4.0) -> dict:
+    """1-D steady  U c' = D c'' - k c  on [0, L], c(0) = 1, c'(L) = 0 (pure outflow), run
+    through the 3-D oxygen solver on a 1 x 1 x n column with plug flow.
+
+    Exact: c = A e^{l1 z} + B e^{l2 z}, l = (U +- sqrt(U^2 + 4 k D)) / (2 D), A + B = 1,
+    A l1 e^{l1 L} + B l2 e^{l2 L} = 0.  Pe = U L / D, Da = k L / U.  Returns the max error
+    over cell centres and the discrete balance error.
+    """
+    from .flow import FlowField
+    from .geometry.shapes import Everything
+    from .geometry.vessels import Geometry
+    from .grid import VoxelGrid
+    from .oxygen import solve_oxygen
+
+    D, L = 2e-9, 1e-4
+    U = peclet * D / L
+    k = damkohler * U / L
+    a = 1e-6
+    h = L / n_cells
+    grid = VoxelGrid((1, 1, n_cells), (h, h, h), (-h / 2, -h / 2, 0.0))
+    geom = Geometry("column", grid, Everything(), (), True, h * h, h * h, L)
+    faces = (np.zeros(grid.face_shape(0)), np.zeros(grid.face_shape(1)),
+             np.full(grid.face_shape(2), U))
+    flow = FlowField(faces, np.zeros(grid.shape), np.ones(grid.shape, bool), U * h * h,
+                     U * h * h, 0.0, 0.0, 0.0, {}, None)
+    blood_volume = 1.0
+    count = k * blood_volume / (4 * math.pi * D * a)
+    case = case_from_dict({"geometry": {"kind": "capillary"}, "robots": {"count": 0},
+                           "population": {"count": count, "blood_volume": blood_volume},
+                           "oxygen": {"scheme": scheme, "diffusivity": D}})
+    ox = solve_oxygen(geom, flow, case)
+    disc = math.sqrt(U * U + 4 * k * D)
+    l1, l2 = (U + disc) / (2 * D), (U - disc) / (2 * D)
+    # A + B = 1, A l1 e^{l1 L} + B l2 e^{l2 L} = 0, written to avoid overflow of e^{l1 L}
+    z = grid.centers(2)
+    ratio = -(l2 / l1) * math.exp((l2 - l1) * L)  # A / B
+    B = 1.0 / (1.0 + ratio)
+    A = ratio * B
+    exact = A * np.exp(l1 * (z - L)) * math.exp(l1 * L) + B * np.exp(l2 * z) \
+        if l1 * L < 700 else B * np.exp(l2 * z) + A * np.exp(l1 * L + l1 * (z - L))
+    err = float(np.abs(ox.c - exact).max())
+    return {"n": n_cells, "h": h, "scheme": scheme, "error": err,
+            "balance": ox.balance_relative_error, "cell_peclet": U * h / D}

@@ -19,6 +19,8 @@ import numpy as np
 from .case import Case
 from .flow import FlowField, solve_flow
 from .geometry import Geometry, build_geometry
+from .oxygen import OxygenField, solve_oxygen
+from .post import oxygen_summary
 
 log = logging.getLogger(__name__)
 
@@ -39,6 +41,7 @@ class Summary:
     case: Case
     geometry: Geometry
     flow: FlowField | None
+    oxygen: OxygenField | None
     timing: dict
     peak_memory: int
     extra: dict = field(default_factory=dict)
@@ -53,7 +56,8 @@ class Summary:
             "robots": [{"index": r.index, "center": list(r.center), "radius": r.radius}
                        for r in g.robots],
             "flow": self.flow.summary() if self.flow is not None else None,
-            "oxygen": None,
+            "oxygen": (oxygen_summary(g, self.flow, self.oxygen)
+                       if self.oxygen is not None else None),
             "timing": self.timing,
             "peak_memory": self.peak_memory,
         }
@@ -68,6 +72,8 @@ class Summary:
         if self.flow is not None:
             arrays["velocity"] = self.flow.cell_velocity()
             arrays["pressure"] = self.flow.pressure
+        if self.oxygen is not None:
+            arrays["concentration"] = self.oxygen.concentration
         return arrays
 
     def write(self, out_dir: str | Path) -> list[Path]:
@@ -81,10 +87,16 @@ class Summary:
             from .io.vtk import write_vti
 
             written.append(write_vti(out_dir / "fields.vti", self.geometry.grid, self.fields()))
-        if self.case.output.plots and self.flow is not None:
-            from .io.plots import flow_figure
+        if self.case.output.plots:
+            from .io import plots
 
-            written.append(flow_figure(self, out_dir / "flow_slice.png"))
+            if self.flow is not None:
+                written.append(plots.flow_figure(self, out_dir / "flow_slice.png"))
+            if self.oxygen is not None:
+                written.append(plots.concentration_figure(self,
+                                                          out_dir / "concentration_slice.png"))
+                if self.geometry.kind in ("straight_vein", "y_vein") and self.flow is not None:
+                    written.append(plots.wall_profile_figure(self, out_dir / "wall_profile.png"))
         return written
 
 
@@ -102,8 +114,13 @@ def run_case(case: Case, *, progress: Progress | None = None) -> Summary:
         cb = None if progress is None else (lambda it, res: progress("stokes", it, res))
         flow = solve_flow(geometry, case.flow, callback=cb)
     t2 = time.perf_counter()
-    timing = {"geometry": t1 - t0, "flow": t2 - t1, "oxygen": 0.0, "total": t2 - t0}
-    return Summary(case, geometry, flow, timing, peak_memory_bytes())
+    oxygen = None
+    if case.oxygen.enabled:
+        cb = None if progress is None else (lambda it, res: progress("oxygen", it, res))
+        oxygen = solve_oxygen(geometry, flow, case, callback=cb)
+    t3 = time.perf_counter()
+    timing = {"geometry": t1 - t0, "flow": t2 - t1, "oxygen": t3 - t2, "total": t3 - t0}
+    return Summary(case, geometry, flow, oxygen, timing, peak_memory_bytes())
 
 
 def point_name(point: dict) -> str:
@@ -128,8 +145,13 @@ def run_sweep(case: Case, *, progress: Progress | None = None) -> list[tuple[dic
 
 
 def sweep_row(point: dict, summary: Summary) -> dict:
-    """One row of sweep.csv: the swept values, then the flow results."""
+    """One row of sweep.csv: the swept values, the per-robot uptakes, then the flow results."""
     row = dict(point)
+    if summary.oxygen is not None and summary.geometry.robots:
+        for k, j in enumerate(summary.oxygen.robot_uptake):
+            row[f"uptake_{k}"] = float(j)
+        row["uptake_mean"] = float(summary.oxygen.robot_uptake.mean())
+        row["balance_relative_error"] = summary.oxygen.balance_relative_error
     if summary.flow is not None:
         f = summary.flow.summary()
         for k in ("flow_rate", "pressure_drop", "pressure_drop_empty", "resistance_ratio"):
@@ -143,6 +165,12 @@ def write_sweep(results: list[tuple[dict, Summary]], out_dir: str | Path) -> lis
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     written = [write_csv(out_dir / "sweep.csv", [sweep_row(p, s) for p, s in results])]
+    first = results[0][1] if results else None
+    if first is not None and first.case.output.plots and first.geometry.robots and \
+            first.oxygen is not None:
+        from .io.plots import relative_power_figure
+
+        written.append(relative_power_figure(results, out_dir / "relative_power.png"))
     for p, s in results:
         d = out_dir / "runs" / point_name(p)
         d.mkdir(parents=True, exist_ok=True)

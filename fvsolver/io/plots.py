@@ -55,3 +55,101 @@ def flow_figure(summary, path: str | Path) -> Path:
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return path
+
+
+def concentration_figure(summary, path: str | Path) -> Path:
+    """Concentration on the plane y ~ 0 through the axis (and the robots at theta = 0), with
+    streamlines of the in-plane velocity (u_z, u_x)."""
+    plt = _plt()
+    g = summary.geometry
+    grid = g.grid
+    j = int(np.argmin(np.abs(grid.centers(1))))
+    x, z = grid.centers(0), grid.centers(2)
+    fluid = g.fluid_mask()[:, j, :]
+    c = np.where(fluid, summary.oxygen.concentration[:, j, :], np.nan)
+    span = max(grid.upper - np.asarray(grid.origin))
+    scale, unit = (1e6, "um") if span < 1e-3 else (1e3, "mm")
+    aspect = (z[-1] - z[0]) / max(x[-1] - x[0], 1e-30)
+    fig, ax = plt.subplots(figsize=(10, max(2.5, min(8, 10 / aspect + 1.2))))
+    im = ax.pcolormesh(z * scale, x * scale, c, shading="auto", cmap="magma")
+    if summary.flow is not None:
+        u = summary.flow.cell_velocity()[:, j, :, :]
+        uz = np.where(fluid, u[..., 2], 0.0)
+        ux = np.where(fluid, u[..., 0], 0.0)
+        try:
+            ax.streamplot(z * scale, x * scale, uz, ux, color="w", linewidth=0.5,
+                          density=1.0, arrowsize=0.6)
+        except ValueError:  # non-uniform axes from rounding: skip the streamlines
+            pass
+    for rb in g.robots:
+        dy = rb.center[1] - grid.centers(1)[j]
+        if abs(dy) < rb.radius:
+            r = np.sqrt(rb.radius ** 2 - dy ** 2)
+            ax.add_patch(plt.Circle((rb.center[2] * scale, rb.center[0] * scale), r * scale,
+                                    fill=True, color="0.6", lw=0))
+    ax.set_aspect("equal")
+    ax.set_xlabel(f"z [{unit}]")
+    ax.set_ylabel(f"x [{unit}]")
+    label = "c / c_in" if summary.oxygen.relative else "c [molecules/m^3]"
+    fig.colorbar(im, ax=ax, label=label, shrink=0.8)
+    ax.set_title(f"{summary.case.name}: O2 on the plane y = "
+                 f"{grid.centers(1)[j] * scale:.3g} {unit}")
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def wall_profile_figure(summary, path: str | Path) -> Path:
+    """c along the wall line and the cup-mixed mean along the vessel."""
+    plt = _plt()
+    prof = summary.to_dict()["oxygen"]["profiles"]
+    fig, ax = plt.subplots(figsize=(7, 4))
+    ax.plot(np.asarray(prof["wall"]["s"]) * 1e3, prof["wall"]["c"], label="wall (y = 0, +x)")
+    ax.plot(np.asarray(prof["cup_mixed"]["s"]) * 1e3, prof["cup_mixed"]["c"],
+            label="cup-mixed mean")
+    ax.set_xlabel("distance along the vessel [mm]")
+    ax.set_ylabel("plasma O2 [molecules/m^3]")
+    ax.set_title(f"{summary.case.name}: strategy {summary.case.population.strategy}, "
+                 f"dx = {summary.geometry.grid.spacing[0] * 1e6:.3g} um")
+    ax.legend()
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def relative_power_figure(results, path: str | Path) -> Path:
+    """Average and last-robot uptake against theta, each relative to the uniform theta = 0
+    point of the same sweep at the same speed (or the group's first point)."""
+    plt = _plt()
+    groups: dict = {}
+    for point, s in results:
+        key = tuple((k, v) for k, v in point.items() if k != "robots.theta_deg")
+        groups.setdefault(key, []).append((s.case.robots.theta_deg, s))
+    ref = {}
+    for point, s in results:
+        if s.case.robots.theta_deg == 0 and s.case.robots.layout == "uniform":
+            ref[s.case.flow.mean_speed] = s.oxygen.robot_uptake
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    for key, pts in groups.items():
+        pts.sort(key=lambda t: t[0])
+        th = [t for t, _ in pts]
+        base = ref.get(pts[0][1].case.flow.mean_speed, pts[0][1].oxygen.robot_uptake)
+        avg = [s.oxygen.robot_uptake.mean() / base.mean() for _, s in pts]
+        last = [s.oxygen.robot_uptake[-1] / base[-1] for _, s in pts]
+        name = ", ".join(f"{k.split('.')[-1]}={v}" for k, v in key) or "sweep"
+        line, = ax.plot(th, avg, "o-", label=f"average ({name})")
+        ax.plot(th, last, "s--", color=line.get_color(), label=f"last robot ({name})")
+    ax.set_xlabel("offset angle theta [deg]")
+    ax.set_ylabel("power relative to uniform theta = 0")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path

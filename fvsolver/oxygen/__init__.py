@@ -1,0 +1,276 @@
+"""Oxygen stage: steady convection-diffusion with absorbing robots, red cells and sinks.
+
+Per control volume i (:mod:`.mesh`), with q = F(c) the O2 carried per blood volume
+(:mod:`.blood`; q = c for plasma only) and D_eff = (1 - h) D:
+
+    R_i(c) = sum_faces J_f  +  k_i V c_i  -  b_i = 0,
+    J_f    = convective part on q (scheme, :mod:`.schemes`) + D_eff g_f (c_i - c_nb)
+
+with the boundary faces of :mod:`.mesh` (robot c = 0 at its true surface, inlet / box
+Dirichlet at h/2 with the convective inflow F q(c_in), outlet outflow F q(c_i), walls zero
+flux).  Summing R over all cells telescopes the interior fluxes away, so
+
+    inflow - outflow - robot uptake - volumetric sink = -sum_i R_i
+
+and the O2 balance closes to the solver residual.  The system is solved by Newton's method
+with a backtracking line search on ||R||_2,
+
+    J(c^k) dc = -R(c^k),   J = C diag(F'(c)) + L + K,   c^{k+1} = c^k + lambda dc,
+
+(C the convection matrix on q, L diffusion, K the sink; the TVD correction is lagged, i.e.
+deferred correction), stopping when ||R||_2 <= rtol ||b||_2.  Plasma-only problems are
+linear: one Newton step, or a few deferred-correction steps with ``tvd_vanleer``.  Each
+linear solve is GMRES preconditioned by a geometric Galerkin multigrid V-cycle on the voxel
+hierarchy (:mod:`fvsolver.linalg.multigrid`), reused while the matrix does not change.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components
+
+from ..errors import CaseError, ConvergenceError
+from .blood import Plasma, RedCells, pries_hematocrit, sink_rate
+from .mesh import OxygenMesh, build_mesh
+from .schemes import DEFERRED, SCHEMES, tvd_correction
+
+log = logging.getLogger(__name__)
+
+C_LUNG = 7e22  # plasma O2 leaving the lung [molecules/m^3]: the scale of relative runs
+
+
+@dataclass(frozen=True)
+class OxygenField:
+    """Steady O2 field.  ``c`` per control volume; ``concentration`` on the grid (0 off the
+    fluid).  Uptakes in molecules/s, or m^3/s per unit inlet concentration when relative."""
+
+    mesh: OxygenMesh
+    c: np.ndarray
+    concentration: np.ndarray
+    relative: bool
+    robot_uptake: np.ndarray  # per robot
+    robot_power: np.ndarray  # per robot [W]
+    inflow: float
+    inflow_diffusive: float
+    outflow: float
+    sink_total: float
+    balance_relative_error: float
+    hematocrit: float
+    newton_residuals: tuple  # ||R|| / ||b|| after each Newton step (first: initial guess)
+    linear_iterations: tuple
+    scheme: str
+
+    @property
+    def total_uptake(self) -> float:
+        return float(self.robot_uptake.sum() + self.sink_total)
+
+
+@dataclass(frozen=True)
+class _System:
+    C: sp.csr_matrix  # convection acting on q = F(c)
+    L: sp.csr_matrix  # diffusion (and, for the exponential scheme, its convection) on c
+    K: np.ndarray  # sink k V per cell
+    b: np.ndarray  # Dirichlet data and convective inflow
+    dead: np.ndarray  # cells in pockets with no boundary data (c fixed at 0)
+
+
+def _assemble(mesh: OxygenMesh, scheme: str, D_eff: float, blood, c_bnd: float, K: np.ndarray):
+    n = mesh.n
+    P, N, F = mesh.P, mesh.N, mesh.F
+    G = D_eff * mesh.g
+    if scheme == "exponential":
+        alpha, beta = SCHEMES[scheme](G, F)
+        conv_a = conv_b = np.zeros_like(F)
+    else:
+        alpha, beta = G, G
+        conv_a, conv_b = np.maximum(F, 0.0), np.maximum(-F, 0.0)
+
+    def face_matrix(a, bb, extra_diag):
+        rows = np.concatenate([P, P, N, N, np.arange(n)])
+        cols = np.concatenate([P, N, P, N, np.arange(n)])
+        vals = np.concatenate([a, -bb, -a, bb, extra_diag])
+        return sp.coo_matrix((vals, (rows, cols)), shape=(n, n)).tocsr()
+
+    diag_L = (np.bincount(mesh.robot_cell, D_eff * mesh.robot_g, n)
+              + np.bincount(mesh.dir_cell, D_eff * mesh.dir_g, n))
+    diag_C = np.bincount(mesh.out_cell, mesh.out_F, n)
+    L = face_matrix(alpha, beta, diag_L)
+    C = face_matrix(conv_a, conv_b, diag_C)
+    if scheme == "exponential":
+        L = L + C
+        C = sp.csr_matrix((n, n))
+    b = (np.bincount(mesh.dir_cell, D_eff * mesh.dir_g * c_bnd, n)
+         + np.bincount(mesh.dir_cell, mesh.dir_F, n) * float(blood.F(np.float64(c_bnd))))
+    # pockets with no boundary data have a singular operator: fix c = 0 there
+    adj = sp.coo_matrix((np.ones(len(P)), (P, N)), shape=(n, n))
+    ncomp, labels = connected_components(adj, directed=False)
+    has_bc = np.zeros(ncomp, bool)
+    has_bc[labels[mesh.robot_cell]] = True
+    has_bc[labels[mesh.dir_cell]] = True
+    dead = ~has_bc[labels]
+    if dead.any():
+        log.info("oxygen: %d cells in pockets without boundary data are held at c = 0",
+                 int(dead.sum()))
+    return _System(C, L, K, b, dead)
+
+
+def _residual(sys_: _System, mesh, blood, c, deferred: bool):
+    q = blood.F(c)
+    r = sys_.C @ q + sys_.L @ c + sys_.K * c - sys_.b
+    if deferred:
+        corr = tvd_correction(q, mesh, mesh.F)
+        r += np.bincount(mesh.P, corr, mesh.n) - np.bincount(mesh.N, corr, mesh.n)
+    r[sys_.dead] = c[sys_.dead]
+    return r
+
+
+class _LinearSolver:
+    """GMRES + geometric multigrid; the hierarchy is rebuilt only when the matrix changes."""
+
+    def __init__(self, mask, rtol):
+        self.mask = mask
+        self.rtol = rtol
+        self.key = None
+        self.M = None
+        self.iterations = []
+
+    def __call__(self, J: sp.csr_matrix, rhs: np.ndarray, rebuild: bool) -> np.ndarray:
+        from scipy.sparse.linalg import gmres
+
+        from ..linalg import amg_hierarchy
+
+        if self.M is None or rebuild:
+            self.M = amg_hierarchy(J, self.mask).aspreconditioner(cycle="V")
+        count = [0]
+
+        def cb(_):
+            count[0] += 1
+
+        bn = np.linalg.norm(rhs)
+        if bn == 0:
+            return np.zeros_like(rhs)
+        x, info = gmres(J, rhs, rtol=self.rtol, atol=0.0, restart=60, maxiter=20, M=self.M,
+                        callback=cb, callback_type="pr_norm")
+        res = float(np.linalg.norm(rhs - J @ x) / bn)
+        self.iterations.append(count[0])
+        if res > 10 * self.rtol:
+            raise ConvergenceError("oxygen GMRES", count[0], res, self.rtol)
+        return x
+
+
+def solve_oxygen(geometry, flow, case, *, callback=None) -> OxygenField:
+    """Solve the steady O2 field of ``case`` in ``geometry`` with ``flow`` (None: still fluid)."""
+    ox = case.oxygen
+    if ox.scheme == "auto":
+        # chosen by measured accuracy (gallery.convection_diffusion_1d, Pe = 50): exponential
+        # converges at order 2.2, tvd_vanleer 1.3, upwind 1.2; exponential needs a linear
+        # problem, so red cells take tvd_vanleer
+        from dataclasses import replace
+
+        ox = replace(ox, scheme="tvd_vanleer" if ox.red_cells else "exponential")
+    if ox.scheme == "exponential" and ox.red_cells:
+        raise CaseError("oxygen.scheme", "'exponential' is for linear (plasma-only) problems; "
+                        "use 'upwind' or 'tvd_vanleer' with red cells")
+    t0 = time.perf_counter()
+    mesh = build_mesh(geometry, flow)
+    if ox.red_cells:
+        if ox.hematocrit == "pries":
+            d = 2 * geometry.radius if geometry.radius else case.geometry.diameter
+            h = pries_hematocrit(d, ox.hematocrit_systemic)
+        else:
+            h = float(ox.hematocrit)
+        blood = RedCells(h, ox.c_max, ox.c_half, ox.hill_n)
+    else:
+        h = 0.0
+        blood = Plasma()
+    D_eff = (1 - h) * ox.diffusivity
+    grid = geometry.grid
+    K = np.zeros(mesh.n)
+    if case.population.count > 0:
+        x, y, z = (grid.centers(b)[np.unravel_index(mesh.cell_index, grid.shape)[b]]
+                   for b in range(3))
+        wall = -geometry.lumen(x, y, z)
+        K = sink_rate(case.population, ox.diffusivity, case.robots.radius, wall) * mesh.volume
+    c_bnd = ox.inlet
+    sys_ = _assemble(mesh, ox.scheme, D_eff, blood, c_bnd, K)
+    deferred = ox.scheme in DEFERRED
+    fluid = np.zeros(grid.shape, bool)
+    fluid.flat[mesh.cell_index] = True
+    solver = _LinearSolver(fluid, ox.rtol)
+    bnorm = max(float(np.linalg.norm(sys_.b)), 1e-300)
+    c = np.full(mesh.n, c_bnd)
+    c[sys_.dead] = 0.0
+    r = _residual(sys_, mesh, blood, c, deferred)
+    history = [float(np.linalg.norm(r) / bnorm)]
+    linear = not ox.red_cells
+    J_lin = (sys_.C + sys_.L + sp.diags(sys_.K)).tolil() if linear else None
+    if linear:
+        J_lin = _fix_dead(J_lin.tocsr(), sys_.dead)
+    for it in range(ox.max_newton):
+        if history[-1] <= ox.rtol:
+            break
+        if linear:
+            J, rebuild = J_lin, it == 0
+        else:
+            J = _fix_dead((sys_.C @ sp.diags(blood.dF(c)) + sys_.L + sp.diags(sys_.K)).tocsr(),
+                          sys_.dead)
+            rebuild = True
+        dc = solver(J, -r, rebuild)
+        lam, rn0 = 1.0, np.linalg.norm(r)
+        while True:
+            c_new = c + lam * dc
+            r_new = _residual(sys_, mesh, blood, c_new, deferred)
+            if np.linalg.norm(r_new) <= (1 - 1e-4 * lam) * rn0 or lam < 1e-3:
+                break
+            lam *= 0.5
+        c, r = c_new, r_new
+        history.append(float(np.linalg.norm(r) / bnorm))
+        log.info("oxygen: Newton step %d, step length %.3g, residual %.3e", it + 1, lam,
+                 history[-1])
+        if callback is not None:
+            callback(it + 1, history[-1])
+    if history[-1] > ox.rtol:
+        raise ConvergenceError("oxygen Newton", len(history) - 1, history[-1], ox.rtol)
+    return _field(geometry, mesh, sys_, blood, c, history, solver.iterations, D_eff, ox,
+                  h, time.perf_counter() - t0)
+
+
+def _fix_dead(J: sp.csr_matrix, dead: np.ndarray) -> sp.csr_matrix:
+    if not dead.any():
+        return J
+    keep = sp.diags((~dead).astype(float))
+    return (keep @ J + sp.diags(dead.astype(float))).tocsr()
+
+
+def _field(geometry, mesh, sys_, blood, c, history, lin_its, D_eff, ox, h, seconds):
+    n = mesh.n
+    nrob = len(geometry.robots)
+    uptake = np.bincount(mesh.robot_id, D_eff * mesh.robot_g * c[mesh.robot_cell],
+                         max(nrob, 1))[:nrob]
+    c_in = ox.inlet
+    dif_in = float(np.sum(D_eff * mesh.dir_g * (c_in - c[mesh.dir_cell])))
+    conv_in = float(np.sum(mesh.dir_F)) * float(blood.F(np.float64(c_in)))
+    outflow = float(np.sum(mesh.out_F * blood.F(c[mesh.out_cell])))
+    sink = float(np.sum(sys_.K * c))
+    inflow = dif_in + conv_in
+    balance = (inflow - outflow - uptake.sum() - sink) / max(abs(inflow), 1e-300)
+    relative = not ox.red_cells
+    scale = C_LUNG if relative else 1.0
+    power = ox.efficiency * ox.energy_per_glucose / 6.0 * uptake * scale
+    conc = np.zeros(geometry.grid.shape)
+    conc.flat[mesh.cell_index] = c
+    log.info("oxygen: %d cells, %d Newton steps, balance error %.2e, %.1f s", n,
+             len(history) - 1, balance, seconds)
+    return OxygenField(mesh, c, conc, relative, uptake, power, inflow, dif_in, outflow, sink,
+                       float(balance), h, tuple(history), tuple(lin_its), ox.scheme)
+
+
+def isolated_uptake(diffusivity: float, radius: float) -> float:
+    """4 pi D a: an isolated absorbing sphere in still fluid, per unit far concentration."""
+    return 4 * math.pi * diffusivity * radius

@@ -1,0 +1,70 @@
+"""Blood: red-cell oxygen carriage, the Pries hematocrit, distributed robot sinks."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+
+def pries_hematocrit(diameter: float, h_full: float = 0.45) -> float:
+    """h(d) = h_full [h_full + (1 - h_full)(1 + 1.7 e^{-0.35 d} - 0.6 e^{-0.01 d})], d in um
+    (MODEL.md; 0.34 at d = 8 um, 0.45 in veins)."""
+    d = diameter * 1e6
+    return h_full * (h_full + (1 - h_full) * (1 + 1.7 * math.exp(-0.35 * d)
+                                              - 0.6 * math.exp(-0.01 * d)))
+
+
+@dataclass(frozen=True)
+class RedCells:
+    """F(c) = (1 - h) c + h C_max S(c / C_half),  S(x) = x^n / (1 + x^n)."""
+
+    h: float
+    c_max: float
+    c_half: float
+    n: float
+
+    def F(self, c):
+        x = np.maximum(c, 0.0) / self.c_half
+        xn = x ** self.n
+        return (1 - self.h) * c + self.h * self.c_max * xn / (1 + xn)
+
+    def dF(self, c):
+        """F'(c) = (1 - h) + h C_max n x^{n-1} / (C_half (1 + x^n)^2)."""
+        x = np.maximum(c, 0.0) / self.c_half
+        xn1 = x ** (self.n - 1)
+        return (1 - self.h) + self.h * self.c_max * self.n * xn1 / (
+            self.c_half * (1 + x * xn1) ** 2)
+
+
+class Plasma:
+    """No red cells: F(c) = c."""
+
+    h = 0.0
+
+    @staticmethod
+    def F(c):
+        return c
+
+    @staticmethod
+    def dF(c):
+        return np.ones_like(c)
+
+
+def consumption_fraction(strategy: str, wall_distance: np.ndarray, w: float,
+                         fraction: float) -> np.ndarray:
+    """q(x): 1 (full), 0 within w of the wall else 1 (wall_avoid), constant (fraction)."""
+    if strategy == "full":
+        return np.ones_like(wall_distance)
+    if strategy == "wall_avoid":
+        return (wall_distance >= w).astype(float)
+    return np.full_like(wall_distance, fraction)
+
+
+def sink_rate(population, diffusivity: float, radius: float, wall_distance: np.ndarray):
+    """k(x) = nu 4 pi D a q(x) [1/s], nu = N_robots / V_blood."""
+    nu = population.count / population.blood_volume
+    q = consumption_fraction(population.strategy, wall_distance, population.wall_distance,
+                             population.fraction)
+    return nu * 4 * math.pi * diffusivity * radius * q

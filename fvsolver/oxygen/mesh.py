@@ -1,0 +1,226 @@
+"""The oxygen control volumes and their faces on the voxel grid.
+
+Control volumes are the fluid cells (cell centre in the fluid, phi < 0), numbered in C order.
+Every face of a fluid cell is one of
+
+    interior   between two fluid cells P (low side) and N (high side) along axis b:
+               geometric conductance  g_f = A_b / h_b, convective flux F_f [m^3/s], + for P->N
+    robot      the segment P -> neighbour crosses robot j's surface at theta h_b:
+               Dirichlet c = 0 there, conductance g = A_b / (theta h_b)  (cut cell, as in the
+               Stokes stage); the diffusive flux D g c_P is robot j's uptake through that face
+    box        sphere_in_box: the cube faces, Dirichlet c = c_box at h_b / 2: g = 2 A_b / h_b
+    inlet      z = z_min plane: Dirichlet c = c_in at h_z / 2 (g = 2 A_z / h_z) and the
+               convective inflow F c_in
+    outlet     z = z_max plane: convective outflow F c_P, no diffusive flux (pure outflow)
+    wall       anything else (vessel wall, box sides): no flux
+
+with A_b = prod(h) / h_b.  The convective fluxes come from the Stokes face velocities,
+F_f = u_f A_b, then are made exactly divergence-free on these control volumes by the discrete
+projection F <- F + g (phi_P - phi_N) with L phi = -div F, L the graph Laplacian of the
+interior faces (the Stokes flow is divergence-free on its own pressure cells, which differ
+from the fluid cells in a layer one voxel thick at the walls).  Without that step the O2
+balance still closes (the scheme is conservative) but c could leave [0, c_in].
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components
+
+from ..geometry.shapes import Sphere
+
+log = logging.getLogger(__name__)
+
+THETA_MIN = 1e-3
+
+
+@dataclass(frozen=True)
+class OxygenMesh:
+    cell_index: np.ndarray  # flat grid indices of the control volumes, shape (n,)
+    volume: float  # cell volume [m^3]
+    P: np.ndarray  # interior faces: low-side cell, shape (n_f,)
+    N: np.ndarray  # interior faces: high-side cell
+    axis: np.ndarray  # interior faces: axis b
+    g: np.ndarray  # interior faces: A/h [m]
+    F: np.ndarray  # interior faces: flux P -> N [m^3/s] (divergence-free)
+    robot_cell: np.ndarray  # robot faces: cell
+    robot_g: np.ndarray  # robot faces: A/(theta h) [m]
+    robot_id: np.ndarray  # robot faces: robot index
+    dir_cell: np.ndarray  # box/inlet Dirichlet faces: cell
+    dir_g: np.ndarray  # A/(h/2)
+    dir_F: np.ndarray  # convective inflow through the face [m^3/s] (0 for box faces)
+    out_cell: np.ndarray  # outlet faces: cell
+    out_F: np.ndarray  # outflow [m^3/s]
+    UU_P: np.ndarray  # interior faces: the cell upstream of P along the axis (-1 if none)
+    DD_N: np.ndarray  # interior faces: the cell downstream of N along the axis (-1 if none)
+    shape: tuple
+
+    @property
+    def n(self) -> int:
+        return len(self.cell_index)
+
+
+def _robot_at(geometry, x: np.ndarray) -> np.ndarray:
+    """Index of the robot whose surface is nearest to each point (the crossing points)."""
+    best = np.full(len(x), -1)
+    dist = np.full(len(x), np.inf)
+    for rb in geometry.robots:
+        d = np.abs(Sphere(rb.center, rb.radius)(x[:, 0], x[:, 1], x[:, 2]))
+        better = d < dist
+        best[better] = rb.index
+        dist[better] = d[better]
+    # a crossing is a robot surface when it lies on one (to the bisection tolerance)
+    on_robot = dist <= 1e-6 * max(geometry.grid.spacing)
+    return np.where(on_robot, best, -1)
+
+
+def build_mesh(geometry, flow=None) -> OxygenMesh:
+    """Control volumes, faces and (projected) fluxes of the module docstring."""
+    grid = geometry.grid
+    shape = grid.shape
+    h = np.asarray(grid.spacing)
+    vol = grid.cell_volume
+    area = vol / h
+    fluid = geometry.fluid_mask().copy()
+    num = np.full(shape, -1, np.int64)
+    num[fluid] = np.arange(int(fluid.sum()))
+    cells = np.flatnonzero(fluid)
+    idx = np.unravel_index(cells, shape)
+    strides = (shape[1] * shape[2], shape[2], 1)
+    num_flat = num.ravel()
+    centers = np.column_stack([grid.centers(b)[idx[b]] for b in range(3)])
+    box = geometry.kind == "sphere_in_box"
+    P, N, AX, G, F = [], [], [], [], []
+    r_cell, r_g, r_id = [], [], []
+    d_cell, d_g, d_F = [], [], []
+    o_cell, o_F = [], []
+    for b in range(3):
+        uf = flow.velocity_faces[b] if flow is not None else None
+        for s in (-1, 1):
+            nb = idx[b] + s
+            inside = (nb >= 0) & (nb < shape[b])
+            nflat = np.where(inside, cells + s * strides[b], 0)
+            nnum = np.where(inside, num_flat.take(nflat), -1)
+            if s == 1:  # interior faces once, from their low side
+                k = nnum >= 0
+                P.append(np.flatnonzero(k))
+                N.append(nnum[k])
+                AX.append(np.full(int(k.sum()), b))
+                G.append(np.full(int(k.sum()), area[b] / h[b]))
+                if uf is not None:
+                    fi = [idx[0][k], idx[1][k], idx[2][k]]
+                    fi[b] = fi[b] + 1  # face between cell i and i+1 has face index i+1
+                    F.append(uf[tuple(fi)] * area[b])
+                else:
+                    F.append(np.zeros(int(k.sum())))
+            edge = ~inside
+            if box and edge.any():
+                d_cell.append(np.flatnonzero(edge))
+                d_g.append(np.full(int(edge.sum()), 2 * area[b] / h[b]))
+                d_F.append(np.zeros(int(edge.sum())))
+            elif b == 2 and edge.any() and geometry.open_ends:
+                e = np.flatnonzero(edge)
+                k_face = 0 if s == -1 else shape[2]
+                flux = (flow.velocity_faces[2][idx[0][e], idx[1][e], k_face] * area[2]
+                        if flow is not None else np.zeros(len(e)))
+                if s == -1:
+                    d_cell.append(e)
+                    d_g.append(np.full(len(e), 2 * area[2] / h[2]))
+                    d_F.append(flux)
+                else:
+                    o_cell.append(e)
+                    o_F.append(flux)
+            cut = inside & (nnum < 0)
+            if geometry.robots and cut.any():
+                c = np.flatnonzero(cut)
+                p = centers[c]
+                q = p.copy()
+                q[:, b] += s * h[b]
+                theta = geometry.wall_fraction(p, q)
+                xc = p + theta[:, None] * (q - p)
+                rid = _robot_at(geometry, xc)
+                on = rid >= 0
+                r_cell.append(c[on])
+                r_g.append(area[b] / (np.maximum(theta[on], THETA_MIN) * h[b]))
+                r_id.append(rid[on])
+    cat = (lambda parts, dt=float: np.concatenate(parts).astype(dt) if parts
+           else np.zeros(0, dt))
+    P, N, AX = cat(P, np.int64), cat(N, np.int64), cat(AX, np.int64)
+    G, F = cat(G), cat(F)
+    mesh = dict(robot_cell=cat(r_cell, np.int64), robot_g=cat(r_g), robot_id=cat(r_id, np.int64),
+                dir_cell=cat(d_cell, np.int64), dir_g=cat(d_g), dir_F=cat(d_F),
+                out_cell=cat(o_cell, np.int64), out_F=cat(o_F))
+    n = len(cells)
+    if flow is not None:
+        F = _project(n, P, N, G, F, mesh, fluid)
+    uu, dd = _far_neighbours(n, P, N, AX)
+    return OxygenMesh(cells, vol, P, N, AX, G, F, UU_P=uu, DD_N=dd, shape=shape, **mesh)
+
+
+def _far_neighbours(n, P, N, AX):
+    """For face (P, N) along b: the face (UU, P) and (N, DD) along the same axis."""
+    uu = np.full(len(P), -1, np.int64)
+    dd = np.full(len(P), -1, np.int64)
+    for b in range(3):
+        sel = np.flatnonzero(AX == b)
+        low_of = np.full(n, -1, np.int64)  # cell -> its low neighbour along b
+        high_of = np.full(n, -1, np.int64)
+        low_of[N[sel]] = P[sel]
+        high_of[P[sel]] = N[sel]
+        uu[sel] = low_of[P[sel]]
+        dd[sel] = high_of[N[sel]]
+    return uu, dd
+
+
+def divergence(n, P, N, F, mesh) -> np.ndarray:
+    """Net outflow of each control volume [m^3/s] (inlet inflow counted negative)."""
+    div = np.bincount(P, F, n) - np.bincount(N, F, n)
+    div -= np.bincount(mesh["dir_cell"], mesh["dir_F"], n)
+    div += np.bincount(mesh["out_cell"], mesh["out_F"], n)
+    return div
+
+
+def _spd_solve(A, b, mask):
+    """CG with a geometric multigrid V-cycle, to 1e-12 relative residual."""
+    from scipy.sparse.linalg import cg
+
+    from ..errors import ConvergenceError
+    from ..linalg import amg_hierarchy
+
+    M = amg_hierarchy(A, mask).aspreconditioner(cycle="V")
+    x, info = cg(A, b, rtol=1e-12, atol=0.0, maxiter=500, M=M)
+    res = np.linalg.norm(b - A @ x) / max(np.linalg.norm(b), 1e-300)
+    if info != 0 and res > 1e-10:
+        raise ConvergenceError("flux projection CG", 500, float(res), 1e-12)
+    return x
+
+
+def _project(n, P, N, G, F, mesh, mask) -> np.ndarray:
+    """Make F divergence-free on the control volumes: F += g (phi_P - phi_N), L phi = -div."""
+    div = divergence(n, P, N, F, mesh)
+    scale = max(np.abs(F).max(initial=0.0), 1e-300)
+    if np.abs(div).max() <= 1e-14 * scale:
+        return F
+    L = sp.coo_matrix((np.concatenate([-G, -G, G, G]),
+                       (np.concatenate([P, N, P, N]), np.concatenate([N, P, P, N]))),
+                      shape=(n, n)).tocsr()
+    # one pinned cell per connected component removes the null space (symmetrically)
+    ncomp, labels = connected_components(L, directed=False)
+    first = np.full(ncomp, -1)
+    order = np.arange(n)
+    first[labels[::-1]] = order[::-1]
+    pin = np.zeros(n, bool)
+    pin[first] = True
+    keep = sp.diags((~pin).astype(float))
+    Lp = (keep @ L @ keep + sp.diags(pin.astype(float))).tocsr()
+    rhs = np.where(pin, 0.0, -div)
+    phi = _spd_solve(Lp, rhs, mask)
+    Fn = F + G * (phi[P] - phi[N])
+    after = divergence(n, P, N, Fn, mesh)
+    log.debug("flux projection: max|div| %.2e -> %.2e (max|F| %.2e)", np.abs(div).max(),
+              np.abs(after).max(), scale)
+    return Fn

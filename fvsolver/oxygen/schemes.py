@@ -1,0 +1,73 @@
+"""Convection schemes: face coefficients selected by name (``oxygen.scheme``).
+
+For an interior face with diffusive conductance G = D_eff A/h and volume flux F (from the
+low-side cell P to the high-side cell N), a scheme gives the face flux
+
+    J = alpha q_P - beta q_N        (q the convected quantity: c, or F(c) with red cells)
+
+for the linear (matrix) part; ``tvd_vanleer`` adds an explicit deferred correction.
+
+    upwind        alpha = G + max(F, 0),  beta = G + max(-F, 0)         first order, bounded
+    exponential   alpha = G B(-Pe),       beta = G B(Pe),  Pe = F / G,  B(x) = x / (e^x - 1)
+                  (Scharfetter-Gummel / FiPy's exponential scheme: the exact flux of 1-D
+                  steady convection-diffusion between two nodes; central, second order, for
+                  |Pe| << 1, upwind for |Pe| >> 1; bounded; linear problems only)
+    tvd_vanleer   upwind plus  F psi(r) (q_D - q_U) / 2,  r = (q_U - q_UU) / (q_D - q_U),
+                  psi(r) = (r + |r|) / (1 + |r|)  (van Leer 1974), applied by deferred
+                  correction: second order where the solution is smooth, bounded (TVD)
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def bernoulli(x: np.ndarray) -> np.ndarray:
+    """B(x) = x / (e^x - 1), with B(0) = 1, evaluated without overflow or cancellation."""
+    x = np.asarray(x, float)
+    out = np.empty_like(x)
+    small = np.abs(x) < 1e-6
+    out[small] = 1.0 - 0.5 * x[small]
+    big = x > 700
+    out[big] = x[big] * np.exp(-x[big])
+    rest = ~(small | big)
+    out[rest] = x[rest] / np.expm1(x[rest])
+    return out
+
+
+def upwind(G, F):
+    return G + np.maximum(F, 0.0), G + np.maximum(-F, 0.0)
+
+
+def exponential(G, F):
+    pe = np.where(G > 0, F / np.where(G > 0, G, 1.0), 0.0)
+    return G * bernoulli(-pe), G * bernoulli(pe)
+
+
+SCHEMES = {"upwind": upwind, "exponential": exponential, "tvd_vanleer": upwind}
+DEFERRED = {"tvd_vanleer"}
+
+
+def van_leer(r: np.ndarray) -> np.ndarray:
+    return (r + np.abs(r)) / (1.0 + np.abs(r))
+
+
+def tvd_correction(q: np.ndarray, mesh, F: np.ndarray) -> np.ndarray:
+    """Per interior face, the high-order part F psi(r) (q_D - q_U) / 2 of the flux P -> N.
+
+    Faces without a far-upwind cell (next to a wall or an open end) get no correction.
+    """
+    P, N = mesh.P, mesh.N
+    fwd = F >= 0
+    U = np.where(fwd, P, N)
+    D = np.where(fwd, N, P)
+    UU = np.where(fwd, mesh.UU_P, mesh.DD_N)
+    ok = UU >= 0
+    qU, qD = q[U], q[D]
+    qUU = np.where(ok, q[np.maximum(UU, 0)], qU)
+    num = qU - qUU
+    den = qD - qU
+    tiny = 1e-300
+    r = np.where(np.abs(den) > tiny, num / np.where(np.abs(den) > tiny, den, 1.0), 0.0)
+    psi = np.where(ok, van_leer(r), 0.0)
+    return 0.5 * F * psi * den
