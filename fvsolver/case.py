@@ -109,7 +109,7 @@ class OxygenConfig:
     red_cells: bool = _spec(False, None, "red-cell equilibrium model")
     hematocrit: Any = _spec("pries", None, '"pries" or a number in [0, 1)')
     scheme: str = _spec("auto", _one_of(SCHEMES), "convection scheme; auto = exponential "
-                        "(plasma only) or tvd_vanleer (red cells)")
+                        "(plasma only) or upwind (red cells)")
     c_max: float = _spec(1e25, _nonnegative, "O2 in a saturated red cell [molecules/m^3]")
     c_half: float = _spec(2.1875e22, _positive, "P50 / H [molecules/m^3]")
     hill_n: float = _spec(2.7, _positive, "Hill exponent n")

@@ -100,11 +100,12 @@ def _assemble(mesh: OxygenMesh, scheme: str, D_eff: float, blood, c_bnd: float, 
     diag_L = (np.bincount(mesh.robot_cell, D_eff * mesh.robot_g, n)
               + np.bincount(mesh.dir_cell, D_eff * mesh.dir_g, n))
     diag_C = np.bincount(mesh.out_cell, mesh.out_F, n)
-    L = face_matrix(alpha, beta, diag_L)
-    C = face_matrix(conv_a, conv_b, diag_C)
-    if scheme == "exponential":
-        L = L + C
+    if scheme == "exponential":  # convection is in alpha, beta: one matrix on c
+        L = face_matrix(alpha, beta, diag_L + diag_C)
         C = sp.csr_matrix((n, n))
+    else:
+        L = face_matrix(alpha, beta, diag_L)
+        C = face_matrix(conv_a, conv_b, diag_C)
     b = (np.bincount(mesh.dir_cell, D_eff * mesh.dir_g * c_bnd, n)
          + np.bincount(mesh.dir_cell, mesh.dir_F, n) * float(blood.F(np.float64(c_bnd))))
     # pockets with no boundary data have a singular operator: fix c = 0 there
@@ -131,22 +132,37 @@ def _residual(sys_: _System, mesh, blood, c, deferred: bool):
 
 
 class _LinearSolver:
-    """GMRES + geometric multigrid; the hierarchy is rebuilt only when the matrix changes."""
+    """GMRES preconditioned by one multigrid V-cycle.
 
-    def __init__(self, mask, rtol):
-        self.mask = mask
+    Diffusion-dominated operators (max cell Peclet |F| / G <= 2) get the geometric Galerkin
+    hierarchy of :mod:`fvsolver.linalg.multigrid` (cheap to build); convection-dominated ones
+    classical Ruge-Stueben AMG, which handles the upwind M-matrices the Galerkin products of
+    linear interpolation do not (their coarse diagonals can vanish).  A hierarchy is kept
+    across Newton steps and rebuilt only when GMRES needed more than ``REBUILD_AFTER``
+    iterations with it (the Jacobian changes little between late Newton steps).
+    """
+
+    REBUILD_AFTER = 25
+
+    def __init__(self, mask, rtol, geometric: bool):
+        self.mask = mask if geometric else None
         self.rtol = rtol
-        self.key = None
         self.M = None
         self.iterations = []
+        self.builds = 0
 
-    def __call__(self, J: sp.csr_matrix, rhs: np.ndarray, rebuild: bool) -> np.ndarray:
+    def __call__(self, J: sp.csr_matrix, rhs: np.ndarray, changed: bool,
+                 rtol: float | None = None) -> np.ndarray:
+        """Solve J x = rhs to ``rtol`` (default self.rtol)."""
+        rtol = self.rtol if rtol is None else rtol
         from scipy.sparse.linalg import gmres
 
         from ..linalg import amg_hierarchy
 
-        if self.M is None or rebuild:
+        stale = bool(self.iterations) and self.iterations[-1] > self.REBUILD_AFTER
+        if self.M is None or (changed and stale):
             self.M = amg_hierarchy(J, self.mask).aspreconditioner(cycle="V")
+            self.builds += 1
         count = [0]
 
         def cb(_):
@@ -155,12 +171,12 @@ class _LinearSolver:
         bn = np.linalg.norm(rhs)
         if bn == 0:
             return np.zeros_like(rhs)
-        x, info = gmres(J, rhs, rtol=self.rtol, atol=0.0, restart=60, maxiter=20, M=self.M,
+        x, info = gmres(J, rhs, rtol=rtol, atol=0.0, restart=60, maxiter=20, M=self.M,
                         callback=cb, callback_type="pr_norm")
         res = float(np.linalg.norm(rhs - J @ x) / bn)
         self.iterations.append(count[0])
-        if res > 10 * self.rtol:
-            raise ConvergenceError("oxygen GMRES", count[0], res, self.rtol)
+        if not np.isfinite(res) or res > 10 * rtol:
+            raise ConvergenceError("oxygen GMRES", count[0], res, rtol)
         return x
 
 
@@ -168,12 +184,14 @@ def solve_oxygen(geometry, flow, case, *, callback=None) -> OxygenField:
     """Solve the steady O2 field of ``case`` in ``geometry`` with ``flow`` (None: still fluid)."""
     ox = case.oxygen
     if ox.scheme == "auto":
-        # chosen by measured accuracy (gallery.convection_diffusion_1d, Pe = 50): exponential
-        # converges at order 2.2, tvd_vanleer 1.3, upwind 1.2; exponential needs a linear
-        # problem, so red cells take tvd_vanleer
+        # chosen by measurement.  Linear problems: exponential (gallery.convection_diffusion_1d
+        # at Pe = 50 converges at order 2.2, tvd_vanleer 1.3, upwind 1.2).  Red cells (the
+        # exponential weights need a linear problem): upwind, whose Newton iteration converges
+        # quadratically (7 steps on C2) while tvd_vanleer's deferred correction converges
+        # linearly (23 steps, 1.7x the time) for a cup-mixed profile within 0.2 % of upwind's
         from dataclasses import replace
 
-        ox = replace(ox, scheme="tvd_vanleer" if ox.red_cells else "exponential")
+        ox = replace(ox, scheme="upwind" if ox.red_cells else "exponential")
     if ox.scheme == "exponential" and ox.red_cells:
         raise CaseError("oxygen.scheme", "'exponential' is for linear (plasma-only) problems; "
                         "use 'upwind' or 'tvd_vanleer' with red cells")
@@ -202,26 +220,32 @@ def solve_oxygen(geometry, flow, case, *, callback=None) -> OxygenField:
     deferred = ox.scheme in DEFERRED
     fluid = np.zeros(grid.shape, bool)
     fluid.flat[mesh.cell_index] = True
-    solver = _LinearSolver(fluid, ox.rtol)
+    G = D_eff * mesh.g
+    peclet = float(np.max(np.abs(mesh.F) / G)) if len(G) else 0.0
+    solver = _LinearSolver(fluid, ox.rtol, geometric=peclet <= 2.0)
     bnorm = max(float(np.linalg.norm(sys_.b)), 1e-300)
     c = np.full(mesh.n, c_bnd)
     c[sys_.dead] = 0.0
     r = _residual(sys_, mesh, blood, c, deferred)
     history = [float(np.linalg.norm(r) / bnorm)]
     linear = not ox.red_cells
-    J_lin = (sys_.C + sys_.L + sp.diags(sys_.K)).tolil() if linear else None
-    if linear:
-        J_lin = _fix_dead(J_lin.tocsr(), sys_.dead)
+    J_lin = _fix_dead((sys_.C + sys_.L + sp.diags(sys_.K)).tocsr(), sys_.dead) if linear \
+        else None
     for it in range(ox.max_newton):
         if history[-1] <= ox.rtol:
             break
         if linear:
-            J, rebuild = J_lin, it == 0
+            J, changed = J_lin, False
         else:
             J = _fix_dead((sys_.C @ sp.diags(blood.dF(c)) + sys_.L + sp.diags(sys_.K)).tocsr(),
                           sys_.dead)
-            rebuild = True
-        dc = solver(J, -r, rebuild)
+            changed = True
+        # inexact Newton (Eisenstat-Walker type forcing): ||J dc + R|| <= eta ||R|| with
+        # eta = min(0.1, ||R|| / ||b||), tight enough for superlinear convergence
+        eta = max(0.1 * ox.rtol / max(history[-1], 1e-300), min(0.1, history[-1]))
+        if linear and not deferred:
+            eta = 0.1 * ox.rtol / max(history[-1], 1e-300)  # one exact step
+        dc = solver(J, -r, changed, rtol=min(eta, 0.1))
         lam, rn0 = 1.0, np.linalg.norm(r)
         while True:
             c_new = c + lam * dc
@@ -242,6 +266,7 @@ def solve_oxygen(geometry, flow, case, *, callback=None) -> OxygenField:
 
 
 def _fix_dead(J: sp.csr_matrix, dead: np.ndarray) -> sp.csr_matrix:
+    """Rows of dead cells replaced by the identity."""
     if not dead.any():
         return J
     keep = sp.diags((~dead).astype(float))

@@ -185,17 +185,17 @@ def divergence(n, P, N, F, mesh) -> np.ndarray:
 
 
 def _spd_solve(A, b, mask):
-    """CG with a geometric multigrid V-cycle, to 1e-12 relative residual."""
+    """CG with a geometric multigrid V-cycle, to 1e-10 relative residual."""
     from scipy.sparse.linalg import cg
 
     from ..errors import ConvergenceError
     from ..linalg import amg_hierarchy
 
     M = amg_hierarchy(A, mask).aspreconditioner(cycle="V")
-    x, info = cg(A, b, rtol=1e-12, atol=0.0, maxiter=500, M=M)
+    x, info = cg(A, b, rtol=1e-10, atol=0.0, maxiter=500, M=M)
     res = np.linalg.norm(b - A @ x) / max(np.linalg.norm(b), 1e-300)
-    if info != 0 and res > 1e-10:
-        raise ConvergenceError("flux projection CG", 500, float(res), 1e-12)
+    if res > 1e-9:
+        raise ConvergenceError("flux projection CG", 500, float(res), 1e-10)
     return x
 
 

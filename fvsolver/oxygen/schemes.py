@@ -55,7 +55,8 @@ def van_leer(r: np.ndarray) -> np.ndarray:
 def tvd_correction(q: np.ndarray, mesh, F: np.ndarray) -> np.ndarray:
     """Per interior face, the high-order part F psi(r) (q_D - q_U) / 2 of the flux P -> N.
 
-    Faces without a far-upwind cell (next to a wall or an open end) get no correction.
+    Faces without a far-upwind cell (next to a wall or an open end) get no correction.  (A
+    Newton Jacobian with psi frozen was tried and stalls: the limiter is not smooth.)
     """
     P, N = mesh.P, mesh.N
     fwd = F >= 0
