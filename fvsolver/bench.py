@@ -1,9 +1,13 @@
 """``fvsolver bench``: time the standard workloads, each in a fresh process.
 
 Every workload runs in its own child process so its peak memory is its own: the reported
-peak is the child's maximum resident set plus that of its AMG helper process (an upper
-bound: the forked helper shares pages with its parent).  Stages: geometry (masks), flow
-assembly (matrices, inlet profile, coarse space), AMG setup, Krylov solve.
+peak is the child's maximum resident set plus that of its multigrid helper processes (an
+upper bound: forked helpers share pages with their parent).  Oxygen workloads also report
+the peak of the memory allocated during the oxygen stage alone (tracemalloc, which sees
+numpy's allocations).  Stokes stages: geometry (masks), flow assembly (matrices, inlet
+profile, coarse space), multigrid setup, Krylov solve.  Oxygen workloads time the oxygen
+stage (mesh, flux projection, assembly, Newton/GMRES) after a Stokes (or exact Poiseuille)
+flow.
 """
 
 from __future__ import annotations
@@ -18,19 +22,34 @@ from pathlib import Path
 WORKLOADS = {
     "c1_stokes_dx0.25um": {"kind": "capillary", "dx": 0.25e-6, "quick": True},
     "c1_stokes_dx0.125um": {"kind": "capillary", "dx": 0.125e-6, "quick": False},
+    "c1_oxygen_dx0.25um": {"kind": "capillary", "dx": 0.25e-6, "quick": True, "oxygen": True},
+    "c1_oxygen_dx0.125um": {"kind": "capillary", "dx": 0.125e-6, "quick": False,
+                            "oxygen": True},
+    # red cells, full consumption, exact Poiseuille flow (the straight tube's Stokes
+    # solution) so that only the Newton solve is measured: 40 x 40 x 800 voxels
+    "c2_redcell_newton_dx50um": {"kind": "straight_vein", "dx": 0.05e-3, "quick": False,
+                                 "oxygen": True, "flow": "poiseuille"},
+    "c2_redcell_newton_dx200um": {"kind": "straight_vein", "dx": 0.2e-3, "quick": True,
+                                  "oxygen": True, "flow": "poiseuille"},
 }
 
 
 def _workload(name: str) -> dict:
     """Run one workload in this process and return its measurements."""
+    import tracemalloc
+
     from .case import case_from_dict
-    from .geometry import build_geometry
     from .flow import solve_flow
+    from .geometry import build_geometry
+    from .oxygen import solve_oxygen
     from .pipeline import peak_memory_bytes
 
     spec = WORKLOADS[name]
-    case = case_from_dict({"geometry": {"kind": spec["kind"]}, "grid": {"spacing": spec["dx"]},
-                           "output": {"vtk": False, "plots": False}})
+    raw = {"geometry": {"kind": spec["kind"]}, "grid": {"spacing": spec["dx"]},
+           "output": {"vtk": False, "plots": False}}
+    if "flow" in spec:
+        raw["flow"] = {"model": spec["flow"]}
+    case = case_from_dict(raw)
     t0 = time.perf_counter()
     geom = build_geometry(case)
     for a in (None, 0, 1, 2):
@@ -38,14 +57,30 @@ def _workload(name: str) -> dict:
     t1 = time.perf_counter()
     flow = solve_flow(geom, case.flow)
     t2 = time.perf_counter()
-    info = flow.info
-    return {"workload": name, "cells": geom.grid.n_cells, "fluid_cells": geom.fluid_cells,
-            "stages": {"geometry": t1 - t0,
-                       "flow_assembly": (t2 - t1) - info.setup_seconds - info.solve_seconds,
-                       "amg_setup": info.setup_seconds, "krylov_solve": info.solve_seconds},
-            "stokes_seconds": t2 - t0, "iterations": info.iterations,
-            "residual": info.residual, "peak_memory": peak_memory_bytes(),
-            "pressure_drop_ratio": flow.pressure_drop / flow.pressure_drop_empty}
+    out = {"workload": name, "cells": geom.grid.n_cells, "fluid_cells": geom.fluid_cells}
+    if not spec.get("oxygen"):
+        info = flow.info
+        out.update({"stages": {"geometry": t1 - t0,
+                               "flow_assembly": (t2 - t1) - info.setup_seconds
+                               - info.solve_seconds,
+                               "amg_setup": info.setup_seconds,
+                               "krylov_solve": info.solve_seconds},
+                    "seconds": t2 - t0, "iterations": info.iterations,
+                    "residual": info.residual, "peak_memory": peak_memory_bytes(),
+                    "pressure_drop_ratio": flow.pressure_drop / flow.pressure_drop_empty})
+        return out
+    tracemalloc.start()
+    ox = solve_oxygen(geom, flow, case)
+    t3 = time.perf_counter()
+    traced = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    out.update({"stages": {"geometry": t1 - t0, "flow": t2 - t1, "oxygen": t3 - t2},
+                "seconds": t3 - t2, "iterations": len(ox.newton_residuals) - 1,
+                "linear_iterations": list(ox.linear_iterations),
+                "residual": ox.newton_residuals[-1], "peak_memory": peak_memory_bytes(),
+                "oxygen_stage_memory": traced,
+                "balance_relative_error": ox.balance_relative_error})
+    return out
 
 
 def run_workload(name: str) -> dict:
@@ -63,22 +98,26 @@ def main(*, quick: bool = False, out: str | None = None) -> int:
 
     names = [n for n, s in WORKLOADS.items() if s["quick"] or not quick]
     results = []
-    print(f"{'workload':24s} {'cells':>9s} {'geometry':>9s} {'assembly':>9s} {'amg':>7s} "
-          f"{'solve':>7s} {'total':>7s} {'iters':>5s} {'peak MB':>8s}")
+    print(f"{'workload':28s} {'cells':>9s} {'stage seconds':40s} {'total':>7s} {'iters':>5s} "
+          f"{'peak MB':>8s}")
     for name in names:
         r = run_workload(name)
         results.append(r)
-        s = r["stages"]
-        print(f"{name:24s} {r['cells']:9d} {s['geometry']:9.2f} {s['flow_assembly']:9.2f} "
-              f"{s['amg_setup']:7.2f} {s['krylov_solve']:7.2f} {r['stokes_seconds']:7.2f} "
-              f"{r['iterations']:5d} {r['peak_memory'] / 1e6:8.0f}", flush=True)
+        stages = " ".join(f"{k}={v:.2f}" for k, v in r["stages"].items())
+        extra = (f"  (oxygen stage alone {r['oxygen_stage_memory'] / 1e6:.0f} MB)"
+                 if "oxygen_stage_memory" in r else "")
+        print(f"{name:28s} {r['cells']:9d} {stages:40s} {r['seconds']:7.2f} "
+              f"{r['iterations']:5d} {r['peak_memory'] / 1e6:8.0f}{extra}", flush=True)
     extra = {}
-    if len(results) >= 2:
-        a, b = results[0], results[1]
-        extra["stokes_time_exponent"] = (math.log(b["stokes_seconds"] / a["stokes_seconds"])
-                                         / math.log(b["cells"] / a["cells"]))
-        print(f"\nStokes time grows as N^{extra['stokes_time_exponent']:.2f} between "
-              f"{a['cells']} and {b['cells']} cells")
+    byname = {r["workload"]: r for r in results}
+    for a, b in (("c1_stokes_dx0.25um", "c1_stokes_dx0.125um"),
+                 ("c1_oxygen_dx0.25um", "c1_oxygen_dx0.125um")):
+        if a in byname and b in byname:
+            ra, rb = byname[a], byname[b]
+            e = math.log(rb["seconds"] / ra["seconds"]) / math.log(rb["cells"] / ra["cells"])
+            extra[f"{a.rsplit('_', 1)[0]}_time_exponent"] = e
+            print(f"{a.rsplit('_', 1)[0]}: time grows as N^{e:.2f} between {ra['cells']} and "
+                  f"{rb['cells']} cells")
     out_dir = Path(out) if out else Path("output") / "bench"
     out_dir.mkdir(parents=True, exist_ok=True)
     write_json(out_dir / "bench.json", {"quick": quick, "workloads": results, **extra})

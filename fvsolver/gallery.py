@@ -141,3 +141,57 @@ def convection_diffusion_1d(n_cells: int, scheme: str, *, peclet: float = 50.0,
     err = float(np.abs(ox.c - exact).max())
     return {"n": n_cells, "h": h, "scheme": scheme, "error": err,
             "balance": ox.balance_relative_error, "cell_peclet": U * h / D}
+
+
+#: Madelung constant of the NaCl lattice, -sum' (-1)^(i+j+k) / |(i, j, k)|.
+MADELUNG_NACL = 1.7475645946331822
+
+
+def sphere_in_box_exact(diffusivity: float, radius: float, edge: float) -> float:
+    """Uptake of an absorbing sphere at the centre of a cube held at c = 1 (per unit c).
+
+    The cube's Dirichlet Green's function is 1/(4 pi r) - H(x), with the regular part from
+    the alternating image lattice, 4 pi H(0) = -sum' (-1)^(i+j+k) / (L |(i,j,k)|) = M / L,
+    M the NaCl Madelung constant.  Requiring c = 0 on the sphere gives
+
+        J = 4 pi D a / (1 - M a / L),
+
+    exact up to O((a/L)^5): by cubic symmetry H - H(0) has no quadratic term.
+    """
+    return 4 * math.pi * diffusivity * radius / (1 - MADELUNG_NACL * radius / edge)
+
+
+def sphere_in_box(radius_cells: float, *, edge: float = 8e-6, radius: float = 1e-6,
+                  **oxygen) -> dict:
+    """One robot at the centre of a cube at c = 1, still fluid: uptake against the exact."""
+    from .oxygen import solve_oxygen
+
+    dx = radius / radius_cells
+    case = case_from_dict({"geometry": {"kind": "sphere_in_box", "size": edge},
+                           "robots": {"radius": radius}, "grid": {"spacing": dx},
+                           "oxygen": oxygen, "output": {"vtk": False, "plots": False}})
+    geom = build_geometry(case)
+    ox = solve_oxygen(geom, None, case)
+    exact = sphere_in_box_exact(case.oxygen.diffusivity, radius, edge)
+    return {"dx": dx, "a/dx": radius_cells, "uptake": float(ox.robot_uptake[0]),
+            "exact": exact, "error": float(ox.robot_uptake[0]) / exact - 1,
+            "balance": ox.balance_relative_error, "c_min": float(ox.c.min()),
+            "c_max": float(ox.c.max())}
+
+
+def capillary_oxygen(dx: float, *, centers=None, mean_speed: float = 1e-3,
+                     flow_model: str = "stokes", theta_deg: float = 0.0, **oxygen) -> dict:
+    """C1 (or explicit robots in the capillary): Stokes flow then plasma (or red-cell) O2."""
+    from .oxygen import solve_oxygen
+
+    robots = ({"count": len(centers), "layout": "explicit", "centers": centers}
+              if centers is not None else {"theta_deg": theta_deg})
+    case = case_from_dict({"robots": robots, "grid": {"spacing": dx},
+                           "flow": {"mean_speed": mean_speed, "model": flow_model},
+                           "oxygen": oxygen, "output": {"vtk": False, "plots": False}})
+    geom = build_geometry(case)
+    flow = solve_flow(geom, case.flow) if flow_model != "none" else None
+    ox = solve_oxygen(geom, flow, case)
+    return {"dx": dx, "uptake": ox.robot_uptake.copy(), "balance": ox.balance_relative_error,
+            "c_min": float(ox.c.min()), "c_max": float(ox.c.max()), "oxygen": ox,
+            "geometry": geom, "case": case}

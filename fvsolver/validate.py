@@ -8,6 +8,8 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 from . import gallery
 
 log = logging.getLogger(__name__)
@@ -67,6 +69,70 @@ def flow_checks(quick: bool) -> list[Check]:
     return checks
 
 
+def oxygen_checks(quick: bool) -> list[Check]:
+    checks = []
+    balances = []
+    radii = (4, 5) if quick else (4, 5, 6, 8)
+    rows = [gallery.sphere_in_box(r) for r in radii]
+    balances += [("sphere in box", r["balance"]) for r in rows]
+    at5 = next(r for r in rows if r["a/dx"] == 5)
+    checks.append(Check("sphere in box uptake, a/dx=5, cube 8a", at5["uptake"],
+                        f"{at5['exact']:.6g} = 4 pi D a / (1 - 1.7476 a/L) within 2 %",
+                        at5["error"], abs(at5["error"]) < 0.02))
+    order = gallery.observed_order([r["dx"] for r in rows], [r["error"] for r in rows])
+    checks.append(Check(f"sphere in box order, a/dx={list(radii)}", order, ">= 1.5", None,
+                        order >= 1.5, "errors " + ", ".join(f"{r['error']:.2e}" for r in rows)))
+    n_cells = (25, 50, 100) if quick else (25, 50, 100, 200)
+    expect = {"upwind": 0.9, "exponential": 1.8, "tvd_vanleer": 1.0}
+    for scheme, lo in expect.items():
+        rs = [gallery.convection_diffusion_1d(n, scheme) for n in n_cells]
+        balances += [(f"1-D {scheme}", r["balance"]) for r in rs]
+        o = gallery.observed_order([r["h"] for r in rs], [r["error"] for r in rs])
+        checks.append(Check(f"1-D conv-diff Pe=50 {scheme}: order", o, f">= {lo}", None,
+                            o >= lo, "max errors " + ", ".join(f"{r['error']:.2e}" for r in rs)))
+    lin = gallery.capillary_oxygen(0.25e-6, scheme="upwind")
+    rc = gallery.capillary_oxygen(0.25e-6, scheme="upwind", red_cells=True, c_max=0.0,
+                                  hematocrit=0.34, inlet=7e22)
+    # with C_max = 0, F(c) = (1 - h) c: the same problem as plasma scaled by (1 - h) c_in
+    scaled = rc["uptake"] / ((1 - 0.34) * 7e22)
+    d = float(np.max(np.abs(scaled / lin["uptake"] - 1)))
+    checks.append(Check("red cells, C_max=0 vs linear (C1 uptakes)", d, "< 1e-8 relative",
+                        None, d < 1e-8))
+    balances += [("C1 linear", lin["balance"]), ("C1 red cells C_max=0", rc["balance"])]
+    one = [[3e-6, 0.0, 17e-6]]
+    moving = gallery.capillary_oxygen(0.25e-6, centers=one)
+    still = gallery.capillary_oxygen(0.25e-6, centers=one, flow_model="none")
+    checks.append(Check("one robot: uptake in flow / in still fluid",
+                        float(moving["uptake"][0] / still["uptake"][0]), "> 1", None,
+                        bool(moving["uptake"][0] > still["uptake"][0])))
+    balances += [("one robot, flow", moving["balance"]), ("one robot, still", still["balance"])]
+    group = gallery.capillary_oxygen(0.25e-6)
+    worst = -np.inf
+    members = (0, 4) if quick else range(5)
+    for k in members:
+        alone = gallery.capillary_oxygen(0.25e-6, centers=[list(group["geometry"].robots[k]
+                                                                .center)])
+        worst = max(worst, float(group["uptake"][k] / alone["uptake"][0]))
+        balances.append((f"robot {k} alone", alone["balance"]))
+    checks.append(Check(f"C1: max over robots {list(members)} of group / alone", worst,
+                        "<= 1", None, worst <= 1.0))
+    bounds = min(group["c_min"], 1 - group["c_max"])
+    checks.append(Check("C1: c within [0, c_in] (min of c_min, 1 - c_max)", bounds, ">= 0",
+                        None, bounds >= 0))
+    if not quick:
+        ups = [group["uptake"]] + [gallery.capillary_oxygen(dx)["uptake"]
+                                   for dx in (0.2e-6, 0.5e-6 / 3)]
+        change = float(np.max(np.abs(ups[2] / ups[1] - 1)))
+        checks.append(Check("C1 U=1mm/s per-robot uptake change, dx 0.2 -> 0.167 um",
+                            change, "< 1 %", None, change < 0.01,
+                            "uptake/(4 pi D a): " + " | ".join(
+                                ", ".join(f"{u / 2.5133e-14:.4f}" for u in up) for up in ups)))
+    worst_bal = max(balances, key=lambda t: abs(t[1]))
+    checks.append(Check("O2 balance, worst of all oxygen cases", abs(worst_bal[1]), "< 1e-8",
+                        None, abs(worst_bal[1]) < 1e-8, f"worst: {worst_bal[0]}"))
+    return checks
+
+
 def format_table(checks: list[Check]) -> str:
     lines = [f"{'check':44s} {'measured':>12s} {'error':>10s}  {'pass':4s}  expected"]
     for c in checks:
@@ -82,8 +148,9 @@ def main(*, quick: bool = False, out: str | None = None, progress=None) -> int:
     from .io.results import write_json
 
     t0 = time.perf_counter()
-    logging.getLogger("fvsolver.flow").setLevel(logging.WARNING)  # one table, not 20 solve logs
-    checks = flow_checks(quick)
+    for name in ("fvsolver.flow", "fvsolver.oxygen"):  # one table, not 50 solve logs
+        logging.getLogger(name).setLevel(logging.WARNING)
+    checks = flow_checks(quick) + oxygen_checks(quick)
     print(format_table(checks))
     failed = [c for c in checks if c.passed is False]
     print(f"\n{len(checks) - len(failed)}/{len(checks)} checks passed in "

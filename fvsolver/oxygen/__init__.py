@@ -138,8 +138,9 @@ class _LinearSolver:
     hierarchy of :mod:`fvsolver.linalg.multigrid` (cheap to build); convection-dominated ones
     classical Ruge-Stueben AMG, which handles the upwind M-matrices the Galerkin products of
     linear interpolation do not (their coarse diagonals can vanish).  A hierarchy is kept
-    across Newton steps and rebuilt only when GMRES needed more than ``REBUILD_AFTER``
-    iterations with it (the Jacobian changes little between late Newton steps).
+    across Newton steps: a new Jacobian is first tried with it for ``REBUILD_AFTER``
+    iterations, and the hierarchy is rebuilt only if that does not reach the tolerance (the
+    Jacobian changes little between late Newton steps).
     """
 
     REBUILD_AFTER = 25
@@ -154,30 +155,41 @@ class _LinearSolver:
     def __call__(self, J: sp.csr_matrix, rhs: np.ndarray, changed: bool,
                  rtol: float | None = None) -> np.ndarray:
         """Solve J x = rhs to ``rtol`` (default self.rtol)."""
-        rtol = self.rtol if rtol is None else rtol
-        from scipy.sparse.linalg import gmres
-
         from ..linalg import amg_hierarchy
 
-        stale = bool(self.iterations) and self.iterations[-1] > self.REBUILD_AFTER
-        if self.M is None or (changed and stale):
+        rtol = self.rtol if rtol is None else rtol
+        bn = np.linalg.norm(rhs)
+        if bn == 0:
+            return np.zeros_like(rhs)
+        if self.M is not None and changed:
+            # try the kept hierarchy for a short while; rebuild if that is not enough
+            x, its, res = self._gmres(J, rhs, bn, rtol, self.REBUILD_AFTER)
+            if res <= rtol:
+                self.iterations.append(its)
+                return x
+            self.M = None
+        if self.M is None:
             self.M = amg_hierarchy(J, self.mask).aspreconditioner(cycle="V")
             self.builds += 1
+        x, its, res = self._gmres(J, rhs, bn, rtol, 1200)
+        self.iterations.append(its)
+        if not np.isfinite(res) or res > 10 * rtol:
+            raise ConvergenceError("oxygen GMRES", its, res, rtol)
+        return x
+
+    def _gmres(self, J, rhs, bn, rtol, maxiter):
+        from scipy.sparse.linalg import gmres
+
         count = [0]
 
         def cb(_):
             count[0] += 1
 
-        bn = np.linalg.norm(rhs)
-        if bn == 0:
-            return np.zeros_like(rhs)
-        x, info = gmres(J, rhs, rtol=rtol, atol=0.0, restart=60, maxiter=20, M=self.M,
-                        callback=cb, callback_type="pr_norm")
-        res = float(np.linalg.norm(rhs - J @ x) / bn)
-        self.iterations.append(count[0])
-        if not np.isfinite(res) or res > 10 * rtol:
-            raise ConvergenceError("oxygen GMRES", count[0], res, rtol)
-        return x
+        restart = min(60, maxiter)
+        x, _ = gmres(J, rhs, rtol=rtol, atol=0.0, restart=restart,
+                     maxiter=max(1, maxiter // restart), M=self.M, callback=cb,
+                     callback_type="pr_norm")
+        return x, count[0], float(np.linalg.norm(rhs - J @ x) / bn)
 
 
 def solve_oxygen(geometry, flow, case, *, callback=None) -> OxygenField:
