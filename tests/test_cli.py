@@ -62,10 +62,17 @@ def test_run_writes_summary_and_fields(root, tmp_path):
         assert s["flow"][key] > 0
     assert s["flow"]["pressure_drop"] > s["flow"]["pressure_drop_empty"]
     assert set(s["timing"]) >= {"geometry", "flow", "oxygen", "total"} and s["peak_memory"] > 0
+    ox = s["oxygen"]
+    assert len(ox["robots"]) == 1 and ox["robots"][0]["uptake"] > 0
+    assert ox["robots"][0]["power"] > 0 and abs(ox["balance_relative_error"]) < 1e-8
+    assert ox["inflow"] == pytest.approx(ox["outflow"] + ox["total_uptake"], rel=1e-8)
+    assert len(ox["profiles"]["wall"]["s"]) == len(ox["profiles"]["wall"]["c"]) == 24
     shape, arrays = read_vti(out / "fields.vti")
     assert shape == (32, 32, 24)
-    assert {"fluid", "robot", "velocity", "pressure"} <= set(arrays)
+    assert {"fluid", "robot", "velocity", "pressure", "concentration"} <= set(arrays)
     assert arrays["fluid"].sum() == s["grid"]["fluid_cells"]
+    assert arrays["robot"].max() == 0 and arrays["robot"].min() == -1
+    assert 0 <= arrays["concentration"].min() and arrays["concentration"].max() <= 1
 
 
 def test_sweep_writes_csv_and_points(root, tmp_path):
@@ -73,5 +80,7 @@ def test_sweep_writes_csv_and_points(root, tmp_path):
     assert main(["run", str(root / "cases" / "capillary.toml"), "--out", str(out), "--quiet",
                  *SMALL, "--set", 'sweep."flow.mean_speed"=[2e-4, 1e-3]']) == 0
     rows = (out / "sweep.csv").read_text().splitlines()
-    assert rows[0].startswith("flow.mean_speed,") and len(rows) == 3
+    assert rows[0].startswith("flow.mean_speed,uptake_0,uptake_mean,") and len(rows) == 3
+    slow, fast = (float(r.split(",")[1]) for r in rows[1:])
+    assert fast > slow  # more flow brings more oxygen to the robot
     assert len(list((out / "runs").glob("*/summary.json"))) == 2

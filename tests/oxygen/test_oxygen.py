@@ -1,0 +1,143 @@
+import math
+
+import numpy as np
+import pytest
+
+from fvsolver import gallery
+from fvsolver.case import case_from_dict
+from fvsolver.errors import CaseError, ConvergenceError
+from fvsolver.geometry import build_geometry
+from fvsolver.oxygen import solve_oxygen
+from fvsolver.oxygen.blood import RedCells, pries_hematocrit
+from fvsolver.oxygen.schemes import bernoulli
+
+
+def test_sphere_in_box_uptake_and_order():
+    rows = [gallery.sphere_in_box(r) for r in (4, 5, 6)]
+    at5 = rows[1]
+    assert abs(at5["error"]) < 0.02
+    assert gallery.observed_order([r["dx"] for r in rows], [r["error"] for r in rows]) >= 1.5
+    for r in rows:
+        assert abs(r["balance"]) < 1e-8
+        assert 0 <= r["c_min"] and r["c_max"] <= 1
+
+
+def test_finite_cube_correction_is_the_madelung_sum():
+    """4 pi H(0) L = -sum' (-1)^(i+j+k)/|n|, summed over expanding cubes (Evjen-style
+    weights make the partial sums converge)."""
+    n = 12
+    r = np.arange(-n, n + 1)
+    i, j, k = np.meshgrid(r, r, r, indexing="ij")
+    w = np.ones_like(i, dtype=float)
+    for a in (i, j, k):  # Evjen: half weight on faces, quarter on edges, 1/8 corners
+        w *= np.where(np.abs(a) == n, 0.5, 1.0)
+    d = np.sqrt(i ** 2 + j ** 2 + k ** 2)
+    d[n, n, n] = np.inf
+    total = -np.sum(w * (-1.0) ** (i + j + k) / d)
+    assert total == pytest.approx(gallery.MADELUNG_NACL, rel=1e-4)
+
+
+@pytest.mark.parametrize("scheme, order", [("upwind", 0.9), ("exponential", 1.8),
+                                           ("tvd_vanleer", 1.0)])
+def test_one_dimensional_exact_profile(scheme, order):
+    rows = [gallery.convection_diffusion_1d(n, scheme) for n in (25, 50, 100)]
+    assert gallery.observed_order([r["h"] for r in rows], [r["error"] for r in rows]) >= order
+    assert rows[-1]["error"] < 0.01
+    assert max(abs(r["balance"]) for r in rows) < 1e-10
+
+
+def test_bernoulli_function():
+    x = np.array([-800.0, -5.0, -1e-9, 0.0, 1e-9, 5.0, 800.0])
+    b = bernoulli(x)
+    np.testing.assert_allclose(b - bernoulli(-x), -x, atol=1e-9)  # B(x) - B(-x) = -x
+    assert b[3] == 1.0 and np.all(b >= 0) and b[-1] < 1e-300
+
+
+def test_red_cell_model():
+    assert pries_hematocrit(8e-6) == pytest.approx(0.34, abs=0.005)
+    assert pries_hematocrit(2e-3) == pytest.approx(0.45, abs=1e-6)
+    rc = RedCells(0.45, 1e25, 2.1875e22, 2.7)
+    c = np.array([1e20, 5e21, 2e22, 7e22])
+    eps = 1e-6 * c
+    fd = (rc.F(c + eps) - rc.F(c - eps)) / (2 * eps)
+    np.testing.assert_allclose(rc.dF(c), fd, rtol=1e-6)
+    # MODEL.md: F'(5e21) is about 44, some 80 times the plasma-only value 1 - h
+    assert rc.dF(np.array([5e21]))[0] / 0.55 == pytest.approx(80, rel=0.1)
+
+
+@pytest.fixture(scope="module")
+def c1():
+    return gallery.capillary_oxygen(0.25e-6)
+
+
+def test_capillary_uptake_balance_and_bounds(c1):
+    up = c1["uptake"] / (4 * math.pi * 2e-9 * 1e-6)
+    assert np.all(np.diff(up) < 0)  # each robot downstream gets less
+    assert 0.5 < up[0] < 1.0
+    assert abs(c1["balance"]) < 1e-8
+    assert c1["c_min"] >= 0 and c1["c_max"] <= 1
+    ox = c1["oxygen"]
+    assert ox.inflow == pytest.approx(ox.outflow + ox.total_uptake, rel=1e-8)
+    # power: f e / 6 times uptake at c_lung
+    assert ox.robot_power[0] == pytest.approx(0.5 * 4e-18 / 6 * ox.robot_uptake[0] * 7e22)
+
+
+def test_group_robot_takes_no_more_than_alone(c1):
+    last = list(c1["geometry"].robots[4].center)
+    alone = gallery.capillary_oxygen(0.25e-6, centers=[last])
+    assert c1["uptake"][4] <= alone["uptake"][0]
+
+
+def test_red_cells_with_no_carriage_reproduce_the_linear_solver(c1):
+    lin = gallery.capillary_oxygen(0.25e-6, scheme="upwind")
+    rc = gallery.capillary_oxygen(0.25e-6, scheme="upwind", red_cells=True, c_max=0.0,
+                                  hematocrit=0.34, inlet=7e22)
+    np.testing.assert_allclose(rc["uptake"] / (0.66 * 7e22), lin["uptake"], rtol=1e-8)
+
+
+def test_newton_converges_quadratically_on_a_vein():
+    case = case_from_dict({"geometry": {"kind": "straight_vein", "length": 10e-3},
+                           "grid": {"spacing": 0.2e-3}, "flow": {"model": "poiseuille"}})
+    from fvsolver.flow import solve_flow
+
+    g = build_geometry(case)
+    ox = solve_oxygen(g, solve_flow(g, case.flow), case)
+    r = np.array(ox.newton_residuals)
+    assert r[-1] < 1e-10 and abs(ox.balance_relative_error) < 1e-8
+    # quadratic convergence: r_{k+1} <= C r_k^2 once r_k is small (before round-off)
+    pairs = [(a, b) for a, b in zip(r[:-1], r[1:]) if a < 1e-3 and b > 1e-11]
+    assert len(pairs) >= 2
+    assert all(b <= 1e3 * a * a for a, b in pairs)
+    assert ox.c.min() >= 0 and ox.c.max() <= 0.5e22 * (1 + 1e-12)
+
+
+@pytest.mark.parametrize("strategy", ["full", "wall_avoid", "fraction"])
+def test_vein_strategies_order_the_uptake(strategy):
+    case = case_from_dict({"geometry": {"kind": "straight_vein", "length": 10e-3},
+                           "grid": {"spacing": 0.2e-3}, "flow": {"model": "poiseuille"},
+                           "population": {"strategy": strategy}})
+    from fvsolver.flow import solve_flow
+
+    g = build_geometry(case)
+    ox = solve_oxygen(g, solve_flow(g, case.flow), case)
+    assert abs(ox.balance_relative_error) < 1e-8
+    assert ox.sink_total > 0
+
+
+def test_exponential_with_red_cells_is_refused():
+    case = case_from_dict({"geometry": {"kind": "straight_vein"}, "grid": {"spacing": 0.4e-3},
+                           "oxygen": {"scheme": "exponential"}, "flow": {"model": "poiseuille"}})
+    with pytest.raises(CaseError) as err:
+        solve_oxygen(build_geometry(case), None, case)
+    assert err.value.key == "oxygen.scheme"
+
+
+def test_newton_non_convergence_raises():
+    case = case_from_dict({"geometry": {"kind": "straight_vein", "length": 4e-3},
+                           "grid": {"spacing": 0.4e-3}, "flow": {"model": "poiseuille"},
+                           "oxygen": {"max_newton": 1}})
+    from fvsolver.flow import solve_flow
+
+    g = build_geometry(case)
+    with pytest.raises(ConvergenceError):
+        solve_oxygen(g, solve_flow(g, case.flow), case)
