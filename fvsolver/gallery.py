@@ -195,3 +195,34 @@ def capillary_oxygen(dx: float, *, centers=None, mean_speed: float = 1e-3,
     return {"dx": dx, "uptake": ox.robot_uptake.copy(), "balance": ox.balance_relative_error,
             "c_min": float(ox.c.min()), "c_max": float(ox.c.max()), "oxygen": ox,
             "geometry": geom, "case": case}
+
+
+def vein_wall_convergence(radial_spacings=(0.1e-3, 0.05e-3, 0.025e-3), *, dz: float = 0.5e-3,
+                          strategy: str = "full", at=(1e-3, 2e-3, 5e-3)) -> list[dict]:
+    """C2 wall concentration at distances ``at`` from the inlet under radial refinement.
+
+    The depleted wall layer (~15 um with full consumption) needs fine voxels across the
+    radius only: the grid is anisotropic, dx = dy = radial spacing, dz fixed.  The flow is
+    the exact Poiseuille profile (the straight tube's Stokes solution).
+    """
+    from .oxygen import solve_oxygen
+    from .post import oxygen_summary
+
+    rows = []
+    for h in radial_spacings:
+        case = case_from_dict({"geometry": {"kind": "straight_vein"},
+                               "grid": {"spacing": [h, h, dz]},
+                               "flow": {"model": "poiseuille"},
+                               "population": {"strategy": strategy}})
+        geom = build_geometry(case)
+        flow = solve_flow(geom, case.flow)
+        ox = solve_oxygen(geom, flow, case)
+        prof = oxygen_summary(geom, flow, ox)["profiles"]
+        s, c = np.asarray(prof["wall"]["s"]), np.asarray(prof["wall"]["c"])
+        cm_s, cm = np.asarray(prof["cup_mixed"]["s"]), np.asarray(prof["cup_mixed"]["c"])
+        rows.append({"radial_spacing": h, "dz": dz, "cells": geom.grid.n_cells,
+                     "wall": {float(z): float(np.interp(z, s, c)) for z in at},
+                     "cup_mixed": {float(z): float(np.interp(z, cm_s, cm)) for z in at},
+                     "newton_steps": len(ox.newton_residuals) - 1,
+                     "balance": ox.balance_relative_error})
+    return rows

@@ -100,9 +100,23 @@ class Summary:
         return written
 
 
-def run_case(case: Case, *, progress: Progress | None = None) -> Summary:
-    """Solve one case (no sweep) and return its :class:`Summary`.  Writes nothing."""
+def _flow_key(case: Case) -> tuple:
+    """What the geometry and flow depend on: equal keys give the same geometry and flow."""
+    return (case.geometry, case.robots, case.grid, case.flow)
+
+
+def run_case(case: Case, *, progress: Progress | None = None,
+             reuse: Summary | None = None) -> Summary:
+    """Solve one case (no sweep) and return its :class:`Summary`.  Writes nothing.
+
+    ``reuse``: an earlier summary whose geometry and flow inputs are equal to this case's;
+    its geometry and flow are taken as they are (sweeps over oxygen or population keys).
+    """
     t0 = time.perf_counter()
+    if reuse is not None and _flow_key(reuse.case) == _flow_key(case):
+        geometry, flow = reuse.geometry, reuse.flow
+        log.info("geometry and flow reused from the previous sweep point")
+        return _with_oxygen(case, geometry, flow, t0, t0, t0, progress)
     geometry = build_geometry(case)
     geometry.fluid_mask()
     t1 = time.perf_counter()
@@ -114,6 +128,10 @@ def run_case(case: Case, *, progress: Progress | None = None) -> Summary:
         cb = None if progress is None else (lambda it, res: progress("stokes", it, res))
         flow = solve_flow(geometry, case.flow, callback=cb)
     t2 = time.perf_counter()
+    return _with_oxygen(case, geometry, flow, t0, t1, t2, progress)
+
+
+def _with_oxygen(case, geometry, flow, t0, t1, t2, progress) -> Summary:
     oxygen = None
     if case.oxygen.enabled:
         cb = None if progress is None else (lambda it, res: progress("oxygen", it, res))
@@ -140,7 +158,7 @@ def run_sweep(case: Case, *, progress: Progress | None = None) -> list[tuple[dic
     out = []
     for i, (p, c) in enumerate(zip(points, cases)):
         log.info("sweep point %d/%d: %s", i + 1, len(points), p)
-        out.append((p, run_case(c, progress=progress)))
+        out.append((p, run_case(c, progress=progress, reuse=out[-1][1] if out else None)))
     return out
 
 
@@ -171,6 +189,12 @@ def write_sweep(results: list[tuple[dict, Summary]], out_dir: str | Path) -> lis
         from .io.plots import relative_power_figure
 
         written.append(relative_power_figure(results, out_dir / "relative_power.png"))
+    if first is not None and first.case.output.plots and first.oxygen is not None and \
+            first.flow is not None and first.geometry.kind in ("straight_vein", "y_vein"):
+        from .io.plots import wall_profile_figure
+
+        others = [(point_name(p), s) for p, s in results[1:]]
+        written.append(wall_profile_figure(first, out_dir / "wall_profile.png", others))
     for p, s in results:
         d = out_dir / "runs" / point_name(p)
         d.mkdir(parents=True, exist_ok=True)

@@ -101,19 +101,22 @@ def concentration_figure(summary, path: str | Path) -> Path:
     return path
 
 
-def wall_profile_figure(summary, path: str | Path) -> Path:
-    """c along the wall line and the cup-mixed mean along the vessel."""
+def wall_profile_figure(summary, path: str | Path, others=()) -> Path:
+    """c along the wall line (solid) and the cup-mixed mean (dashed) along the vessel, for
+    ``summary`` and any further (label, summary) pairs in ``others``."""
     plt = _plt()
-    prof = summary.to_dict()["oxygen"]["profiles"]
     fig, ax = plt.subplots(figsize=(7, 4))
-    ax.plot(np.asarray(prof["wall"]["s"]) * 1e3, prof["wall"]["c"], label="wall (y = 0, +x)")
-    ax.plot(np.asarray(prof["cup_mixed"]["s"]) * 1e3, prof["cup_mixed"]["c"],
-            label="cup-mixed mean")
+    runs = [(f"strategy {summary.case.population.strategy}", summary), *others]
+    for label, s in runs:
+        prof = s.to_dict()["oxygen"]["profiles"]
+        line, = ax.plot(np.asarray(prof["wall"]["s"]) * 1e3, prof["wall"]["c"],
+                        label=f"wall, {label}")
+        ax.plot(np.asarray(prof["cup_mixed"]["s"]) * 1e3, prof["cup_mixed"]["c"], "--",
+                color=line.get_color(), label=f"cup-mixed, {label}")
     ax.set_xlabel("distance along the vessel [mm]")
     ax.set_ylabel("plasma O2 [molecules/m^3]")
-    ax.set_title(f"{summary.case.name}: strategy {summary.case.population.strategy}, "
-                 f"dx = {summary.geometry.grid.spacing[0] * 1e6:.3g} um")
-    ax.legend()
+    ax.set_title(f"{summary.case.name}: dx = {summary.geometry.grid.spacing[0] * 1e6:.3g} um")
+    ax.legend(fontsize=7)
     ax.grid(alpha=0.3)
     fig.tight_layout()
     path = Path(path)
