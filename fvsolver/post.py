@@ -5,20 +5,38 @@ from __future__ import annotations
 import numpy as np
 
 
-def wall_line(geometry) -> tuple[np.ndarray, np.ndarray]:
-    """Cells along the wall in the symmetry plane y ~ 0: for each z-layer the fluid cell with
-    the largest x (the +x wall: the outer wall of the +x branch, then the main vessel, for the
-    Y-vein).  Returns (flat cell indices, arc length s [m]) for the layers that have fluid."""
+def wall_line(geometry, concentration) -> tuple[np.ndarray, np.ndarray]:
+    """c on the vessel wall along the symmetry plane y ~ 0, +x side (the outer wall of the +x
+    branch, then the main vessel, for the Y-vein), against arc length s [m].
+
+    In each z-layer the outermost fluid cell (centre x_1) and its inner neighbour (x_2) of
+    the row y ~ 0 are used, with the wall at x_w found on the true surface (sub-voxel).  The
+    wall is impermeable, so c ~ c_w + a (x - x_w)^2 near it; the two cells give
+
+        a = (c_2 - c_1) / (d_2^2 - d_1^2),  c_w = c_1 - a d_1^2,   d_i = x_w - x_i,
+
+    a wall value that does not zigzag with the staircase of an inclined wall.
+    """
     grid = geometry.grid
     j = int(np.argmin(np.abs(grid.centers(1))))
     fluid = geometry.fluid_mask()[:, j, :]
-    x, z = grid.centers(0), grid.centers(2)
+    x, y, z = grid.centers(0), grid.centers(1)[j], grid.centers(2)
     ks = np.flatnonzero(fluid.any(axis=0))
-    i = np.array([np.flatnonzero(fluid[:, k]).max() for k in ks], dtype=int)
-    pts = np.column_stack([x[i], z[ks]])
+    i1 = np.array([np.flatnonzero(fluid[:, k]).max() for k in ks], dtype=int)
+    p = np.column_stack([x[i1], np.full(len(ks), y), z[ks]])
+    q = p.copy()
+    q[:, 0] += grid.spacing[0]
+    xw = p[:, 0] + geometry.wall_fraction(p, q) * grid.spacing[0]
+    c1 = concentration[i1, j, ks]
+    has2 = (i1 > 0) & fluid[np.maximum(i1 - 1, 0), ks]
+    c2 = np.where(has2, concentration[np.maximum(i1 - 1, 0), j, ks], c1)
+    d1 = xw - x[i1]
+    d2 = d1 + grid.spacing[0]
+    a = (c2 - c1) / (d2 * d2 - d1 * d1)
+    cw = np.clip(c1 - a * d1 * d1, 0.0, None)
+    pts = np.column_stack([xw, z[ks]])
     s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
-    flat = np.ravel_multi_index((i, np.full(len(ks), j), ks), grid.shape)
-    return flat, s + (z[ks[0]] - grid.origin[2])
+    return s + (z[ks[0]] - grid.origin[2]), cw
 
 
 def cup_mixed(geometry, flow, concentration) -> tuple[np.ndarray, np.ndarray]:
@@ -49,9 +67,8 @@ def oxygen_summary(geometry, flow, ox) -> dict:
     if robots:
         out["uptake_mean"] = float(ox.robot_uptake.mean())
     if flow is not None and geometry.open_ends:
-        flat, s = wall_line(geometry)
+        s, cw = wall_line(geometry, ox.concentration)
         zs, cm = cup_mixed(geometry, flow, ox.concentration)
-        out["profiles"] = {"wall": {"s": s.tolist(),
-                                    "c": ox.concentration.ravel()[flat].tolist()},
+        out["profiles"] = {"wall": {"s": s.tolist(), "c": cw.tolist()},
                            "cup_mixed": {"s": zs.tolist(), "c": cm.tolist()}}
     return out
