@@ -78,6 +78,9 @@ def _run(args, progress) -> int:
         progress.done()
         written = summary.write(out)
         f = summary.flow
+        if f is None and summary.oxygen is not None:
+            print(f"{case.name}: {summary.geometry.fluid_cells} fluid cells, still fluid, "
+                  f"{summary.timing['total']:.1f} s")
         if f is not None:
             print(f"{case.name}: {summary.geometry.fluid_cells} fluid cells, "
                   f"Q = {f.flow_rate:.4e} m^3/s, pressure drop {f.pressure_drop:.4e} Pa"
@@ -85,6 +88,14 @@ def _run(args, progress) -> int:
                      if summary.geometry.robots else "")
                   + ("".join(f", {k} {v / f.flow_rate:.4f}" for k, v in f.branch_flows.items()))
                   + f", {summary.timing['total']:.1f} s")
+        ox = summary.oxygen
+        if ox is not None:
+            if summary.geometry.robots:
+                print("  robot power [pW]: " + ", ".join(f"{p * 1e12:.1f}" for p in ox.robot_power)
+                      + ("  (relative run, scaled to c_in = c_lung)" if ox.relative else ""))
+            print(f"  O2: inflow {ox.inflow:.4e}, outflow {ox.outflow:.4e}, uptake "
+                  f"{ox.total_uptake:.4e} ({'m^3/s per unit c_in' if ox.relative else 'molecules/s'}"
+                  f"), balance error {ox.balance_relative_error:.1e}")
     for p in written:
         log.info("wrote %s", p)
     return 0
