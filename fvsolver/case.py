@@ -310,7 +310,8 @@ def _build(raw: dict, explicit: dict) -> Case:
     raw = copy.deepcopy(raw)
     for key in raw:
         if key not in SECTIONS and key not in ("name", "sweep", "include"):
-            raise CaseError(key, f"unknown key (known: name, include, sweep, {', '.join(SECTIONS)})")
+            raise CaseError(key, "unknown key (known: name, include, sweep, "
+                            f"{', '.join(SECTIONS)})")
     kind = raw.get("geometry", {}).get("kind", "capillary") if isinstance(
         raw.get("geometry", {}), dict) else "capillary"
     if kind not in GEOMETRY_KINDS:

@@ -91,11 +91,13 @@ def _run(args, progress) -> int:
         ox = summary.oxygen
         if ox is not None:
             if summary.geometry.robots:
-                print("  robot power [pW]: " + ", ".join(f"{p * 1e12:.1f}" for p in ox.robot_power)
+                print("  robot power [pW]: "
+                      + ", ".join(f"{p * 1e12:.1f}" for p in ox.robot_power)
                       + ("  (relative run, scaled to c_in = c_lung)" if ox.relative else ""))
+            unit = "m^3/s per unit c_in" if ox.relative else "molecules/s"
             print(f"  O2: inflow {ox.inflow:.4e}, outflow {ox.outflow:.4e}, uptake "
-                  f"{ox.total_uptake:.4e} ({'m^3/s per unit c_in' if ox.relative else 'molecules/s'}"
-                  f"), balance error {ox.balance_relative_error:.1e}")
+                  f"{ox.total_uptake:.4e} ({unit}), balance error "
+                  f"{ox.balance_relative_error:.1e}")
     for p in written:
         log.info("wrote %s", p)
     return 0

@@ -34,7 +34,8 @@ def test_case_is_frozen():
 
 
 def test_include_and_override(root):
-    c = load_case(root / "cases" / "capillary.toml", {"robots.theta_deg": 180, "grid.spacing": [2e-7, 2e-7, 2.5e-7]})
+    c = load_case(root / "cases" / "capillary.toml",
+                  {"robots.theta_deg": 180, "grid.spacing": [2e-7, 2e-7, 2.5e-7]})
     assert c.geometry.diameter == 8e-6  # from geometries/capillary.toml
     assert c.robots.theta_deg == 180.0
     assert c.grid.spacing == (2e-7, 2e-7, 2.5e-7)

@@ -108,7 +108,8 @@ def _connected_faces(geometry, masks):
     graph = sp.coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(n, n))
     _, labels = connected_components(graph, directed=False)
     labels = labels.reshape(g.shape)
-    ends = np.concatenate([labels[:, :, 0][masks[2][:, :, 0]], labels[:, :, -1][masks[2][:, :, -1]]])
+    ends = np.concatenate([labels[:, :, 0][masks[2][:, :, 0]],
+                           labels[:, :, -1][masks[2][:, :, -1]]])
     keep = np.zeros(labels.max() + 1, bool)
     keep[np.unique(ends)] = True
     alive = keep[labels]

@@ -12,18 +12,18 @@ by MINRES with the block-diagonal SPD preconditioner
 
 One multigrid V-cycle per velocity block: geometric Galerkin multigrid on the block's face
 grid when its mask is given (:mod:`.multigrid`), else classical Ruge-Stueben AMG (measured
-on the capillary: 4x more error reduction per unit cost than smoothed aggregation).  The pressure block is two-level:
-the diagonal of the Schur complement with A replaced by its diagonal (equal to the classical
-(1/mu) M_p away from walls, smaller where cut cells make faces stiff), plus an optional coarse
-correction Z T^{-1} Z^T with T ~ Z^T S Z on a coarse space Z (the flow stage passes
-layer-constant pressures, whose S is the 1-D Poiseuille operator the local estimate misses
-by orders of magnitude in long vessels; it cuts MINRES iterations from ~100 to ~60 on C1).  Convergence
-of MINRES with this P is independent of h for Stokes (Silvester & Wathen, SIAM J. Numer.
-Anal. 31, 1994; Elman, Silvester & Wathen, "Finite Elements and Fast Iterative Solvers", ch. 4).
+on the capillary: 4x more error reduction per unit cost than smoothed aggregation).  The
+pressure block is two-level: the diagonal of the Schur complement with A replaced by its
+diagonal (equal to the classical (1/mu) M_p away from walls, smaller where cut cells make
+faces stiff), plus an optional coarse correction Z T^{-1} Z^T with T ~ Z^T S Z on a coarse
+space Z (the flow stage passes layer-constant pressures, whose S is the 1-D Poiseuille
+operator that the local estimate misses by orders of magnitude in long vessels; it cuts
+MINRES iterations from ~100 to ~60 on C1).  Convergence of MINRES with such a P does not
+depend on h for Stokes (Silvester & Wathen, SIAM J. Numer. Anal. 31, 1994; Elman, Silvester
+& Wathen, "Finite Elements and Fast Iterative Solvers", ch. 4).
 
-Stopping rule: the true residual ``||b - K x||_2 <= rtol ||b||_2`` (checked after MINRES,
-which itself stops on a preconditioned-norm estimate, so it is asked for rtol/2; up to
-``restarts`` warm restarts aimed at half the remaining gap are made before :class:`ConvergenceError` is raised).
+Stopping rule: the true residual ``||b - K x||_2 <= rtol ||b||_2`` (see :func:`minres_p`);
+:class:`ConvergenceError` is raised when ``maxiter`` iterations do not reach it.
 """
 
 from __future__ import annotations

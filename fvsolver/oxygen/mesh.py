@@ -147,8 +147,9 @@ def build_mesh(geometry, flow=None) -> OxygenMesh:
                 r_cell.append(c[on])
                 r_g.append(area[b] / (np.maximum(theta[on], THETA_MIN) * h[b]))
                 r_id.append(rid[on])
-    cat = (lambda parts, dt=float: np.concatenate(parts).astype(dt) if parts
-           else np.zeros(0, dt))
+    def cat(parts, dt=float):
+        return np.concatenate(parts).astype(dt) if parts else np.zeros(0, dt)
+
     P, N, AX = cat(P, np.int64), cat(N, np.int64), cat(AX, np.int64)
     G, F = cat(G), cat(F)
     mesh = dict(robot_cell=cat(r_cell, np.int64), robot_g=cat(r_g), robot_id=cat(r_id, np.int64),

@@ -64,11 +64,13 @@ def test_fluid_volume_approaches_the_tube_volume():
 
 
 def test_y_vein_planes():
-    g = build_geometry(case_from_dict({"geometry": {"kind": "y_vein"}, "grid": {"spacing": 0.2e-3}}))
+    g = build_geometry(case_from_dict({"geometry": {"kind": "y_vein"},
+                                       "grid": {"spacing": 0.2e-3}}))
     inlet = g.fluid_mask(2)[:, :, 0]
     x = g.grid.centers(0)
     assert inlet[x > 0].any() and inlet[x < 0].any()  # two separate branch inlets
-    assert g.fluid_mask(2)[:, :, -1].sum() * 0.04e-6 == pytest.approx(math.pi * 1.25e-3 ** 2, rel=0.05)
+    outlet_area = g.fluid_mask(2)[:, :, -1].sum() * 0.04e-6
+    assert outlet_area == pytest.approx(math.pi * 1.25e-3 ** 2, rel=0.05)
 
 
 def test_stl_export_and_import_round_trip(tmp_path):
