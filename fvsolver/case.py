@@ -108,8 +108,8 @@ class OxygenConfig:
     inlet: float = _spec(1.0, _positive, "inlet concentration (relative or molecules/m^3)")
     red_cells: bool = _spec(False, None, "red-cell equilibrium model")
     hematocrit: Any = _spec("pries", None, '"pries" or a number in [0, 1)')
-    scheme: str = _spec("auto", _one_of(SCHEMES), "convection scheme; auto = exponential "
-                        "(plasma only) or upwind (red cells)")
+    scheme: str = _spec("auto", _one_of(SCHEMES), "convection scheme; auto: see "
+                        "fvsolver.oxygen.auto_scheme")
     c_max: float = _spec(1e25, _nonnegative, "O2 in a saturated red cell [molecules/m^3]")
     c_half: float = _spec(2.1875e22, _positive, "P50 / H [molecules/m^3]")
     hill_n: float = _spec(2.7, _positive, "Hill exponent n")
@@ -117,7 +117,7 @@ class OxygenConfig:
     energy_per_glucose: float = _spec(4e-18, _positive, "e [J]")
     efficiency: float = _spec(0.5, _fraction, "fuel-cell efficiency f")
     rtol: float = _spec(1e-10, _positive, "Newton / linear tolerance ||R|| <= rtol ||b||")
-    max_newton: int = _spec(30, _positive, "Newton (or deferred-correction) step limit")
+    max_newton: int = _spec(200, _positive, "Newton (or deferred-correction) step limit")
 
 
 @dataclass(frozen=True)

@@ -137,7 +137,7 @@ def relative_power_figure(results, path: str | Path) -> Path:
     for point, s in results:
         if s.case.robots.theta_deg == 0 and s.case.robots.layout == "uniform":
             ref[s.case.flow.mean_speed] = s.oxygen.robot_uptake
-    fig, ax = plt.subplots(figsize=(7, 4.5))
+    fig, ax = plt.subplots(figsize=(10, 4.5))
     for key, pts in groups.items():
         pts.sort(key=lambda t: t[0])
         th = [t for t, _ in pts]
@@ -150,7 +150,7 @@ def relative_power_figure(results, path: str | Path) -> Path:
     ax.set_xlabel("offset angle theta [deg]")
     ax.set_ylabel("power relative to uniform theta = 0")
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, bbox_to_anchor=(1.02, 1.0), loc="upper left")
     fig.tight_layout()
     path = Path(path)
     fig.savefig(path, dpi=120)

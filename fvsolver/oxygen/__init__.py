@@ -29,7 +29,7 @@ from __future__ import annotations
 import logging
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import scipy.sparse as sp
@@ -192,18 +192,28 @@ class _LinearSolver:
         return x, count[0], float(np.linalg.norm(rhs - J @ x) / bn)
 
 
+def auto_scheme(red_cells: bool, kind: str) -> str:
+    """The default convection scheme, chosen by measurement.
+
+    Linear (plasma-only) problems: ``exponential`` (gallery.convection_diffusion_1d at
+    Pe = 50 converges at order 2.2, tvd_vanleer 1.3, upwind 1.2).  Red cells (the exponential
+    weights need a linear problem): in grid-aligned straight tubes ``upwind``, whose Newton
+    iteration converges quadratically (7 steps on C2, against 23 deferred-correction steps for
+    tvd_vanleer, for a cup-mixed profile within 0.2 %); where the flow crosses the grid
+    obliquely (Y-vein branches, STL lumens) ``tvd_vanleer``: upwind's cross-stream numerical
+    diffusion (~U h / 4, some 50 times (1 - h) D at 100 um) changed the Y-vein's outlet
+    cup-mixed O2 by 40 % against tvd_vanleer.
+    """
+    if not red_cells:
+        return "exponential"
+    return "upwind" if kind in ("capillary", "straight_vein") else "tvd_vanleer"
+
+
 def solve_oxygen(geometry, flow, case, *, callback=None) -> OxygenField:
     """Solve the steady O2 field of ``case`` in ``geometry`` with ``flow`` (None: still fluid)."""
     ox = case.oxygen
     if ox.scheme == "auto":
-        # chosen by measurement.  Linear problems: exponential (gallery.convection_diffusion_1d
-        # at Pe = 50 converges at order 2.2, tvd_vanleer 1.3, upwind 1.2).  Red cells (the
-        # exponential weights need a linear problem): upwind, whose Newton iteration converges
-        # quadratically (7 steps on C2) while tvd_vanleer's deferred correction converges
-        # linearly (23 steps, 1.7x the time) for a cup-mixed profile within 0.2 % of upwind's
-        from dataclasses import replace
-
-        ox = replace(ox, scheme="upwind" if ox.red_cells else "exponential")
+        ox = replace(ox, scheme=auto_scheme(ox.red_cells, geometry.kind))
     if ox.scheme == "exponential" and ox.red_cells:
         raise CaseError("oxygen.scheme", "'exponential' is for linear (plasma-only) problems; "
                         "use 'upwind' or 'tvd_vanleer' with red cells")
@@ -243,6 +253,7 @@ def solve_oxygen(geometry, flow, case, *, callback=None) -> OxygenField:
     linear = not ox.red_cells
     J_lin = _fix_dead((sys_.C + sys_.L + sp.diags(sys_.K)).tocsr(), sys_.dead) if linear \
         else None
+    anderson = _Anderson(depth=5)
     for it in range(ox.max_newton):
         if history[-1] <= ox.rtol:
             break
@@ -259,6 +270,19 @@ def solve_oxygen(geometry, flow, case, *, callback=None) -> OxygenField:
             eta = 0.1 * ox.rtol / max(history[-1], 1e-300)  # one exact step
         dc = solver(J, -r, changed, rtol=min(eta, 0.1))
         lam, rn0 = 1.0, np.linalg.norm(r)
+        if deferred:
+            c_acc = anderson.step(c, dc)
+            if c_acc is not None:
+                r_acc = _residual(sys_, mesh, blood, c_acc, deferred)
+                if np.linalg.norm(r_acc) < rn0:
+                    c, r = c_acc, r_acc
+                    history.append(float(np.linalg.norm(r) / bnorm))
+                    log.info("oxygen: step %d (Anderson-accelerated deferred correction), "
+                             "residual %.3e", it + 1, history[-1])
+                    if callback is not None:
+                        callback(it + 1, history[-1])
+                    continue
+                anderson.reset()
         while True:
             c_new = c + lam * dc
             r_new = _residual(sys_, mesh, blood, c_new, deferred)
@@ -275,6 +299,40 @@ def solve_oxygen(geometry, flow, case, *, callback=None) -> OxygenField:
         raise ConvergenceError("oxygen Newton", len(history) - 1, history[-1], ox.rtol)
     return _field(geometry, mesh, sys_, blood, c, history, solver.iterations, D_eff, ox,
                   h, time.perf_counter() - t0)
+
+
+class _Anderson:
+    """Anderson acceleration (type II, Walker & Ni 2011) of the fixed-point map
+    G(c) = c + dc(c) that the deferred correction iterates.
+
+    With the last m differences dF_i = f_{i+1} - f_i of the updates f = dc and dG_i of the
+    images g = c + dc, the accelerated iterate is g_k - dG gamma, gamma = argmin
+    ||f_k - dF gamma||_2.  Without it the lagged TVD term converges linearly (132 steps on the
+    Y-vein at 100 um); the solver falls back to a plain damped step whenever the accelerated
+    iterate does not lower ||R||.
+    """
+
+    def __init__(self, depth: int):
+        self.depth = depth
+        self.f: list[np.ndarray] = []
+        self.g: list[np.ndarray] = []
+
+    def reset(self):
+        self.f.clear()
+        self.g.clear()
+
+    def step(self, c: np.ndarray, dc: np.ndarray) -> np.ndarray | None:
+        self.f.append(dc.copy())
+        self.g.append(c + dc)
+        if len(self.f) > self.depth + 1:
+            self.f.pop(0)
+            self.g.pop(0)
+        if len(self.f) < 2:
+            return None
+        dF = np.column_stack([b - a for a, b in zip(self.f[:-1], self.f[1:])])
+        dG = np.column_stack([b - a for a, b in zip(self.g[:-1], self.g[1:])])
+        gamma, *_ = np.linalg.lstsq(dF, self.f[-1], rcond=1e-12)
+        return self.g[-1] - dG @ gamma
 
 
 def _fix_dead(J: sp.csr_matrix, dead: np.ndarray) -> sp.csr_matrix:
