@@ -436,3 +436,25 @@ def load_case(path: str | Path, overrides: dict[str, Any] | None = None) -> Case
     >>> case = load_case("cases/capillary.toml", {"robots.theta_deg": 180})
     """
     return case_from_dict(load_raw(path), overrides)
+
+
+def parameter_table() -> str:
+    """Markdown table of every case key with its default and meaning (used in README.md).
+
+    Defaults that depend on the geometry kind are listed after the table.
+    """
+    lines = ["| key | default | meaning |", "|---|---|---|"]
+    for section, cls in SECTIONS.items():
+        for f in fields(cls):
+            default = f.default
+            if isinstance(default, tuple):
+                default = list(default)
+            text = repr(default) if isinstance(default, str) else str(default)
+            lines.append(f"| `{section}.{f.name}` | `{text}` | {f.metadata.get('doc', '')} |")
+    lines.append("")
+    lines.append("Kind-specific defaults (applied under the keys a case sets):")
+    lines.append("")
+    for kind, d in KIND_DEFAULTS.items():
+        items = ", ".join(f"`{k}` = {v!r}" for k, v in d.items())
+        lines.append(f"- `{kind}`: {items}")
+    return "\n".join(lines)

@@ -80,3 +80,11 @@ def test_sweep_points():
     assert len(pts) == 4 and pts[0] == {"robots.theta_deg": 0, "flow.mean_speed": 2e-4}
     p = c.with_overrides(pts[3])
     assert p.robots.theta_deg == 90 and p.flow.mean_speed == 1e-3
+
+
+def test_readme_parameter_table_is_current(root):
+    from fvsolver.case import parameter_table
+
+    text = (root / "README.md").read_text()
+    block = text.split("<!-- parameter-table -->\n")[1].split("\n<!-- /parameter-table -->")[0]
+    assert block == parameter_table()
