@@ -14,6 +14,18 @@ from dataclasses import dataclass
 import numpy as np
 
 
+def _line_distance(x, y, z, a, d, *, clamp: bool):
+    """Distance from (x, y, z) to the line a + t d (all t), or to the segment t in [0, 1]."""
+    a = np.asarray(a, float)
+    d = np.asarray(d, float)
+    rx, ry, rz = x - a[0], y - a[1], z - a[2]
+    t = (rx * d[0] + ry * d[1] + rz * d[2]) / d.dot(d)
+    if clamp:
+        t = np.clip(t, 0.0, 1.0)
+    ox, oy, oz = rx - t * d[0], ry - t * d[1], rz - t * d[2]
+    return np.sqrt(ox * ox + oy * oy + oz * oz)
+
+
 @dataclass(frozen=True)
 class Tube:
     """Infinite circular cylinder through ``point`` along unit vector ``direction``."""
@@ -23,13 +35,7 @@ class Tube:
     radius: float
 
     def __call__(self, x, y, z):
-        p = np.asarray(self.point, float)
-        d = np.asarray(self.direction, float)
-        d = d / np.linalg.norm(d)
-        rx, ry, rz = x - p[0], y - p[1], z - p[2]
-        t = rx * d[0] + ry * d[1] + rz * d[2]
-        ox, oy, oz = rx - t * d[0], ry - t * d[1], rz - t * d[2]
-        return np.sqrt(ox * ox + oy * oy + oz * oz) - self.radius
+        return _line_distance(x, y, z, self.point, self.direction, clamp=False) - self.radius
 
 
 @dataclass(frozen=True)
@@ -41,12 +47,8 @@ class Capsule:
     radius: float
 
     def __call__(self, x, y, z):
-        a = np.asarray(self.a, float)
-        ab = np.asarray(self.b, float) - a
-        rx, ry, rz = x - a[0], y - a[1], z - a[2]
-        t = np.clip((rx * ab[0] + ry * ab[1] + rz * ab[2]) / ab.dot(ab), 0.0, 1.0)
-        ox, oy, oz = rx - t * ab[0], ry - t * ab[1], rz - t * ab[2]
-        return np.sqrt(ox * ox + oy * oy + oz * oz) - self.radius
+        ab = np.asarray(self.b, float) - np.asarray(self.a, float)
+        return _line_distance(x, y, z, self.a, ab, clamp=True) - self.radius
 
 
 @dataclass(frozen=True)

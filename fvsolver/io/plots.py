@@ -16,6 +16,14 @@ def _plt():
     return plt
 
 
+def _save(plt, fig, path) -> Path:
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
 def flow_figure(summary, path: str | Path) -> Path:
     """Speed on the mid plane y = 0 (x-z) with robot outlines, and the mean pressure along z."""
     plt = _plt()
@@ -50,11 +58,7 @@ def flow_figure(summary, path: str | Path) -> Path:
     bx.set_xlabel(f"z [{unit}]")
     bx.set_ylabel("mean pressure [Pa]")
     bx.grid(alpha=0.3)
-    fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path)
 
 
 def concentration_figure(summary, path: str | Path) -> Path:
@@ -94,11 +98,7 @@ def concentration_figure(summary, path: str | Path) -> Path:
     fig.colorbar(im, ax=ax, label=label, shrink=0.8)
     ax.set_title(f"{summary.case.name}: O2 on the plane y = "
                  f"{grid.centers(1)[j] * scale:.3g} {unit}")
-    fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path)
 
 
 def wall_profile_figure(summary, path: str | Path, others=()) -> Path:
@@ -118,11 +118,7 @@ def wall_profile_figure(summary, path: str | Path, others=()) -> Path:
     ax.set_title(f"{summary.case.name}: dx = {summary.geometry.grid.spacing[0] * 1e6:.3g} um")
     ax.legend(fontsize=7)
     ax.grid(alpha=0.3)
-    fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path)
 
 
 def relative_power_figure(results, path: str | Path) -> Path:
@@ -151,8 +147,4 @@ def relative_power_figure(results, path: str | Path) -> Path:
     ax.set_ylabel("power relative to uniform theta = 0")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, bbox_to_anchor=(1.02, 1.0), loc="upper left")
-    fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path)
