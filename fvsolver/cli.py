@@ -63,7 +63,7 @@ def _parser() -> argparse.ArgumentParser:
 
 def _run(args, progress) -> int:
     from .case import load_case, parse_override
-    from .pipeline import run_case, run_sweep, write_sweep
+    from .pipeline import point_name, run_case, run_sweep, write_sweep
 
     overrides = dict(parse_override(s) for s in args.set)
     case = load_case(args.case, overrides)
@@ -72,35 +72,38 @@ def _run(args, progress) -> int:
         results = run_sweep(case, progress=progress)
         progress.done()
         written = write_sweep(results, out)
+        for point, summary in results:
+            _print_summary(point_name(point), summary)
         log.info("sweep of %d points written to %s", len(results), out)
     else:
         summary = run_case(case, progress=progress)
         progress.done()
         written = summary.write(out)
-        f = summary.flow
-        if f is None and summary.oxygen is not None:
-            print(f"{case.name}: {summary.geometry.fluid_cells} fluid cells, still fluid, "
-                  f"{summary.timing['total']:.1f} s")
-        if f is not None:
-            print(f"{case.name}: {summary.geometry.fluid_cells} fluid cells, "
-                  f"Q = {f.flow_rate:.4e} m^3/s, pressure drop {f.pressure_drop:.4e} Pa"
-                  + (f" ({f.pressure_drop / f.pressure_drop_empty:.4f} x empty vessel)"
-                     if summary.geometry.robots else "")
-                  + ("".join(f", {k} {v / f.flow_rate:.4f}" for k, v in f.branch_flows.items()))
-                  + f", {summary.timing['total']:.1f} s")
-        ox = summary.oxygen
-        if ox is not None:
-            if summary.geometry.robots:
-                print("  robot power [pW]: "
-                      + ", ".join(f"{p * 1e12:.1f}" for p in ox.robot_power)
-                      + ("  (relative run, scaled to c_in = c_lung)" if ox.relative else ""))
-            unit = "m^3/s per unit c_in" if ox.relative else "molecules/s"
-            print(f"  O2: inflow {ox.inflow:.4e}, outflow {ox.outflow:.4e}, uptake "
-                  f"{ox.total_uptake:.4e} ({unit}), balance error "
-                  f"{ox.balance_relative_error:.1e}")
+        _print_summary(case.name, summary)
     for p in written:
         log.info("wrote %s", p)
     return 0
+
+
+def _print_summary(name: str, summary) -> None:
+    """The headline numbers of one run on stdout."""
+    f, ox, geom = summary.flow, summary.oxygen, summary.geometry
+    head = f"{name}: {geom.fluid_cells} fluid cells"
+    if f is None:
+        head += ", still fluid"
+    else:
+        head += f", Q = {f.flow_rate:.4e} m^3/s, pressure drop {f.pressure_drop:.4e} Pa"
+        if geom.robots:
+            head += f" ({f.pressure_drop / f.pressure_drop_empty:.4f} x empty vessel)"
+        head += "".join(f", {k} {v / f.flow_rate:.4f}" for k, v in f.branch_flows.items())
+    print(head + f", {summary.timing['total']:.1f} s")
+    if ox is not None:
+        if geom.robots:
+            print("  robot power [pW]: " + ", ".join(f"{p * 1e12:.1f}" for p in ox.robot_power)
+                  + ("  (relative run, scaled to c_in = c_lung)" if ox.relative else ""))
+        unit = "m^3/s per unit c_in" if ox.relative else "molecules/s"
+        print(f"  O2: inflow {ox.inflow:.4e}, outflow {ox.outflow:.4e}, uptake "
+              f"{ox.total_uptake:.4e} ({unit}), balance error {ox.balance_relative_error:.1e}")
 
 
 def main(argv: list[str] | None = None) -> int:
