@@ -28,7 +28,7 @@ LAYOUTS = ("uniform", "quadratic", "explicit")
 STRATEGIES = ("full", "wall_avoid", "fraction")
 FLOW_MODELS = ("stokes", "poiseuille", "none")
 FLOW_BCS = ("profile", "pressure")
-SCHEMES = ("auto", "upwind", "exponential", "tvd_vanleer")
+SCHEMES = ("auto", "upwind", "exponential", "tvd_vanleer", "tvd_vanalbada")
 
 
 def _positive(v):

@@ -38,10 +38,11 @@ from scipy.sparse.csgraph import connected_components
 from ..errors import CaseError, ConvergenceError
 from .blood import Plasma, RedCells, pries_hematocrit, sink_rate
 from .mesh import OxygenMesh, build_mesh
-from .schemes import DEFERRED, SCHEMES, tvd_correction
+from .schemes import DEFERRED, LIMITERS, SCHEMES, tvd_correction
 
 log = logging.getLogger(__name__)
 
+ANDERSON_DEPTH = 5  # deferred-correction history kept by the Anderson mixing
 C_LUNG = 7e22  # plasma O2 leaving the lung [molecules/m^3]: the scale of relative runs
 
 
@@ -121,11 +122,11 @@ def _assemble(mesh: OxygenMesh, scheme: str, D_eff: float, blood, c_bnd: float, 
     return _System(C, L, K, b, dead)
 
 
-def _residual(sys_: _System, mesh, blood, c, deferred: bool):
+def _residual(sys_: _System, mesh, blood, c, limiter):
     q = blood.F(c)
     r = sys_.C @ q + sys_.L @ c + sys_.K * c - sys_.b
-    if deferred:
-        corr = tvd_correction(q, mesh, mesh.F)
+    if limiter is not None:
+        corr = tvd_correction(q, mesh, mesh.F, limiter)
         r += np.bincount(mesh.P, corr, mesh.n) - np.bincount(mesh.N, corr, mesh.n)
     r[sys_.dead] = c[sys_.dead]
     return r
@@ -199,14 +200,17 @@ def auto_scheme(red_cells: bool, kind: str) -> str:
     Pe = 50 converges at order 2.2, tvd_vanleer 1.3, upwind 1.2).  Red cells (the exponential
     weights need a linear problem): in grid-aligned straight tubes ``upwind``, whose Newton
     iteration converges quadratically (7 steps on C2, against 23 deferred-correction steps for
-    tvd_vanleer, for a cup-mixed profile within 0.2 %); where the flow crosses the grid
-    obliquely (Y-vein branches, STL lumens) ``tvd_vanleer``: upwind's cross-stream numerical
-    diffusion (~U h / 4, some 50 times (1 - h) D at 100 um) changed the Y-vein's outlet
-    cup-mixed O2 by 40 % against tvd_vanleer.
+    tvd_vanleer, for a cup-mixed profile within 0.2 %).  Where the flow crosses the grid
+    obliquely (Y-vein branches, STL lumens) upwind's cross-stream numerical diffusion
+    (~U h / 4, some 50 times (1 - h) D at 100 um) puts the Y-vein's outlet cup-mixed O2 28 %
+    below that of the two TVD schemes, which agree within 2 %; ``tvd_vanalbada`` is taken
+    there because its smooth limiter lets the deferred correction converge in all three
+    consumption strategies (73-185 steps at 100 um), where van Leer's stalled at 3e-4 for
+    wall_avoid.
     """
     if not red_cells:
         return "exponential"
-    return "upwind" if kind in ("capillary", "straight_vein") else "tvd_vanleer"
+    return "upwind" if kind in ("capillary", "straight_vein") else "tvd_vanalbada"
 
 
 def solve_oxygen(geometry, flow, case, *, callback=None) -> OxygenField:
@@ -240,6 +244,7 @@ def solve_oxygen(geometry, flow, case, *, callback=None) -> OxygenField:
     c_bnd = ox.inlet
     sys_ = _assemble(mesh, ox.scheme, D_eff, blood, c_bnd, K)
     deferred = ox.scheme in DEFERRED
+    limiter = LIMITERS.get(ox.scheme)
     fluid = np.zeros(grid.shape, bool)
     fluid.flat[mesh.cell_index] = True
     G = D_eff * mesh.g
@@ -248,12 +253,12 @@ def solve_oxygen(geometry, flow, case, *, callback=None) -> OxygenField:
     bnorm = max(float(np.linalg.norm(sys_.b)), 1e-300)
     c = np.full(mesh.n, c_bnd)
     c[sys_.dead] = 0.0
-    r = _residual(sys_, mesh, blood, c, deferred)
+    r = _residual(sys_, mesh, blood, c, limiter)
     history = [float(np.linalg.norm(r) / bnorm)]
     linear = not ox.red_cells
     J_lin = _fix_dead((sys_.C + sys_.L + sp.diags(sys_.K)).tocsr(), sys_.dead) if linear \
         else None
-    anderson = _Anderson(depth=5)
+    anderson = _Anderson(depth=ANDERSON_DEPTH)
     for it in range(ox.max_newton):
         if history[-1] <= ox.rtol:
             break
@@ -273,7 +278,7 @@ def solve_oxygen(geometry, flow, case, *, callback=None) -> OxygenField:
         if deferred:
             c_acc = anderson.step(c, dc)
             if c_acc is not None:
-                r_acc = _residual(sys_, mesh, blood, c_acc, deferred)
+                r_acc = _residual(sys_, mesh, blood, c_acc, limiter)
                 if np.linalg.norm(r_acc) < rn0:
                     c, r = c_acc, r_acc
                     history.append(float(np.linalg.norm(r) / bnorm))
@@ -285,7 +290,7 @@ def solve_oxygen(geometry, flow, case, *, callback=None) -> OxygenField:
                 anderson.reset()
         while True:
             c_new = c + lam * dc
-            r_new = _residual(sys_, mesh, blood, c_new, deferred)
+            r_new = _residual(sys_, mesh, blood, c_new, limiter)
             if np.linalg.norm(r_new) <= (1 - 1e-4 * lam) * rn0 or lam < 1e-3:
                 break
             lam *= 0.5

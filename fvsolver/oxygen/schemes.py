@@ -15,6 +15,8 @@ for the linear (matrix) part; ``tvd_vanleer`` adds an explicit deferred correcti
     tvd_vanleer   upwind plus  F psi(r) (q_D - q_U) / 2,  r = (q_U - q_UU) / (q_D - q_U),
                   psi(r) = (r + |r|) / (1 + |r|)  (van Leer 1974), applied by deferred
                   correction: second order where the solution is smooth, bounded (TVD)
+    tvd_vanalbada the same with psi(r) = (r^2 + r) / (r^2 + 1), r > 0 (van Albada 1982),
+                  smooth in r, which helps the deferred correction converge
 """
 
 from __future__ import annotations
@@ -44,15 +46,24 @@ def exponential(G, F):
     return G * bernoulli(-pe), G * bernoulli(pe)
 
 
-SCHEMES = {"upwind": upwind, "exponential": exponential, "tvd_vanleer": upwind}
-DEFERRED = {"tvd_vanleer"}
+SCHEMES = {"upwind": upwind, "exponential": exponential, "tvd_vanleer": upwind,
+           "tvd_vanalbada": upwind}
+DEFERRED = {"tvd_vanleer", "tvd_vanalbada"}
 
 
 def van_leer(r: np.ndarray) -> np.ndarray:
     return (r + np.abs(r)) / (1.0 + np.abs(r))
 
 
-def tvd_correction(q: np.ndarray, mesh, F: np.ndarray) -> np.ndarray:
+def van_albada(r: np.ndarray) -> np.ndarray:
+    """psi(r) = (r^2 + r) / (r^2 + 1) for r > 0, else 0: smooth in r (van Albada 1982)."""
+    return np.where(r > 0, (r * r + r) / (r * r + 1.0), 0.0)
+
+
+LIMITERS = {"tvd_vanleer": van_leer, "tvd_vanalbada": van_albada}
+
+
+def tvd_correction(q: np.ndarray, mesh, F: np.ndarray, limiter=van_leer) -> np.ndarray:
     """Per interior face, the high-order part F psi(r) (q_D - q_U) / 2 of the flux P -> N.
 
     Faces without a far-upwind cell (next to a wall or an open end) get no correction.  (A
@@ -70,5 +81,5 @@ def tvd_correction(q: np.ndarray, mesh, F: np.ndarray) -> np.ndarray:
     den = qD - qU
     tiny = 1e-300
     r = np.where(np.abs(den) > tiny, num / np.where(np.abs(den) > tiny, den, 1.0), 0.0)
-    psi = np.where(ok, van_leer(r), 0.0)
+    psi = np.where(ok, limiter(r), 0.0)
     return 0.5 * F * psi * den
