@@ -83,7 +83,7 @@ def oxygen_checks(quick: bool) -> list[Check]:
     checks.append(Check(f"sphere in box order, a/dx={list(radii)}", order, ">= 1.5", None,
                         order >= 1.5, "errors " + ", ".join(f"{r['error']:.2e}" for r in rows)))
     n_cells = (25, 50, 100) if quick else (25, 50, 100, 200)
-    expect = {"upwind": 0.9, "exponential": 1.8, "tvd_vanleer": 1.0, "tvd_vanalbada": 1.0}
+    expect = {"upwind": 0.9, "exponential": 1.8, "tvd_vanleer": 1.3, "tvd_vanalbada": 1.3}
     for scheme, lo in expect.items():
         rs = [gallery.convection_diffusion_1d(n, scheme) for n in n_cells]
         balances += [(f"1-D {scheme}", r["balance"]) for r in rs]

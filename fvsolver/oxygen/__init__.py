@@ -122,11 +122,11 @@ def _assemble(mesh: OxygenMesh, scheme: str, D_eff: float, blood, c_bnd: float, 
     return _System(C, L, K, b, dead)
 
 
-def _residual(sys_: _System, mesh, blood, c, limiter):
+def _residual(sys_: _System, mesh, blood, c, limiter, q_inlet=None):
     q = blood.F(c)
     r = sys_.C @ q + sys_.L @ c + sys_.K * c - sys_.b
     if limiter is not None:
-        corr = tvd_correction(q, mesh, mesh.F, limiter)
+        corr = tvd_correction(q, mesh, mesh.F, limiter, q_inlet)
         r += np.bincount(mesh.P, corr, mesh.n) - np.bincount(mesh.N, corr, mesh.n)
     r[sys_.dead] = c[sys_.dead]
     return r
@@ -196,8 +196,11 @@ class _LinearSolver:
 def auto_scheme(red_cells: bool, kind: str) -> str:
     """The default convection scheme, chosen by measurement.
 
-    Linear (plasma-only) problems: ``exponential`` (gallery.convection_diffusion_1d at
-    Pe = 50 converges at order 2.2, tvd_vanleer 1.3, upwind 1.2).  Red cells (the exponential
+    Linear (plasma-only) problems: ``exponential``, one linear solve.  On
+    gallery.convection_diffusion_1d at Pe = 50 (cell Peclet 2 to 0.25) it converges at order
+    2.2 (max error 1.1e-2 to 1.2e-4), tvd_vanleer at 1.5 with smaller errors (8e-4 to 3e-5)
+    after ~7 deferred-correction solves, upwind at 1.2 (3e-2 to 2.6e-3).  In C1 (cell Peclet
+    <= 0.13) exponential and tvd_vanleer uptakes agree within 0.1 %, so the single solve wins.  Red cells (the exponential
     weights need a linear problem): in grid-aligned straight tubes ``upwind``, whose Newton
     iteration converges quadratically (7 steps on C2, against 23 deferred-correction steps for
     tvd_vanleer, for a cup-mixed profile within 0.2 %).  Where the flow crosses the grid
@@ -245,6 +248,7 @@ def solve_oxygen(geometry, flow, case, *, callback=None) -> OxygenField:
     sys_ = _assemble(mesh, ox.scheme, D_eff, blood, c_bnd, K)
     deferred = ox.scheme in DEFERRED
     limiter = LIMITERS.get(ox.scheme)
+    q_in = float(blood.F(np.float64(ox.inlet))) if geometry.open_ends else None
     fluid = np.zeros(grid.shape, bool)
     fluid.flat[mesh.cell_index] = True
     G = D_eff * mesh.g
@@ -253,7 +257,7 @@ def solve_oxygen(geometry, flow, case, *, callback=None) -> OxygenField:
     bnorm = max(float(np.linalg.norm(sys_.b)), 1e-300)
     c = np.full(mesh.n, c_bnd)
     c[sys_.dead] = 0.0
-    r = _residual(sys_, mesh, blood, c, limiter)
+    r = _residual(sys_, mesh, blood, c, limiter, q_in)
     history = [float(np.linalg.norm(r) / bnorm)]
     linear = not ox.red_cells
     J_lin = _fix_dead((sys_.C + sys_.L + sp.diags(sys_.K)).tocsr(), sys_.dead) if linear \
@@ -278,7 +282,7 @@ def solve_oxygen(geometry, flow, case, *, callback=None) -> OxygenField:
         if deferred:
             c_acc = anderson.step(c, dc)
             if c_acc is not None:
-                r_acc = _residual(sys_, mesh, blood, c_acc, limiter)
+                r_acc = _residual(sys_, mesh, blood, c_acc, limiter, q_in)
                 if np.linalg.norm(r_acc) < rn0:
                     c, r = c_acc, r_acc
                     history.append(float(np.linalg.norm(r) / bnorm))
@@ -290,7 +294,7 @@ def solve_oxygen(geometry, flow, case, *, callback=None) -> OxygenField:
                 anderson.reset()
         while True:
             c_new = c + lam * dc
-            r_new = _residual(sys_, mesh, blood, c_new, limiter)
+            r_new = _residual(sys_, mesh, blood, c_new, limiter, q_in)
             if np.linalg.norm(r_new) <= (1 - 1e-4 * lam) * rn0 or lam < 1e-3:
                 break
             lam *= 0.5

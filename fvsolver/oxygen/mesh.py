@@ -57,6 +57,7 @@ class OxygenMesh:
     out_F: np.ndarray  # outflow [m^3/s]
     UU_P: np.ndarray  # interior faces: the cell upstream of P along the axis (-1 if none)
     DD_N: np.ndarray  # interior faces: the cell downstream of N along the axis (-1 if none)
+    inlet_face: np.ndarray  # interior faces along z whose low cell P touches the inlet plane
     shape: tuple
 
     @property
@@ -159,7 +160,12 @@ def build_mesh(geometry, flow=None) -> OxygenMesh:
     if flow is not None:
         F = _project(n, P, N, G, F, mesh, fluid)
     uu, dd = _far_neighbours(n, P, N, AX)
-    return OxygenMesh(cells, vol, P, N, AX, G, F, UU_P=uu, DD_N=dd, shape=shape, **mesh)
+    on_inlet = np.zeros(n, bool)
+    if geometry.open_ends:
+        on_inlet[idx[2] == 0] = True
+    inlet_face = (AX == 2) & on_inlet[P] & (uu < 0)
+    return OxygenMesh(cells, vol, P, N, AX, G, F, UU_P=uu, DD_N=dd, inlet_face=inlet_face,
+                      shape=shape, **mesh)
 
 
 def _far_neighbours(n, P, N, AX):

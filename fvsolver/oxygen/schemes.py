@@ -63,11 +63,15 @@ def van_albada(r: np.ndarray) -> np.ndarray:
 LIMITERS = {"tvd_vanleer": van_leer, "tvd_vanalbada": van_albada}
 
 
-def tvd_correction(q: np.ndarray, mesh, F: np.ndarray, limiter=van_leer) -> np.ndarray:
+def tvd_correction(q: np.ndarray, mesh, F: np.ndarray, limiter=van_leer,
+                   q_inlet: float | None = None) -> np.ndarray:
     """Per interior face, the high-order part F psi(r) (q_D - q_U) / 2 of the flux P -> N.
 
-    Faces without a far-upwind cell (next to a wall or an open end) get no correction.  (A
-    Newton Jacobian with psi frozen was tried and stalls: the limiter is not smooth.)
+    Where the upwind cell U lies on the inlet plane (no far-upwind cell, flow along +z), the
+    far-upwind value is the ghost 2 q_inlet - q_U, the linear extrapolation through the
+    Dirichlet value held h/2 upstream of U.  Other faces without a far-upwind cell (next to a
+    wall) get no correction.  (A Newton Jacobian with psi frozen was tried and stalls: the
+    limiter is not smooth.)
     """
     P, N = mesh.P, mesh.N
     fwd = F >= 0
@@ -77,6 +81,10 @@ def tvd_correction(q: np.ndarray, mesh, F: np.ndarray, limiter=van_leer) -> np.n
     ok = UU >= 0
     qU, qD = q[U], q[D]
     qUU = np.where(ok, q[np.maximum(UU, 0)], qU)
+    if q_inlet is not None and mesh.inlet_face.any():
+        ghost = mesh.inlet_face & fwd & ~ok
+        qUU = np.where(ghost, 2.0 * q_inlet - qU, qUU)
+        ok = ok | ghost
     num = qU - qUU
     den = qD - qU
     tiny = 1e-300

@@ -38,7 +38,7 @@ def test_finite_cube_correction_is_the_madelung_sum():
 
 
 @pytest.mark.parametrize("scheme, order", [("upwind", 0.9), ("exponential", 1.8),
-                                           ("tvd_vanleer", 1.0), ("tvd_vanalbada", 1.0)])
+                                           ("tvd_vanleer", 1.3), ("tvd_vanalbada", 1.3)])
 def test_one_dimensional_exact_profile(scheme, order):
     rows = [gallery.convection_diffusion_1d(n, scheme) for n in (25, 50, 100)]
     assert gallery.observed_order([r["h"] for r in rows], [r["error"] for r in rows]) >= order
