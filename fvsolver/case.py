@@ -117,7 +117,7 @@ class OxygenConfig:
     energy_per_glucose: float = _spec(4e-18, _positive, "e [J]")
     efficiency: float = _spec(0.5, _fraction, "fuel-cell efficiency f")
     rtol: float = _spec(1e-10, _positive, "Newton / linear tolerance ||R|| <= rtol ||b||")
-    max_newton: int = _spec(200, _positive, "Newton (or deferred-correction) step limit")
+    max_newton: int = _spec(400, _positive, "Newton (or deferred-correction) step limit")
 
 
 @dataclass(frozen=True)
