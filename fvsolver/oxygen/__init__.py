@@ -93,10 +93,12 @@ def _assemble(mesh: OxygenMesh, scheme: str, D_eff: float, blood, c_bnd: float, 
         conv_a, conv_b = np.maximum(F, 0.0), np.maximum(-F, 0.0)
 
     def face_matrix(a, bb, extra_diag):
-        rows = np.concatenate([P, P, N, N, np.arange(n)])
-        cols = np.concatenate([P, N, P, N, np.arange(n)])
-        vals = np.concatenate([a, -bb, -a, bb, extra_diag])
-        return sp.coo_matrix((vals, (rows, cols)), shape=(n, n)).tocsr()
+        """Row P: +a q_P - bb q_N; row N: -a q_P + bb q_N; one entry per position."""
+        diag = np.bincount(P, a, n) + np.bincount(N, bb, n) + extra_diag
+        rows = np.concatenate([P, N, np.arange(n)])
+        cols = np.concatenate([N, P, np.arange(n)])
+        vals = np.concatenate([-bb, -a, diag])
+        return sp.csr_matrix((vals, (rows, cols)), shape=(n, n))
 
     diag_L = (np.bincount(mesh.robot_cell, D_eff * mesh.robot_g, n)
               + np.bincount(mesh.dir_cell, D_eff * mesh.dir_g, n))

@@ -192,7 +192,8 @@ def divergence(n, P, N, F, mesh) -> np.ndarray:
 
 
 def _spd_solve(A, b, mask):
-    """CG with a geometric multigrid V-cycle, to 1e-10 relative residual."""
+    """CG with a geometric multigrid V-cycle, to 1e-10 relative residual (A may be singular
+    with b in its range: CG then converges to a solution)."""
     from scipy.sparse.linalg import cg
 
     from ..errors import ConvergenceError
@@ -212,20 +213,16 @@ def _project(n, P, N, G, F, mesh, mask) -> np.ndarray:
     scale = max(np.abs(F).max(initial=0.0), 1e-300)
     if np.abs(div).max() <= 1e-14 * scale:
         return F
-    L = sp.coo_matrix((np.concatenate([-G, -G, G, G]),
-                       (np.concatenate([P, N, P, N]), np.concatenate([N, P, P, N]))),
-                      shape=(n, n)).tocsr()
-    # one pinned cell per connected component removes the null space (symmetrically)
+    diag = np.bincount(P, G, n) + np.bincount(N, G, n)
+    L = sp.csr_matrix((np.concatenate([-G, -G, diag]),
+                       (np.concatenate([P, N, np.arange(n)]),
+                        np.concatenate([N, P, np.arange(n)]))), shape=(n, n))
+    # L is singular (constants per connected component); make the right-hand side exactly
+    # compatible (zero sum per component) and solve the consistent system with CG
     ncomp, labels = connected_components(L, directed=False)
-    first = np.full(ncomp, -1)
-    order = np.arange(n)
-    first[labels[::-1]] = order[::-1]
-    pin = np.zeros(n, bool)
-    pin[first] = True
-    keep = sp.diags((~pin).astype(float))
-    Lp = (keep @ L @ keep + sp.diags(pin.astype(float))).tocsr()
-    rhs = np.where(pin, 0.0, -div)
-    phi = _spd_solve(Lp, rhs, mask)
+    rhs = -div
+    rhs -= (np.bincount(labels, rhs, ncomp) / np.bincount(labels, minlength=ncomp))[labels]
+    phi = _spd_solve(L, rhs, mask)
     Fn = F + G * (phi[P] - phi[N])
     after = divergence(n, P, N, Fn, mesh)
     log.debug("flux projection: max|div| %.2e -> %.2e (max|F| %.2e)", np.abs(div).max(),
