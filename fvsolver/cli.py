@@ -36,6 +36,18 @@ class _Progress:
             self.active = False
 
 
+class _LineHandler(logging.StreamHandler):
+    """Log lines on stderr; a progress line in flight is ended first."""
+
+    def __init__(self, progress: _Progress):
+        super().__init__(sys.stderr)
+        self.progress = progress
+
+    def emit(self, record):
+        self.progress.done()
+        super().emit(record)
+
+
 class _ArgumentParser(argparse.ArgumentParser):
     def error(self, message):  # usage errors are invalid input too: exit 2, one line
         sys.stderr.write(f"fvsolver: error: {message}\n")
@@ -108,9 +120,11 @@ def _print_summary(name: str, summary) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
-    logging.basicConfig(level=logging.WARNING if args.quiet else logging.INFO,
-                        format="%(message)s", stream=sys.stderr)
     progress = _Progress(not args.quiet)
+    handler = _LineHandler(progress)
+    handler.setFormatter(logging.Formatter("%(message)s"))
+    logging.basicConfig(level=logging.WARNING if args.quiet else logging.INFO,
+                        handlers=[handler], force=True)
     try:
         if args.command == "run":
             return _run(args, progress)
