@@ -70,8 +70,10 @@ def tvd_correction(q: np.ndarray, mesh, F: np.ndarray, limiter=van_leer,
     Where the upwind cell U lies on the inlet plane (no far-upwind cell, flow along +z), the
     far-upwind value is the ghost 2 q_inlet - q_U, the linear extrapolation through the
     Dirichlet value held h/2 upstream of U.  Other faces without a far-upwind cell (next to a
-    wall) get no correction.  (A Newton Jacobian with psi frozen was tried and stalls: the
-    limiter is not smooth.)
+    wall) get no correction.  (Tried and dropped: a Newton Jacobian with psi frozen stalls,
+    since the limiter is not smooth; the exact Jacobian of the van Albada flux cut the Y-vein
+    wall_avoid run from 269 to 49 steps but, preconditioned by the upwind hierarchy, its GMRES
+    solves made the run 6x slower.)
     """
     P, N = mesh.P, mesh.N
     fwd = F >= 0
