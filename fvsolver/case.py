@@ -129,6 +129,7 @@ class GridConfig:
 class OutputConfig:
     vtk: bool = _spec(True, None, "write fields.vti")
     plots: bool = _spec(True, None, "write PNG figures")
+    stl: bool = _spec(False, None, "write the fluid-domain surface as surface.stl")
 
 
 SECTIONS = {

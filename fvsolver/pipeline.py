@@ -77,7 +77,8 @@ class Summary:
         return arrays
 
     def write(self, out_dir: str | Path) -> list[Path]:
-        """Write summary.json, fields.vti (output.vtk) and figures (output.plots)."""
+        """Write summary.json, fields.vti (output.vtk), surface.stl (output.stl) and figures
+        (output.plots)."""
         from .io.results import write_json
 
         out_dir = Path(out_dir)
@@ -87,6 +88,10 @@ class Summary:
             from .io.vtk import write_vti
 
             written.append(write_vti(out_dir / "fields.vti", self.geometry.grid, self.fields()))
+        if self.case.output.stl:
+            from .geometry.surface import export_stl
+
+            written.append(export_stl(self.geometry, out_dir / "surface.stl"))
         if self.case.output.plots:
             from .io import plots
 

@@ -54,7 +54,11 @@ def test_non_convergence_exits_3_and_writes_nothing(root, tmp_path, capsys):
 def test_run_writes_summary_and_fields(root, tmp_path):
     out = tmp_path / "out"
     assert main(["run", str(root / "cases" / "capillary.toml"), "--out", str(out), "--quiet",
-                 *SMALL]) == 0
+                 *SMALL, "--set", "output.stl=true"]) == 0
+    import trimesh
+
+    surface = trimesh.load(out / "surface.stl")
+    assert surface.is_watertight
     s = json.loads((out / "summary.json").read_text())
     assert s["grid"]["shape"] == [32, 32, 24]
     assert s["case"]["robots"]["count"] == 1
