@@ -202,8 +202,9 @@ def auto_scheme(red_cells: bool, kind: str) -> str:
     gallery.convection_diffusion_1d at Pe = 50 (cell Peclet 2 to 0.25) it converges at order
     2.2 (max error 1.1e-2 to 1.2e-4), tvd_vanleer at 1.5 with smaller errors (8e-4 to 3e-5)
     after ~7 deferred-correction solves, upwind at 1.2 (3e-2 to 2.6e-3).  In C1 (cell Peclet
-    <= 0.13) exponential and tvd_vanleer uptakes agree within 0.1 %, so the single solve wins.  Red cells (the exponential
-    weights need a linear problem): in grid-aligned straight tubes ``upwind``, whose Newton
+    <= 0.13) exponential and tvd_vanleer uptakes agree within 0.1 %, so the single solve wins.
+    Red cells (the exponential weights need a linear problem): in grid-aligned straight tubes
+    ``upwind``, whose Newton
     iteration converges quadratically (7 steps on C2, against 23 deferred-correction steps for
     tvd_vanleer, for a cup-mixed profile within 0.2 %).  Where the flow crosses the grid
     obliquely (Y-vein branches, STL lumens) upwind's cross-stream numerical diffusion
