@@ -12,7 +12,8 @@ flux).  Summing R over all cells telescopes the interior fluxes away, so
 
     inflow - outflow - robot uptake - volumetric sink = -sum_i R_i
 
-and the O2 balance closes to the solver residual.  The system is solved by Newton's method
+and the O2 balance closes to the solver residual; a solution whose relative balance error
+exceeds ``BALANCE_TOL`` is refused (ConvergenceError).  The system is solved by Newton's method
 with a backtracking line search on ||R||_2,
 
     J(c^k) dc = -R(c^k),   J = C diag(F'(c)) + L + K,   c^{k+1} = c^k + lambda dc,
@@ -42,6 +43,7 @@ from .schemes import DEFERRED, LIMITERS, SCHEMES, tvd_correction
 
 log = logging.getLogger(__name__)
 
+BALANCE_TOL = 1e-8  # |inflow - outflow - uptake| / inflow accepted after convergence
 ANDERSON_DEPTH = 5  # deferred-correction history kept by the Anderson mixing
 C_LUNG = 7e22  # plasma O2 leaving the lung [molecules/m^3]: the scale of relative runs
 
@@ -367,6 +369,10 @@ def _field(geometry, mesh, sys_, blood, c, history, lin_its, D_eff, ox, h, secon
     sink = float(np.sum(sys_.K * c))
     inflow = dif_in + conv_in
     balance = (inflow - outflow - uptake.sum() - sink) / max(abs(inflow), 1e-300)
+    if not abs(balance) <= BALANCE_TOL:
+        # the scheme is conservative: a converged solution closes the balance to ~1e-11
+        raise ConvergenceError("oxygen balance check", len(history) - 1, abs(balance),
+                               BALANCE_TOL)
     relative = not ox.red_cells
     scale = C_LUNG if relative else 1.0
     power = ox.efficiency * ox.energy_per_glucose / 6.0 * uptake * scale
