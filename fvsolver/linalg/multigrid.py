@@ -26,6 +26,10 @@ import numpy as np
 import scipy.sparse as sp
 
 
+#: (pre, post) smoothers; forward then backward Gauss-Seidel keeps the V-cycle symmetric
+SMOOTHING = (("gauss_seidel", {"sweep": "symmetric"}), ("gauss_seidel", {"sweep": "symmetric"}))
+
+
 def prolongation(active: np.ndarray) -> tuple[sp.csr_matrix, np.ndarray]:
     """Linear interpolation from the coarse point grid to the active fine points.
 
@@ -86,6 +90,5 @@ def geometric_hierarchy(A: sp.csr_matrix, active: np.ndarray, *, max_coarse: int
     last.A = A
     levels.append(last)
     ml = MultilevelSolver(levels, coarse_solver="pinv")
-    gs = ("gauss_seidel", {"sweep": "symmetric"})
-    change_smoothers(ml, presmoother=gs, postsmoother=gs)
+    change_smoothers(ml, presmoother=SMOOTHING[0], postsmoother=SMOOTHING[1])
     return ml
