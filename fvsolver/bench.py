@@ -83,6 +83,30 @@ def _workload(name: str) -> dict:
     return out
 
 
+def machine_reference() -> dict:
+    """Speed of this machine right now: a 7-point Laplacian matvec on 1e6 rows (best of 20).
+
+    Printed with every bench so that numbers taken on a busy or throttled machine can be
+    told apart (the issue's reference: ~10 ms per 1e6 rows).
+    """
+    import numpy as np
+    import scipy.sparse as sp
+
+    n = 100
+    e = np.ones(n)
+    T = sp.diags([-e[:-1], 2 * e, -e[:-1]], [-1, 0, 1])
+    eye = sp.identity(n)
+    A = (sp.kron(sp.kron(T, eye), eye) + sp.kron(sp.kron(eye, T), eye)
+         + sp.kron(sp.kron(eye, eye), T)).tocsr()
+    x = np.ones(A.shape[0])
+    best = np.inf
+    for _ in range(20):
+        t = time.perf_counter()
+        A @ x
+        best = min(best, time.perf_counter() - t)
+    return {"matvec_7pt_1e6_rows_ms": best * 1e3}
+
+
 def run_workload(name: str) -> dict:
     """Run a workload in a fresh Python process and return its measurements."""
     code = ("import json, sys; from fvsolver.bench import _workload; "
@@ -97,6 +121,8 @@ def main(*, quick: bool = False, out: str | None = None) -> int:
     from .io.results import write_json
 
     names = [n for n, s in WORKLOADS.items() if s["quick"] or not quick]
+    ref = machine_reference()
+    print(f"machine reference: 7-point matvec {ref['matvec_7pt_1e6_rows_ms']:.1f} ms per 1e6 rows")
     results = []
     print(f"{'workload':28s} {'cells':>9s} {'stage seconds':40s} {'total':>7s} {'iters':>5s} "
           f"{'peak MB':>8s}")
@@ -120,5 +146,6 @@ def main(*, quick: bool = False, out: str | None = None) -> int:
                   f"{rb['cells']} cells")
     out_dir = Path(out) if out else Path("output") / "bench"
     out_dir.mkdir(parents=True, exist_ok=True)
-    write_json(out_dir / "bench.json", {"quick": quick, "workloads": results, **extra})
+    write_json(out_dir / "bench.json", {"quick": quick, "machine": ref, "workloads": results,
+                                        **extra})
     return 0
