@@ -74,8 +74,9 @@ class SaddleOperator:
     Applying the blocks one by one costs the same as one product with the assembled K but
     skips its assembly (3 s and 0.7 GB at 1e6 cells)."""
 
-    def __init__(self, A_blocks, B: sp.csr_matrix):
+    def __init__(self, A_blocks, B: sp.csr_matrix, block_matvec=None):
         self.A = [sp.csr_matrix(a) for a in A_blocks]
+        self.block_matvec = block_matvec  # callable x_u -> blockdiag(A) x_u (e.g. BlockAMG)
         self.B = sp.csr_matrix(B)
         self.BT = self.B.T.tocsr()
         self.cuts = np.cumsum([0] + [a.shape[0] for a in self.A])
@@ -86,9 +87,12 @@ class SaddleOperator:
     def __matmul__(self, x: np.ndarray) -> np.ndarray:
         n_u, c = self.n_u, self.cuts
         y = np.empty(self.shape[0])
-        y[:n_u] = self.BT @ x[n_u:]
-        for i, a in enumerate(self.A):
-            y[c[i]:c[i + 1]] += a @ x[c[i]:c[i + 1]]
+        if self.block_matvec is not None:
+            y[:n_u] = self.block_matvec(x[:n_u])
+        else:
+            for i, a in enumerate(self.A):
+                y[c[i]:c[i + 1]] = a @ x[c[i]:c[i + 1]]
+        y[:n_u] += self.BT @ x[n_u:]
         y[n_u:] = self.B @ x[:n_u]
         return y
 
@@ -123,6 +127,8 @@ def solve_saddle(A_blocks, B: sp.csr_matrix, rhs: np.ndarray, *, rtol: float = 1
     # One BLAS thread: the second core is the AMG helper's; BLAS threads spinning beside it
     # were measured to slow the C1 solve 1.8x.
     with threadpool_limits(limits=1), BlockAMG(K.A, workers, masks) as amg:
+        if amg.helpers:
+            K.block_matvec = amg.matvec
 
         def apply(r):
             out = np.empty_like(r)

@@ -23,7 +23,8 @@ def _hierarchy(A, mask):
 
 
 class BlockAMG:
-    """``P(r)``: one V-cycle per diagonal block.  Use as a context manager (helpers stop)."""
+    """``P(r)``: one V-cycle per diagonal block; ``matvec(x)``: blockdiag(A_i) x, also split
+    over the helpers.  Use as a context manager (the helpers stop on exit)."""
 
     def __init__(self, blocks, workers: int = 1, masks=None):
         masks = list(masks) if masks is not None else [None] * len(blocks)
@@ -45,6 +46,7 @@ class BlockAMG:
                                  np.frombuffer(shared_in, dtype=float)[:blocks[i].shape[0]],
                                  np.frombuffer(shared_out, dtype=float)[:blocks[i].shape[0]]))
         self.local = [(i, _hierarchy(blocks[i], masks[i])) for i in range(n_help, len(blocks))]
+        self.local_A = [(i, blocks[i]) for i in range(n_help, len(blocks))]
         for i, proc, conn, _, _ in self.helpers:
             msg = conn.recv()  # the helper finished its setup
             if msg != "ready":
@@ -59,6 +61,20 @@ class BlockAMG:
             conn.send_bytes(b"g")
         for i, M in self.local:
             out[c[i]:c[i + 1]] = M.matvec(r[c[i]:c[i + 1]])
+        for i, _, conn, _, rout in self.helpers:
+            conn.recv_bytes()
+            out[c[i]:c[i + 1]] = rout
+        return out
+
+    def matvec(self, x: np.ndarray) -> np.ndarray:
+        """blockdiag(A_i) x, the helpers' blocks computed in their processes."""
+        out = np.empty(self.n)
+        c = self.cuts
+        for i, _, conn, rin, _ in self.helpers:
+            rin[:] = x[c[i]:c[i + 1]]
+            conn.send_bytes(b"m")
+        for i, A in self.local_A:
+            out[c[i]:c[i + 1]] = A @ x[c[i]:c[i + 1]]
         for i, _, conn, _, rout in self.helpers:
             conn.recv_bytes()
             out[c[i]:c[i + 1]] = rout
@@ -97,7 +113,10 @@ def _helper_loop(A, mask, shared_in, shared_out, conn):
             msg = conn.recv_bytes()
         except EOFError:
             return
-        if msg != b"g":
+        if msg == b"g":
+            rout[:] = M.matvec(rin)
+        elif msg == b"m":
+            rout[:] = A @ rin
+        else:
             return
-        rout[:] = M.matvec(rin)
         conn.send_bytes(b"d")
