@@ -54,27 +54,22 @@ class BlockAMG:
                 raise RuntimeError(f"multigrid helper for block {i} failed: {msg}")
 
     def __call__(self, r: np.ndarray) -> np.ndarray:
-        out = np.empty(self.n)
-        c = self.cuts
-        for i, _, conn, rin, _ in self.helpers:
-            rin[:] = r[c[i]:c[i + 1]]
-            conn.send_bytes(b"g")
-        for i, M in self.local:
-            out[c[i]:c[i + 1]] = M.matvec(r[c[i]:c[i + 1]])
-        for i, _, conn, _, rout in self.helpers:
-            conn.recv_bytes()
-            out[c[i]:c[i + 1]] = rout
-        return out
+        """One V-cycle per block."""
+        return self._blockwise(r, b"g", [(i, M.matvec) for i, M in self.local])
 
     def matvec(self, x: np.ndarray) -> np.ndarray:
         """blockdiag(A_i) x, the helpers' blocks computed in their processes."""
+        return self._blockwise(x, b"m", [(i, A.__matmul__) for i, A in self.local_A])
+
+    def _blockwise(self, x: np.ndarray, command: bytes, local) -> np.ndarray:
+        """Start ``command`` on every helper's piece of x, do the local blocks, collect."""
         out = np.empty(self.n)
         c = self.cuts
         for i, _, conn, rin, _ in self.helpers:
             rin[:] = x[c[i]:c[i + 1]]
-            conn.send_bytes(b"m")
-        for i, A in self.local_A:
-            out[c[i]:c[i + 1]] = A @ x[c[i]:c[i + 1]]
+            conn.send_bytes(command)
+        for i, apply in local:
+            out[c[i]:c[i + 1]] = apply(x[c[i]:c[i + 1]])
         for i, _, conn, _, rout in self.helpers:
             conn.recv_bytes()
             out[c[i]:c[i + 1]] = rout
