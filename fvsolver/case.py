@@ -360,6 +360,9 @@ def _check_consistency(case: Case) -> None:
         raise CaseError("robots.count", "sphere_in_box holds exactly one robot")
     if case.flow.model == "poiseuille" and g.kind not in ("capillary", "straight_vein"):
         raise CaseError("flow.model", "'poiseuille' is exact only for straight tubes")
+    if case.oxygen.scheme == "exponential" and case.oxygen.red_cells:
+        raise CaseError("oxygen.scheme", "'exponential' is for linear (plasma-only) problems; "
+                        "use 'upwind', 'tvd_vanleer' or 'tvd_vanalbada' with red cells")
     if case.flow.inlet == "pressure" and case.flow.outlet == "pressure":
         raise CaseError("flow.outlet", "one of flow.inlet / flow.outlet must be 'profile' "
                         "(it sets the flow rate)")

@@ -10,7 +10,9 @@ from __future__ import annotations
 import logging
 import resource
 import time
-from dataclasses import dataclass, field
+import copy
+from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 from typing import Callable
 
@@ -44,9 +46,13 @@ class Summary:
     oxygen: OxygenField | None
     timing: dict
     peak_memory: int
-    extra: dict = field(default_factory=dict)
 
     def to_dict(self) -> dict:
+        """The content of summary.json (built once: the profiles cost a wall search)."""
+        return copy.deepcopy(self._dict)
+
+    @cached_property
+    def _dict(self) -> dict:
         g = self.geometry
         out = {
             "case": self.case.to_dict(),
@@ -61,7 +67,6 @@ class Summary:
             "timing": self.timing,
             "peak_memory": self.peak_memory,
         }
-        out.update(self.extra)
         return out
 
     def fields(self) -> dict[str, np.ndarray]:

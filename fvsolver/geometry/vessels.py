@@ -22,7 +22,7 @@ import numpy as np
 from ..errors import GeometryError
 from ..grid import VoxelGrid
 from .robots import Robot, check_robots, tube_robots
-from .shapes import Box, Capsule, Everything, Sphere, Tube, crossing_fraction
+from .shapes import Box, Capsule, Everything, Sphere, Tube, Union, crossing_fraction
 
 
 @dataclass(frozen=True)
@@ -110,8 +110,6 @@ def _tube(case, kind: str) -> Geometry:
     lumen = Tube((0.0, 0.0, 0.0), (0.0, 0.0, 1.0), R)
     robots = tube_robots(case.robots, R, L)
     check_robots(robots, lumen, grid.origin, grid.upper, h)
-    if case.robots.count and case.robots.layout != "explicit" and len(robots) != case.robots.count:
-        raise GeometryError("robots.count", "placement failed")
     return Geometry(kind, grid, lumen, robots, True, math.pi * R * R, math.pi * R * R, L, R)
 
 
@@ -134,7 +132,6 @@ def _y_vein(case) -> Geometry:
         parts.append(Capsule((0.0, 0.0, 0.0), tuple(t_end * d), Rb))
         x_axis = d[0] * abs(z_in) / math.cos(a)
         xs += [x_axis + Rb / math.cos(a), x_axis - Rb / math.cos(a)]
-    from .shapes import Union
     lumen = Union(tuple(parts))
     lo = (min(min(xs), -Rm), -max(Rb, Rm), z_in)
     hi = (max(max(xs), Rm), max(Rb, Rm), g.main_length)

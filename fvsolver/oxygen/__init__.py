@@ -36,7 +36,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
-from ..errors import CaseError, ConvergenceError
+from ..errors import ConvergenceError
 from .blood import Plasma, RedCells, pries_hematocrit, sink_rate
 from .mesh import OxygenMesh, build_mesh
 from .schemes import DEFERRED, LIMITERS, SCHEMES, tvd_correction
@@ -226,9 +226,6 @@ def solve_oxygen(geometry, flow, case, *, callback=None) -> OxygenField:
     ox = case.oxygen
     if ox.scheme == "auto":
         ox = replace(ox, scheme=auto_scheme(ox.red_cells, geometry.kind))
-    if ox.scheme == "exponential" and ox.red_cells:
-        raise CaseError("oxygen.scheme", "'exponential' is for linear (plasma-only) problems; "
-                        "use 'upwind' or 'tvd_vanleer' with red cells")
     t0 = time.perf_counter()
     mesh = build_mesh(geometry, flow)
     if ox.red_cells:

@@ -125,10 +125,9 @@ def test_vein_strategies_order_the_uptake(strategy):
 
 
 def test_exponential_with_red_cells_is_refused():
-    case = case_from_dict({"geometry": {"kind": "straight_vein"}, "grid": {"spacing": 0.4e-3},
-                           "oxygen": {"scheme": "exponential"}, "flow": {"model": "poiseuille"}})
-    with pytest.raises(CaseError) as err:
-        solve_oxygen(build_geometry(case), None, case)
+    with pytest.raises(CaseError) as err:  # at load time, before any solve
+        case_from_dict({"geometry": {"kind": "straight_vein"}, "grid": {"spacing": 0.4e-3},
+                        "oxygen": {"scheme": "exponential"}, "flow": {"model": "poiseuille"}})
     assert err.value.key == "oxygen.scheme"
 
 
