@@ -34,7 +34,6 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.sparse.csgraph import connected_components
 
 from ..errors import ConvergenceError
 from .blood import Plasma, RedCells, pries_hematocrit, sink_rate
@@ -114,9 +113,8 @@ def _assemble(mesh: OxygenMesh, scheme: str, D_eff: float, blood, c_bnd: float, 
     b = (np.bincount(mesh.dir_cell, D_eff * mesh.dir_g * c_bnd, n)
          + np.bincount(mesh.dir_cell, mesh.dir_F, n) * float(blood.F(np.float64(c_bnd))))
     # pockets with no boundary data have a singular operator: fix c = 0 there
-    adj = sp.coo_matrix((np.ones(len(P)), (P, N)), shape=(n, n))
-    ncomp, labels = connected_components(adj, directed=False)
-    has_bc = np.zeros(ncomp, bool)
+    labels = mesh.component
+    has_bc = np.zeros(int(labels.max()) + 1 if n else 0, bool)
     has_bc[labels[mesh.robot_cell]] = True
     has_bc[labels[mesh.dir_cell]] = True
     dead = ~has_bc[labels]

@@ -58,6 +58,7 @@ class OxygenMesh:
     UU_P: np.ndarray  # interior faces: the cell upstream of P along the axis (-1 if none)
     DD_N: np.ndarray  # interior faces: the cell downstream of N along the axis (-1 if none)
     inlet_face: np.ndarray  # interior faces along z whose low cell P touches the inlet plane
+    component: np.ndarray  # per cell: its connected component through interior faces
     shape: tuple
 
     @property
@@ -157,15 +158,18 @@ def build_mesh(geometry, flow=None) -> OxygenMesh:
                 dir_cell=cat(d_cell, np.int64), dir_g=cat(d_g), dir_F=cat(d_F),
                 out_cell=cat(o_cell, np.int64), out_F=cat(o_F))
     n = len(cells)
+    # connected components of the interior-face graph (used by the projection and the solver)
+    _, component = connected_components(
+        sp.coo_matrix((np.ones(len(P)), (P, N)), shape=(n, n)), directed=False)
     if flow is not None:
-        F = _project(n, P, N, G, F, mesh, fluid)
+        F = _project(n, P, N, G, F, mesh, fluid, component)
     uu, dd = _far_neighbours(n, P, N, AX)
     on_inlet = np.zeros(n, bool)
     if geometry.open_ends:
         on_inlet[idx[2] == 0] = True
     inlet_face = (AX == 2) & on_inlet[P] & (uu < 0)
     return OxygenMesh(cells, vol, P, N, AX, G, F, UU_P=uu, DD_N=dd, inlet_face=inlet_face,
-                      shape=shape, **mesh)
+                      component=component, shape=shape, **mesh)
 
 
 def _far_neighbours(n, P, N, AX):
@@ -207,7 +211,7 @@ def _spd_solve(A, b, mask):
     return x
 
 
-def _project(n, P, N, G, F, mesh, mask) -> np.ndarray:
+def _project(n, P, N, G, F, mesh, mask, labels) -> np.ndarray:
     """Make F divergence-free on the control volumes: F += g (phi_P - phi_N), L phi = -div."""
     div = divergence(n, P, N, F, mesh)
     scale = max(np.abs(F).max(initial=0.0), 1e-300)
@@ -219,7 +223,7 @@ def _project(n, P, N, G, F, mesh, mask) -> np.ndarray:
                         np.concatenate([N, P, np.arange(n)]))), shape=(n, n))
     # L is singular (constants per connected component); make the right-hand side exactly
     # compatible (zero sum per component) and solve the consistent system with CG
-    ncomp, labels = connected_components(L, directed=False)
+    ncomp = int(labels.max()) + 1 if n else 0
     rhs = -div
     rhs -= (np.bincount(labels, rhs, ncomp) / np.bincount(labels, minlength=ncomp))[labels]
     phi = _spd_solve(L, rhs, mask)
