@@ -22,7 +22,7 @@ def wall_line(geometry, concentration) -> tuple[np.ndarray, np.ndarray]:
     fluid = geometry.fluid_mask()[:, j, :]
     x, y, z = grid.centers(0), grid.centers(1)[j], grid.centers(2)
     ks = np.flatnonzero(fluid.any(axis=0))
-    i1 = np.array([np.flatnonzero(fluid[:, k]).max() for k in ks], dtype=int)
+    i1 = fluid.shape[0] - 1 - np.argmax(fluid[::-1, ks], axis=0)  # outermost fluid row
     p = np.column_stack([x[i1], np.full(len(ks), y), z[ks]])
     q = p.copy()
     q[:, 0] += grid.spacing[0]
