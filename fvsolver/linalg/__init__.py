@@ -53,16 +53,23 @@ class SolveInfo:
     history: tuple = field(default=())  # true relative residual after each (re)start
 
 
-def amg_hierarchy(A: sp.csr_matrix, active: np.ndarray | None = None):
-    """Multigrid hierarchy of an SPD block: geometric (:mod:`.multigrid`) when the block's
-    point-grid mask ``active`` is known, else classical Ruge-Stueben AMG (pyamg defaults)."""
-    if active is not None:
-        from .multigrid import geometric_hierarchy
+def amg_hierarchy(A: sp.csr_matrix, active: np.ndarray | None = None, *,
+                  smoothing: str = "symmetric"):
+    """Multigrid V-cycle (:class:`.multigrid.VCycle`) for a block: geometric Galerkin
+    multigrid when the block's point-grid mask ``active`` is known, else the levels of
+    classical Ruge-Stueben AMG (pyamg's coarsening and interpolation, symmetric Gauss-Seidel
+    as in pyamg's default).  ``smoothing`` (geometric only): see :data:`.multigrid.SWEEPS`;
+    the Stokes velocity blocks use "forward-backward", the oxygen solves "symmetric"
+    (measured there: fewer GMRES iterations for the same time)."""
+    from .multigrid import VCycle, geometric_hierarchy
 
-        return geometric_hierarchy(A, active)
+    if active is not None:
+        return geometric_hierarchy(A, active, smoothing=smoothing)
     import pyamg
 
-    return pyamg.ruge_stuben_solver(A, max_coarse=400)
+    ml = pyamg.ruge_stuben_solver(A, max_coarse=400)
+    return VCycle([(lv.A, lv.P, lv.R) for lv in ml.levels[:-1]], ml.levels[-1].A,
+                  "symmetric")
 
 
 from .blocks import BlockAMG  # noqa: E402

@@ -19,7 +19,7 @@ import numpy as np
 def _hierarchy(A, mask):
     from . import amg_hierarchy
 
-    return amg_hierarchy(A, mask).aspreconditioner(cycle="V")
+    return amg_hierarchy(A, mask, smoothing="forward-backward")
 
 
 class BlockAMG:

@@ -12,22 +12,91 @@ with the coarse points kept exactly where some active fine point interpolates fr
 Near a wall the missing fine points make P a zero extension, which matches the homogeneous
 Dirichlet (no-slip) data there.  The coarse operator is the Galerkin product
 A_{l+1} = P^T A_l P (symmetric positive definite when A_l is), so no re-discretisation of
-the cut cells is needed on coarse grids.  Smoothing: one symmetric Gauss-Seidel sweep before
-and after the coarse correction (pyamg's C++ kernel), so a V-cycle is a symmetric operator
-(required by MINRES).  Measured on the C1 capillary u-blocks (dx = 0.25 um): V-cycle
-contraction 0.11-0.14, operator complexity 1.62, setup 0.06 s per block, against 0.07,
-2.8 and 0.37 s for classical Ruge-Stueben AMG; per digit gained it is 1.3x cheaper to apply
-and 6x cheaper to build.
+the cut cells is needed on coarse grids.
+
+The cycle (:class:`VCycle`), for A x = b on level l starting from x = 0:
+
+    x <- S_pre(x, b);   x <- x + P V_{l+1}(R (b - A x));   x <- S_post(x, b)
+
+with R = P^T and a pseudo-inverse on the coarsest level.  Smoothers are Gauss-Seidel sweeps
+(pyamg's C++ kernel): ``"forward-backward"`` is one forward sweep before and one backward
+sweep after the coarse correction; since the backward sweep is the adjoint of the forward
+one for symmetric A, the V-cycle is then a symmetric operator (required by MINRES) at half
+the cost of ``"symmetric"`` (a forward and a backward sweep on both sides).  Measured on the
+C1 capillary u_z block at dx = 0.125 um (8.7e5 unknowns, operator complexity 1.59):
+contraction 0.28 at 0.072 s per cycle (forward-backward) against 0.17 at 0.130 s
+(symmetric), i.e. 0.13 s against 0.17 s per digit gained.  pyamg's ``aspreconditioner`` cycle
+costs two more fine-level residuals (its stopping test); this one does not.
 """
 
 from __future__ import annotations
 
 import numpy as np
+import scipy.linalg as sla
 import scipy.sparse as sp
 
+#: Gauss-Seidel sweeps (before, after) the coarse correction, per smoothing name
+SWEEPS = {"forward-backward": (("forward",), ("backward",)),
+          "symmetric": (("forward", "backward"), ("forward", "backward"))}
 
-#: (pre, post) smoothers; forward then backward Gauss-Seidel keeps the V-cycle symmetric
-SMOOTHING = (("gauss_seidel", {"sweep": "symmetric"}), ("gauss_seidel", {"sweep": "symmetric"}))
+
+class VCycle:
+    """One multigrid V-cycle x = V b (an approximation of A^{-1} b), see the module docstring.
+
+    levels: [(A_0, P_0, R_0), (A_1, P_1, R_1), ...] from the finest level down (prolongation
+    P_l, restriction R_l, A_{l+1} = R_l A_l P_l); coarse: the coarsest operator (solved by
+    its pseudo-inverse).
+    """
+
+    def __init__(self, levels, coarse, smoothing: str = "forward-backward"):
+        from pyamg import amg_core
+
+        if smoothing not in SWEEPS:
+            raise ValueError(f"smoothing must be one of {sorted(SWEEPS)}, not {smoothing!r}")
+        self._gs = amg_core.gauss_seidel
+        self.smoothing = smoothing
+        self.levels = []
+        for A, P, R in levels:
+            self.levels.append(tuple(sp.csr_matrix(M, dtype=float) for M in (A, P, R)))
+        coarse = sp.csr_matrix(coarse, dtype=float)
+        self.coarse_inverse = sla.pinv(coarse.toarray()) if coarse.shape[0] else np.zeros((0, 0))
+        self.n = self.levels[0][0].shape[0] if self.levels else coarse.shape[0]
+        self.shape = (self.n, self.n)
+        self._coarse_nnz = coarse.nnz
+
+    def operator_complexity(self) -> float:
+        """Sum of the nonzeros of all level operators over those of the finest."""
+        nnz = [A.nnz for A, _, _ in self.levels] + [self._coarse_nnz]
+        return sum(nnz) / nnz[0]
+
+    def _sweep(self, A, x, b, direction: str):
+        n = len(x)
+        if direction == "forward":
+            self._gs(A.indptr, A.indices, A.data, x, b, 0, n, 1)
+        else:
+            self._gs(A.indptr, A.indices, A.data, x, b, n - 1, -1, -1)
+
+    def _cycle(self, level: int, b: np.ndarray) -> np.ndarray:
+        if level == len(self.levels):
+            return self.coarse_inverse @ b
+        A, P, R = self.levels[level]
+        pre, post = SWEEPS[self.smoothing]
+        x = np.zeros_like(b)
+        for d in pre:
+            self._sweep(A, x, b, d)
+        x += P @ self._cycle(level + 1, R @ (b - A @ x))
+        for d in post:
+            self._sweep(A, x, b, d)
+        return x
+
+    def matvec(self, b: np.ndarray) -> np.ndarray:
+        return self._cycle(0, np.ascontiguousarray(b, dtype=float))
+
+    def aspreconditioner(self):
+        """The cycle as a scipy LinearOperator (the ``M`` of scipy's Krylov solvers)."""
+        from scipy.sparse.linalg import LinearOperator
+
+        return LinearOperator(self.shape, matvec=self.matvec, dtype=float)
 
 
 def prolongation(active: np.ndarray) -> tuple[sp.csr_matrix, np.ndarray]:
@@ -68,11 +137,9 @@ def prolongation(active: np.ndarray) -> tuple[sp.csr_matrix, np.ndarray]:
     return P, used.reshape(cshape)
 
 
-def geometric_hierarchy(A: sp.csr_matrix, active: np.ndarray, *, max_coarse: int = 400):
-    """A pyamg MultilevelSolver built from :func:`prolongation` and Galerkin products."""
-    from pyamg.multilevel import MultilevelSolver
-    from pyamg.relaxation.smoothing import change_smoothers
-
+def geometric_hierarchy(A: sp.csr_matrix, active: np.ndarray, *, max_coarse: int = 400,
+                        smoothing: str = "forward-backward") -> VCycle:
+    """The :class:`VCycle` of :func:`prolongation` and Galerkin products on ``active``."""
     if A.shape[0] != int(active.sum()):
         raise ValueError(f"matrix has {A.shape[0]} rows, mask {int(active.sum())} points")
     levels = []
@@ -81,14 +148,8 @@ def geometric_hierarchy(A: sp.csr_matrix, active: np.ndarray, *, max_coarse: int
         P, coarse = prolongation(active)
         if P.shape[1] > 0.7 * P.shape[0]:  # the grid no longer coarsens
             break
-        lvl = MultilevelSolver.Level()
-        lvl.A, lvl.P, lvl.R = A, P, P.T.tocsr()
-        levels.append(lvl)
-        A = (lvl.R @ A @ P).tocsr()
+        R = P.T.tocsr()
+        levels.append((A, P, R))
+        A = (R @ A @ P).tocsr()
         active = coarse
-    last = MultilevelSolver.Level()
-    last.A = A
-    levels.append(last)
-    ml = MultilevelSolver(levels, coarse_solver="pinv")
-    change_smoothers(ml, presmoother=SMOOTHING[0], postsmoother=SMOOTHING[1])
-    return ml
+    return VCycle(levels, A, smoothing)

@@ -172,7 +172,7 @@ class _LinearSolver:
                 return x
             self.M = None
         if self.M is None:
-            self.M = amg_hierarchy(J, self.mask).aspreconditioner(cycle="V")
+            self.M = amg_hierarchy(J, self.mask).aspreconditioner()
             self.builds += 1
         x, its, res = self._gmres(J, rhs, bn, rtol, 1200)
         self.iterations.append(its)

@@ -1,0 +1,86 @@
+"""The multigrid V-cycle: the operator the Krylov solvers rely on."""
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+from fvsolver.linalg.multigrid import VCycle, geometric_hierarchy
+
+
+def _ball_poisson(n=24):
+    """7-point Dirichlet Laplacian on the grid points inside a ball (cut-off stencil)."""
+    c = (np.arange(n) - (n - 1) / 2) / (n / 2)
+    x, y, z = np.meshgrid(c, c, c, indexing="ij")
+    active = x * x + y * y + z * z < 0.9
+    number = np.full(active.shape, -1)
+    number[active] = np.arange(int(active.sum()))
+    rows, cols = [], []
+    idx = np.nonzero(active)
+    for a in range(3):
+        for step in (-1, 1):
+            nb = list(idx)
+            nb[a] = nb[a] + step
+            ok = (nb[a] >= 0) & (nb[a] < n)
+            j = np.full(len(idx[0]), -1)
+            j[ok] = number[tuple(v[ok] for v in nb)]
+            keep = j >= 0
+            rows.append(number[idx][keep])
+            cols.append(j[keep])
+    rows, cols = np.concatenate(rows), np.concatenate(cols)
+    m = int(active.sum())
+    off = sp.csr_matrix((-np.ones(len(rows)), (rows, cols)), shape=(m, m))
+    return (off + 6.0 * sp.identity(m)).tocsr(), active
+
+
+@pytest.mark.parametrize("smoothing, bound", [("forward-backward", 0.32), ("symmetric", 0.12)])
+def test_vcycle_is_symmetric_and_contracts(smoothing, bound):
+    A, active = _ball_poisson()
+    V = geometric_hierarchy(A, active, smoothing=smoothing, max_coarse=50)
+    assert len(V.levels) >= 2
+    rng = np.random.default_rng(1)
+    x, y = rng.random(A.shape[0]), rng.random(A.shape[0])
+    xVy, yVx = x @ V.matvec(y), y @ V.matvec(x)
+    assert abs(xVy - yVx) <= 1e-12 * abs(xVy)
+    # contraction of the error propagation I - V A (power iteration)
+    e = rng.random(A.shape[0])
+    for _ in range(20):
+        e_new = e - V.matvec(A @ e)
+        rho = np.linalg.norm(e_new) / np.linalg.norm(e)
+        e = e_new
+    assert 0 < rho < bound
+
+
+def test_vcycle_matches_pyamg_cycle():
+    """The same levels and smoothers give pyamg's V-cycle to rounding."""
+    from pyamg.multilevel import MultilevelSolver
+    from pyamg.relaxation.smoothing import change_smoothers
+
+    A, active = _ball_poisson(16)
+    V = geometric_hierarchy(A, active, smoothing="symmetric", max_coarse=30)
+    levels = []
+    for Al, P, R in V.levels:
+        lvl = MultilevelSolver.Level()
+        lvl.A, lvl.P, lvl.R = Al, P, R
+        levels.append(lvl)
+    last = MultilevelSolver.Level()
+    last.A = (V.levels[-1][2] @ V.levels[-1][0] @ V.levels[-1][1]).tocsr()
+    levels.append(last)
+    ml = MultilevelSolver(levels, coarse_solver="pinv")
+    sweep = ("gauss_seidel", {"sweep": "symmetric"})
+    change_smoothers(ml, presmoother=sweep, postsmoother=sweep)
+    b = np.random.default_rng(2).random(A.shape[0])
+    ref = ml.aspreconditioner(cycle="V").matvec(b)
+    assert np.allclose(V.matvec(b), ref, rtol=1e-12, atol=1e-14 * np.abs(ref).max())
+
+
+def test_single_level_is_an_exact_solve():
+    A, _ = _ball_poisson(6)
+    V = VCycle([], A)
+    b = np.arange(A.shape[0], dtype=float)
+    assert np.allclose(A @ V.matvec(b), b, rtol=1e-12, atol=1e-12)
+
+
+def test_unknown_smoothing_is_refused():
+    A, _ = _ball_poisson(6)
+    with pytest.raises(ValueError, match="smoothing"):
+        VCycle([], A, "jacobi")
