@@ -152,13 +152,12 @@ def assemble_stokes(geometry, mu: float, inlet: EndCondition, outlet: EndConditi
                     kn[:, :, k] = m[:, :, k]
                     kval[:, :, k] = np.where(m[:, :, k], cond.values, 0.0)
                     m[:, :, k] = False
-        num = np.full(m.shape, -1, dtype=np.int64)
+        num = np.full(m.shape, -1, dtype=np.int32)
         num[m] = np.arange(int(m.sum()))
         unknown.append(m)
         numbers.append(num)
         known.append((kn, kval))
 
-    offsets = np.cumsum([0] + [int(m.sum()) for m in unknown])
     # pressure cells: cells touching an unknown or Dirichlet face
     pcell = np.zeros(grid.shape, bool)
     for a in range(3):
@@ -168,11 +167,10 @@ def assemble_stokes(geometry, mu: float, inlet: EndCondition, outlet: EndConditi
         s_lo[a] = slice(1, None)
         s_hi[a] = slice(0, -1)
         pcell |= touch[tuple(s_lo)] | touch[tuple(s_hi)]
-    pnum = np.full(grid.shape, -1, dtype=np.int64)
+    pnum = np.full(grid.shape, -1, dtype=np.int32)
     pnum[pcell] = np.arange(int(pcell.sum()))
 
-    A_blocks, f_parts = [], []
-    D_rows, D_cols, D_vals = [], [], []
+    A_blocks, f_parts, DT_blocks = [], [], []
     g_vec = np.zeros(int(pcell.sum()))
     for a in range(3):
         fshape = grid.face_shape(a)
@@ -181,75 +179,82 @@ def assemble_stokes(geometry, mu: float, inlet: EndCondition, outlet: EndConditi
         strides = (fshape[1] * fshape[2], fshape[2], 1)
         n_a = len(flat)
         coords = grid.axes_coords(a)
-        pts = np.column_stack([coords[b][idx[b]] for b in range(3)])
-        diag = np.zeros(n_a)
-        rhs = np.zeros(n_a)
-        rows, cols, vals = [], [], []
         half = np.ones(n_a)
         if a == 2:
             half[(idx[2] == 0) | (idx[2] == nz)] = 0.5
         kn, kval = known[a]
         num_flat = numbers[a].ravel()
         kn_flat, kval_flat = kn.ravel(), kval.ravel()
-        for b in range(3):
-            hb2 = h[b] * h[b]
-            coef0 = mu / hb2
-            for s in (-1, 1):
-                nb_b = idx[b] + s
-                in_range = (nb_b >= 0) & (nb_b < fshape[b])
-                out_z = ~in_range if b == 2 else np.zeros(n_a, bool)
-                nb_flat = np.where(in_range, flat + s * strides[b], 0)
-                nnum = np.where(in_range, num_flat.take(nb_flat), -1)
-                is_unk = nnum >= 0
-                if a == 2 and b == 2:
-                    is_known = in_range & kn_flat.take(nb_flat)
-                else:
-                    is_known = np.zeros(n_a, bool)
+        diag = np.zeros(n_a)
+        rhs = np.zeros(n_a)
+        # one slot per stencil entry, ordered by flat offset so that every row's columns come
+        # out ascending: (-x, -y, -z, centre, +z, +y, +x); column -1 marks "no entry"
+        cols = np.empty((n_a, 7), dtype=np.int32)
+        vals = np.empty((n_a, 7))
+        cols[:, 3] = np.arange(n_a, dtype=np.int32)
+        for slot, (b, s) in zip((0, 1, 2, 4, 5, 6),
+                                ((0, -1), (1, -1), (2, -1), (2, 1), (1, 1), (0, 1))):
+            coef0 = mu / (h[b] * h[b])
+            nb_b = idx[b] + s
+            in_range = (nb_b >= 0) & (nb_b < fshape[b])
+            nb_flat = np.where(in_range, flat + s * strides[b], 0)
+            nnum = num_flat.take(nb_flat)
+            nnum[~in_range] = -1
+            is_unk = nnum >= 0
+            if a == 2 and b == 2:
+                coef = np.where(half < 1, 2.0 * coef0, coef0)  # half volume: gap h_z/2 .. h_z
+                is_known = in_range & kn_flat.take(nb_flat)
+            else:
                 coef = np.full(n_a, coef0)
-                if b == 2 and a == 2:
-                    coef[half < 1] *= 2.0  # half control volume: the z-gap is h_z / 2 ... h_z
-                # (ii) neighbour unknown: off-diagonal
-                rows.append(np.flatnonzero(is_unk))
-                cols.append(nnum[is_unk])
-                vals.append(-coef[is_unk])
-                diag[is_unk] += coef[is_unk]
-                # (iii) neighbour is a Dirichlet face
-                if is_known.any():
-                    diag[is_known] += coef[is_known]
-                    rhs[is_known] += coef[is_known] * kval_flat.take(nb_flat[is_known])
-                # (i) beyond an open end (tangential components, or end faces themselves)
-                if b == 2 and a != 2:
-                    for side, cond in ((-1, inlet), (1, outlet)):
-                        if cond.kind == "profile" and s == side:
-                            diag[out_z] += 2.0 * coef[out_z]  # u = 0 on the plane, theta = 1/2
-                        # pressure end: du/dz = 0, nothing to add
-                # (iv) a wall between: Gibou cut-cell coefficient mu / (theta h^2)
-                wall = ~(is_unk | is_known | out_z)
-                if wall.any():
-                    p = pts[wall]
-                    q = p.copy()
-                    q[:, b] += s * h[b]
-                    theta = np.maximum(geometry.wall_fraction(p, q), THETA_MIN)
-                    diag[wall] += coef[wall] / theta
-        rows = np.concatenate(rows)
-        cols = np.concatenate(cols)
-        vals = np.concatenate(vals)
-        A = sp.coo_matrix((np.concatenate([vals * half[rows], diag * half]),
-                           (np.concatenate([rows, np.arange(n_a)]),
-                            np.concatenate([cols, np.arange(n_a)]))), shape=(n_a, n_a)).tocsr()
+                is_known = None
+            # (ii) neighbour unknown: off-diagonal
+            cols[:, slot] = nnum
+            off = np.where(is_unk, coef, 0.0)
+            diag += off
+            np.negative(off, out=vals[:, slot])
+            wall = ~is_unk
+            # (iii) neighbour is a Dirichlet face
+            if is_known is not None and is_known.any():
+                diag += np.where(is_known, coef, 0.0)
+                rhs += np.where(is_known, coef * kval_flat.take(nb_flat), 0.0)
+                wall &= ~is_known
+            # (i) beyond an open end: for tangential components at a profile end u = 0 on
+            # the plane (theta = 1/2), at a pressure end du/dz = 0 (nothing); the end faces
+            # of u_z have no neighbour beyond (half control volume)
+            if b == 2:
+                cond = inlet if s == -1 else outlet
+                if a != 2 and cond.kind == "profile":
+                    diag += np.where(in_range, 0.0, 2.0 * coef)
+                wall &= in_range
+            # (iv) a wall between: Gibou cut-cell coefficient mu / (theta h^2)
+            w = np.flatnonzero(wall)
+            if len(w):
+                p = np.column_stack([coords[c][idx[c][w]] for c in range(3)])
+                q = p.copy()
+                q[:, b] += s * h[b]
+                theta = np.maximum(geometry.wall_fraction(p, q), THETA_MIN)
+                diag[w] += coef[w] / theta
+        vals[:, 3] = diag
+        vals *= half[:, None]
+        present = cols >= 0
+        indptr = np.concatenate([[0], np.cumsum(present.sum(axis=1))]).astype(np.int32)
+        A = sp.csr_matrix((vals[present], cols[present], indptr), shape=(n_a, n_a))
+        A.has_sorted_indices = True
         rhs *= half
-        # pressure gradient / divergence couplings
-        for side, shift in (("low", -1), ("high", 0)):
-            # the face's low-side cell is idx_a - 1 (face is that cell's high face, D = +1/h)
-            cell = [idx[0], idx[1], idx[2]]
+        # divergence couplings, as rows of D^T: the face's low-side cell (idx_a - 1; the face
+        # is its high face, D = +1/h_a) and high-side cell (idx_a, D = -1/h_a)
+        dcols = np.empty((n_a, 2), dtype=np.int32)
+        for slot, shift in ((0, -1), (1, 0)):
+            cell = list(idx)
             cell[a] = idx[a] + shift
             ok = (cell[a] >= 0) & (cell[a] < grid.shape[a])
             cnum = pnum[tuple(np.clip(cell[c], 0, grid.shape[c] - 1) for c in range(3))]
-            ok &= cnum >= 0
-            sign = 1.0 if side == "low" else -1.0
-            D_rows.append(cnum[ok])
-            D_cols.append(offsets[a] + np.nonzero(ok)[0])
-            D_vals.append(np.full(int(ok.sum()), sign / h[a]))
+            dcols[:, slot] = np.where(ok, cnum, -1)
+        present = dcols >= 0
+        dvals = np.broadcast_to(np.array([1.0, -1.0]) / h[a], (n_a, 2))
+        indptr = np.concatenate([[0], np.cumsum(present.sum(axis=1))]).astype(np.int32)
+        DT_blocks.append(sp.csr_matrix((dvals[present], dcols[present], indptr),
+                                       shape=(n_a, len(g_vec))))
         if a == 2:
             for k, cond, sign in ((0, inlet, 1.0), (nz, outlet, -1.0)):
                 if cond.kind == "pressure":
@@ -262,9 +267,7 @@ def assemble_stokes(geometry, mu: float, inlet: EndCondition, outlet: EndConditi
                     np.add.at(g_vec, cnum, -sign * kval[ki, kj, k] / h[2])
         A_blocks.append(A)
         f_parts.append(rhs)
-    n_u = int(offsets[-1])
-    D = sp.coo_matrix((np.concatenate(D_vals), (np.concatenate(D_rows), np.concatenate(D_cols))),
-                      shape=(len(g_vec), n_u)).tocsr()
+    D = sp.vstack(DT_blocks, format="csr").T.tocsr()
     face_index = tuple(np.ravel_multi_index(np.nonzero(unknown[a]), grid.face_shape(a))
                        for a in range(3))
     known_out = tuple((np.ravel_multi_index(np.nonzero(known[a][0]), grid.face_shape(a)),
