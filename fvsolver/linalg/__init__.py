@@ -79,11 +79,12 @@ class SaddleOperator:
     """y = K x for K = [[blockdiag(A_i), B^T], [B, 0]] without forming K.
 
     Applying the blocks one by one costs the same as one product with the assembled K but
-    skips its assembly (3 s and 0.7 GB at 1e6 cells)."""
+    skips its assembly (3 s and 0.7 GB at 1e6 cells).  ``parallel`` (a :class:`BlockAMG`
+    holding B) computes the product with its helper processes instead."""
 
-    def __init__(self, A_blocks, B: sp.csr_matrix, block_matvec=None):
+    def __init__(self, A_blocks, B: sp.csr_matrix, parallel=None):
         self.A = [sp.csr_matrix(a) for a in A_blocks]
-        self.block_matvec = block_matvec  # callable x_u -> blockdiag(A) x_u (e.g. BlockAMG)
+        self.parallel = parallel
         self.B = sp.csr_matrix(B)
         self.BT = self.B.T.tocsr()
         self.cuts = np.cumsum([0] + [a.shape[0] for a in self.A])
@@ -92,13 +93,16 @@ class SaddleOperator:
         self.shape = (n, n)
 
     def __matmul__(self, x: np.ndarray) -> np.ndarray:
+        return self.matvec(x)
+
+    def matvec(self, x: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        """K x, into ``out`` when given."""
+        if self.parallel is not None:
+            return self.parallel.saddle(x, out)
         n_u, c = self.n_u, self.cuts
-        y = np.empty(self.shape[0])
-        if self.block_matvec is not None:
-            y[:n_u] = self.block_matvec(x[:n_u])
-        else:
-            for i, a in enumerate(self.A):
-                y[c[i]:c[i + 1]] = a @ x[c[i]:c[i + 1]]
+        y = np.empty(self.shape[0]) if out is None else out
+        for i, a in enumerate(self.A):
+            y[c[i]:c[i + 1]] = a @ x[c[i]:c[i + 1]]
         y[:n_u] += self.BT @ x[n_u:]
         y[n_u:] = self.B @ x[:n_u]
         return y
@@ -133,13 +137,12 @@ def solve_saddle(A_blocks, B: sp.csr_matrix, rhs: np.ndarray, *, rtol: float = 1
     n_u = K.n_u
     # One BLAS thread: the second core is the AMG helper's; BLAS threads spinning beside it
     # were measured to slow the C1 solve 1.8x.
-    with threadpool_limits(limits=1), BlockAMG(K.A, workers, masks) as amg:
+    with threadpool_limits(limits=1), BlockAMG(K.A, workers, masks, K.B) as amg:
         if amg.helpers:
-            K.block_matvec = amg.matvec
+            K.parallel = amg
 
-        def apply(r):
-            out = np.empty_like(r)
-            out[:n_u] = amg(r[:n_u])
+        def apply(r, out):
+            amg(r[:n_u], out=out[:n_u])
             rp = r[n_u:]
             np.multiply(sinv, rp, out=out[n_u:])
             if coarse is not None:
@@ -148,8 +151,8 @@ def solve_saddle(A_blocks, B: sp.csr_matrix, rhs: np.ndarray, *, rtol: float = 1
 
         setup = time.perf_counter() - t0
         t1 = time.perf_counter()
-        x, its, res, hist = minres_p(K, rhs, apply, x0=x0, rtol=rtol, maxiter=maxiter,
-                                     callback=callback)
+        x, its, res, hist = minres_p(K.matvec, rhs, apply, x0=x0, rtol=rtol,
+                                     maxiter=maxiter, callback=callback)
     info = SolveInfo("minres+block-multigrid", its, res, rtol, setup,
                      time.perf_counter() - t1, tuple(hist))
     log.debug("minres: %d iterations, true residual %.3e", its, res)
@@ -161,20 +164,29 @@ def solve_saddle(A_blocks, B: sp.csr_matrix, rhs: np.ndarray, *, rtol: float = 1
 def minres_p(K, b, P, *, x0=None, rtol=1e-9, maxiter=1000, callback=None):
     """Preconditioned MINRES (Paige & Saunders 1975), written out so the stopping rule is ours.
 
-    K symmetric (anything with ``K @ x``), P an SPD approximation of K^{-1} (a callable).  The
-    recurrence tracks phibar_k = ||r_k||_P = sqrt(r_k^T P r_k), exact in exact arithmetic.
-    Iteration stops when the *true* residual satisfies ||b - K x||_2 <= rtol ||b||_2: whenever
-    the estimate phibar_k / phibar_0 drops below a target (initially rtol), the true residual
-    is computed (one extra product with K); if it is still too large the target is lowered by
-    the missing factor and the same recurrence continues (nothing is thrown away).
+    K(x, out) writes K x into out, for K symmetric; P(r, out) writes P r, for P an SPD
+    approximation of K^{-1}.  Each iteration allocates nothing: the three Lanczos vectors
+    rotate through fixed buffers.  The recurrence tracks phibar_k = ||r_k||_P =
+    sqrt(r_k^T P r_k), exact in exact arithmetic.  Iteration stops when the *true* residual
+    satisfies ||b - K x||_2 <= rtol ||b||_2: whenever the estimate phibar_k / phibar_0
+    drops below a target (initially rtol), the true residual is computed (one extra product
+    with K); if it is still too large the target is lowered by the missing factor and the
+    same recurrence continues (nothing is thrown away).
 
     Returns (x, iterations, true relative residual, history of phibar_k / phibar_0).
     """
+    from scipy.linalg.blas import daxpy  # y += a x in one pass, in place
+
     n = len(b)
     x = np.zeros(n) if x0 is None else np.array(x0, dtype=float)
     bnorm = float(np.linalg.norm(b))
-    r1 = b - K @ x if x0 is not None else b.copy()
-    y = P(r1)
+    tmp = np.empty(n)
+
+    def true_residual():
+        return float(np.linalg.norm(b - K(x, tmp)) / bnorm)
+
+    r1 = b - K(x, tmp) if x0 is not None else b.copy()
+    y = P(r1, np.empty(n))  # y holds P r2 between iterations
     beta1 = float(np.sqrt(max(r1 @ y, 0.0)))
     history = [1.0]
     if beta1 == 0.0 or bnorm == 0.0:
@@ -184,18 +196,17 @@ def minres_p(K, b, P, *, x0=None, rtol=1e-9, maxiter=1000, callback=None):
     w, w1, w2 = np.zeros(n), np.zeros(n), np.zeros(n)
     v = np.empty(n)
     r2 = r1.copy()
+    free = np.empty(n)  # the buffer the next K v goes into
     target = rtol
-    from scipy.linalg.blas import daxpy  # y += a x in one pass, in place
-
     for itn in range(1, maxiter + 1):
         np.multiply(y, 1.0 / beta, out=v)
-        y = K @ v
+        Kv = K(v, free)
         if itn >= 2:
-            y = daxpy(r1, y, a=-beta / oldb)
-        alfa = float(v @ y)
-        y = daxpy(r2, y, a=-alfa / beta)
-        r1, r2 = r2, y
-        y = P(r2)
+            Kv = daxpy(r1, Kv, a=-beta / oldb)
+        alfa = float(v @ Kv)
+        Kv = daxpy(r2, Kv, a=-alfa / beta)
+        r1, r2, free = r2, Kv, r1
+        y = P(r2, y)
         oldb = beta
         beta = float(np.sqrt(max(r2 @ y, 0.0)))
         oldeps = epsln
@@ -217,9 +228,8 @@ def minres_p(K, b, P, *, x0=None, rtol=1e-9, maxiter=1000, callback=None):
         if callback is not None:
             callback(itn, phibar / beta1)
         if phibar / beta1 <= target or beta == 0.0:
-            true_res = float(np.linalg.norm(b - K @ x) / bnorm)
+            true_res = true_residual()
             if true_res <= rtol or beta == 0.0:
                 return x, itn, true_res, history
             target = min(target, phibar / beta1) * 0.8 * rtol / true_res
-    true_res = float(np.linalg.norm(b - K @ x) / bnorm)
-    return x, maxiter, true_res, history
+    return x, maxiter, true_residual(), history

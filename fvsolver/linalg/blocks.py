@@ -1,12 +1,18 @@
-"""Block-diagonal multigrid preconditioner applied on both cores.
+"""Block-diagonal multigrid preconditioner and the saddle-point product, on both cores.
 
 pyamg's kernels hold the GIL, so threads do not overlap; instead each of the first k blocks
 gets a forked helper process that builds and applies its own hierarchy, and this process
-keeps the last block (and the Krylov work).  Residual pieces travel through shared memory;
+keeps the last block (and the Krylov work).  Vector pieces travel through shared memory;
 a one-byte pipe message starts and ends each application.  With 3 velocity blocks on 2
-cores the three V-cycles then share both cores (measured at 1.1e6 cells: 0.29 s per
-application with one helper holding two blocks, against the numbers in ``fvsolver bench``
-with one helper per block).
+cores the three V-cycles then share both cores.
+
+Each helper also owns its block row and column of the saddle-point operator
+
+    K [u; p] = [ A_i u_i + (B^T)_i p ]_i ,   B u = sum_i B_i u_i
+
+(``(B^T)_i`` the rows of B^T of block i, ``B_i`` the columns of B), so one product with K
+costs the main process its own block plus the sum of the pieces (measured at 1.1e6 cells:
+0.035 s against 0.07 s with B and B^T applied by the main process).
 """
 
 from __future__ import annotations
@@ -14,6 +20,7 @@ from __future__ import annotations
 import multiprocessing as mp
 
 import numpy as np
+import scipy.sparse as sp
 
 
 def _hierarchy(A, mask):
@@ -22,66 +29,113 @@ def _hierarchy(A, mask):
     return amg_hierarchy(A, mask, smoothing="forward-backward")
 
 
-class BlockAMG:
-    """``P(r)``: one V-cycle per diagonal block; ``matvec(x)``: blockdiag(A_i) x, also split
-    over the helpers.  Use as a context manager (the helpers stop on exit)."""
+class _Block:
+    """Block i's operators: A_i, (B^T)_i (rows), B_i (columns), its V-cycle once built."""
 
-    def __init__(self, blocks, workers: int = 1, masks=None):
+    def __init__(self, A, mask, BT_rows=None, B_cols=None):
+        self.A, self.mask, self.BT, self.B = A, mask, BT_rows, B_cols
+        self.M = None
+
+    def build(self):
+        self.M = _hierarchy(self.A, self.mask)
+
+    def saddle(self, u, p, out_u, out_p):
+        np.copyto(out_u, self.A @ u)
+        out_u += self.BT @ p
+        np.copyto(out_p, self.B @ u)
+
+
+class BlockAMG:
+    """``P(r)``: one V-cycle per diagonal block; ``saddle(x)``: K x for
+    K = [[blockdiag(A_i), B^T], [B, 0]] (when B is given), both split over the helpers.
+    Use as a context manager (the helpers stop on exit)."""
+
+    def __init__(self, blocks, workers: int = 1, masks=None, B: sp.csr_matrix | None = None):
         masks = list(masks) if masks is not None else [None] * len(blocks)
         self.cuts = np.cumsum([0] + [b.shape[0] for b in blocks])
         self.n = int(self.cuts[-1])
-        self.helpers = []  # (block index, process, connection, in view, out view)
+        self.n_p = B.shape[0] if B is not None else 0
+        c = self.cuts
+        if B is not None:
+            Bc = sp.csc_matrix(B)
+            parts = [(sp.csr_matrix(Bc[:, c[i]:c[i + 1]].T), sp.csr_matrix(Bc[:, c[i]:c[i + 1]]))
+                     for i in range(len(blocks))]
+        else:
+            parts = [(None, None)] * len(blocks)
+        self.blocks = [_Block(blocks[i], masks[i], *parts[i]) for i in range(len(blocks))]
+        self.helpers = []  # (block index, process, connection, in, out, pressure out views)
         n_help = len(blocks) - 1 if workers > 1 and "fork" in mp.get_all_start_methods() else 0
         ctx = mp.get_context("fork") if n_help else None
+        self._p_shared = mp.RawArray("d", max(self.n_p, 1)) if n_help else None
         for i in range(n_help):
             size = max(int(blocks[i].shape[0]), 1)
-            shared_in, shared_out = mp.RawArray("d", size), mp.RawArray("d", size)
+            shared = (mp.RawArray("d", size), mp.RawArray("d", size),
+                      mp.RawArray("d", max(self.n_p, 1)))
             conn, child = ctx.Pipe()
             proc = ctx.Process(target=_helper_loop,
-                               args=(blocks[i], masks[i], shared_in, shared_out, child),
+                               args=(self.blocks[i], shared, self._p_shared, child),
                                daemon=True)
             proc.start()
             child.close()
-            self.helpers.append((i, proc, conn,
-                                 np.frombuffer(shared_in, dtype=float)[:blocks[i].shape[0]],
-                                 np.frombuffer(shared_out, dtype=float)[:blocks[i].shape[0]]))
-        self.local = [(i, _hierarchy(blocks[i], masks[i])) for i in range(n_help, len(blocks))]
-        self.local_A = [(i, blocks[i]) for i in range(n_help, len(blocks))]
-        for i, proc, conn, _, _ in self.helpers:
+            n_i = blocks[i].shape[0]
+            self.helpers.append((i, proc, conn, np.frombuffer(shared[0])[:n_i],
+                                 np.frombuffer(shared[1])[:n_i],
+                                 np.frombuffer(shared[2])[:self.n_p]))
+        self.local = self.blocks[n_help:]
+        self.local_index = list(range(n_help, len(blocks)))
+        for blk in self.local:
+            blk.build()
+        for i, proc, conn, *_ in self.helpers:
             msg = conn.recv()  # the helper finished its setup
             if msg != "ready":
                 self.close()
                 raise RuntimeError(f"multigrid helper for block {i} failed: {msg}")
+        self._scratch = np.empty(self.n_p)
+        self._p_view = (np.frombuffer(self._p_shared)[:self.n_p] if self._p_shared is not None
+                        else None)
 
-    def __call__(self, r: np.ndarray) -> np.ndarray:
-        """One V-cycle per block."""
-        return self._blockwise(r, b"g", [(i, M.matvec) for i, M in self.local])
-
-    def matvec(self, x: np.ndarray) -> np.ndarray:
-        """blockdiag(A_i) x, the helpers' blocks computed in their processes."""
-        return self._blockwise(x, b"m", [(i, A.__matmul__) for i, A in self.local_A])
-
-    def _blockwise(self, x: np.ndarray, command: bytes, local) -> np.ndarray:
-        """Start ``command`` on every helper's piece of x, do the local blocks, collect."""
-        out = np.empty(self.n)
+    def __call__(self, r: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        """One V-cycle per block of r (length n), into ``out`` if given."""
+        out = np.empty(self.n) if out is None else out
         c = self.cuts
-        for i, _, conn, rin, _ in self.helpers:
-            rin[:] = x[c[i]:c[i + 1]]
-            conn.send_bytes(command)
-        for i, apply in local:
-            out[c[i]:c[i + 1]] = apply(x[c[i]:c[i + 1]])
-        for i, _, conn, _, rout in self.helpers:
+        for i, _, conn, rin, _, _ in self.helpers:
+            rin[:] = r[c[i]:c[i + 1]]
+            conn.send_bytes(b"g")
+        for i, blk in zip(self.local_index, self.local):
+            out[c[i]:c[i + 1]] = blk.M.matvec(r[c[i]:c[i + 1]])
+        for i, _, conn, _, rout, _ in self.helpers:
             conn.recv_bytes()
             out[c[i]:c[i + 1]] = rout
         return out
 
+    def saddle(self, x: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        """K x for x = [u; p] (length n + n_p), into ``out`` if given."""
+        n, c = self.n, self.cuts
+        y = np.empty(n + self.n_p) if out is None else out
+        p = x[n:]
+        if self.helpers:
+            self._p_view[:] = p
+        for i, _, conn, rin, _, _ in self.helpers:
+            rin[:] = x[c[i]:c[i + 1]]
+            conn.send_bytes(b"k")
+        yp = y[n:]
+        yp[:] = 0.0
+        for i, blk in zip(self.local_index, self.local):
+            blk.saddle(x[c[i]:c[i + 1]], p, y[c[i]:c[i + 1]], self._scratch)
+            yp += self._scratch
+        for i, _, conn, _, rout, pout in self.helpers:
+            conn.recv_bytes()
+            y[c[i]:c[i + 1]] = rout
+            yp += pout
+        return y
+
     def close(self):
-        for _, proc, conn, _, _ in self.helpers:
+        for _, proc, conn, *_ in self.helpers:
             try:
                 conn.send_bytes(b"q")
             except (BrokenPipeError, OSError):
                 pass
-        for _, proc, conn, _, _ in self.helpers:
+        for _, proc, conn, *_ in self.helpers:
             proc.join(timeout=5)
             if proc.is_alive():
                 proc.terminate()
@@ -94,24 +148,25 @@ class BlockAMG:
         self.close()
 
 
-def _helper_loop(A, mask, shared_in, shared_out, conn):
+def _helper_loop(block: _Block, shared, p_shared, conn):
     try:
-        M = _hierarchy(A, mask)
+        block.build()
         conn.send("ready")
     except Exception as err:  # report to the parent instead of dying silently
         conn.send(f"{type(err).__name__}: {err}")
         return
-    rin = np.frombuffer(shared_in, dtype=float)[:A.shape[0]]
-    rout = np.frombuffer(shared_out, dtype=float)[:A.shape[0]]
+    n, n_p = block.A.shape[0], (block.B.shape[0] if block.B is not None else 0)
+    rin, rout = np.frombuffer(shared[0])[:n], np.frombuffer(shared[1])[:n]
+    pout, pin = np.frombuffer(shared[2])[:n_p], np.frombuffer(p_shared)[:n_p]
     while True:
         try:
             msg = conn.recv_bytes()
         except EOFError:
             return
         if msg == b"g":
-            rout[:] = M.matvec(rin)
-        elif msg == b"m":
-            rout[:] = A @ rin
+            rout[:] = block.M.matvec(rin)
+        elif msg == b"k":
+            block.saddle(rin, pin, rout, pout)
         else:
             return
         conn.send_bytes(b"d")
