@@ -137,7 +137,7 @@ def solve_saddle(A_blocks, B: sp.csr_matrix, rhs: np.ndarray, *, rtol: float = 1
     n_u = K.n_u
     # One BLAS thread: the second core is the AMG helper's; BLAS threads spinning beside it
     # were measured to slow the C1 solve 1.8x.
-    with threadpool_limits(limits=1), BlockAMG(K.A, workers, masks, K.B) as amg:
+    with threadpool_limits(limits=1), BlockAMG(K.A, workers, masks, K.BT) as amg:
         if amg.helpers:
             K.parallel = amg
 

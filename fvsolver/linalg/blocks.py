@@ -47,19 +47,19 @@ class _Block:
 
 class BlockAMG:
     """``P(r)``: one V-cycle per diagonal block; ``saddle(x)``: K x for
-    K = [[blockdiag(A_i), B^T], [B, 0]] (when B is given), both split over the helpers.
+    K = [[blockdiag(A_i), B^T], [B, 0]] (when B^T is given), both split over the helpers.
     Use as a context manager (the helpers stop on exit)."""
 
-    def __init__(self, blocks, workers: int = 1, masks=None, B: sp.csr_matrix | None = None):
+    def __init__(self, blocks, workers: int = 1, masks=None, BT: sp.csr_matrix | None = None):
         masks = list(masks) if masks is not None else [None] * len(blocks)
         self.cuts = np.cumsum([0] + [b.shape[0] for b in blocks])
         self.n = int(self.cuts[-1])
-        self.n_p = B.shape[0] if B is not None else 0
+        self.n_p = BT.shape[1] if BT is not None else 0
         c = self.cuts
-        if B is not None:
-            Bc = sp.csc_matrix(B)
-            parts = [(sp.csr_matrix(Bc[:, c[i]:c[i + 1]].T), sp.csr_matrix(Bc[:, c[i]:c[i + 1]]))
-                     for i in range(len(blocks))]
+        if BT is not None:
+            BT = sp.csr_matrix(BT)
+            # row slices of B^T are cheap; their transposes are B's column blocks
+            parts = [(BT[c[i]:c[i + 1]], BT[c[i]:c[i + 1]].T.tocsr()) for i in range(len(blocks))]
         else:
             parts = [(None, None)] * len(blocks)
         self.blocks = [_Block(blocks[i], masks[i], *parts[i]) for i in range(len(blocks))]
