@@ -11,16 +11,28 @@ by MINRES with the block-diagonal SPD preconditioner
     S_hat^{-1} = diag( B diag(A)^{-1} B^T )^{-1} + Z T^{-1} Z^T
 
 One multigrid V-cycle per velocity block: geometric Galerkin multigrid on the block's face
-grid when its mask is given (:mod:`.multigrid`), else classical Ruge-Stueben AMG (measured
-on the capillary: 4x more error reduction per unit cost than smoothed aggregation).  The
-pressure block is two-level: the diagonal of the Schur complement with A replaced by its
-diagonal (equal to the classical (1/mu) M_p away from walls, smaller where cut cells make
-faces stiff), plus an optional coarse correction Z T^{-1} Z^T with T ~ Z^T S Z on a coarse
-space Z (the flow stage passes layer-constant pressures, whose S is the 1-D Poiseuille
-operator that the local estimate misses by orders of magnitude in long vessels; it cuts
-MINRES iterations from ~100 to ~60 on C1).  Convergence of MINRES with such a P does not
-depend on h for Stokes (Silvester & Wathen, SIAM J. Numer. Anal. 31, 1994; Elman, Silvester
-& Wathen, "Finite Elements and Fast Iterative Solvers", ch. 4).
+grid when its mask is given (:mod:`.multigrid`, forward/backward Gauss-Seidel), else
+classical Ruge-Stueben AMG (measured on the capillary: 4x more error reduction per unit
+cost than smoothed aggregation).  The pressure block is two-level: the diagonal of the Schur
+complement with A replaced by its diagonal (equal to the classical (1/mu) M_p away from
+walls, smaller where cut cells make faces stiff), plus an optional coarse correction
+Z T^{-1} Z^T with T ~ Z^T S Z on a coarse space Z (the flow stage passes layer-constant
+pressures, whose S is the 1-D Poiseuille operator that the local estimate misses by orders
+of magnitude in long vessels).
+
+Measured on C1 (dx = 0.25 um, 5.4e5 unknowns; Lanczos with full reorthogonalisation on
+P K): eigenvalues in [-0.93, -0.16] U [0.71, 1.91] with the coarse space, while without it
+the negative interval reaches -0.004 (the layer modes) and MINRES needs 97 instead of 74
+iterations.  The V-cycle blocks alone give V A in [0.67, 1.0].  What limits the count now
+is the pressure side: the Ritz vectors nearest -0.16 live on the pressure cells cut by the
+vessel wall (97 % of their weight within 0.4 um of it), where diag(B diag(A)^{-1} B^T)
+overestimates S; rescaling those cells' diagonal by 0.5 or 2 made MINRES slower (90, 82),
+so a better estimate there needs more than a diagonal.  With the velocity blocks solved
+almost exactly MINRES needs 57 (dx = 0.25 um) and 71 (dx = 0.125 um) iterations; with one
+V-cycle 74 and 91.  Convergence of MINRES with such a P does not depend on h for Stokes
+on fixed domains (Silvester & Wathen, SIAM J. Numer. Anal. 31, 1994; Elman, Silvester &
+Wathen, "Finite Elements and Fast Iterative Solvers", ch. 4); the slow growth seen here
+comes with the cut cells, whose number grows as the wall is resolved.
 
 Stopping rule: the true residual ``||b - K x||_2 <= rtol ||b||_2`` (see :func:`minres_p`);
 :class:`ConvergenceError` is raised when ``maxiter`` iterations do not reach it.
