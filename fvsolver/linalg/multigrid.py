@@ -108,32 +108,20 @@ def prolongation(active: np.ndarray) -> tuple[sp.csr_matrix, np.ndarray]:
     """
     shape = active.shape
     cshape = tuple(n // 2 + 1 for n in shape)
-    idx = np.nonzero(active)
-    n_f = len(idx[0])
-    options = []
-    for i in idx:
-        even = i % 2 == 0
-        options.append(((i // 2, np.where(even, 1.0, 0.5)),
-                        (i // 2 + 1, np.where(even, 0.0, 0.5))))
-    rows, cols, vals = [], [], []
-    fine = np.arange(n_f)
-    for cx, wx in options[0]:
-        for cy, wy in options[1]:
-            for cz, wz in options[2]:
-                w = wx * wy * wz
-                ok = w > 0
-                flat = np.ravel_multi_index((np.minimum(cx, cshape[0] - 1),
-                                             np.minimum(cy, cshape[1] - 1),
-                                             np.minimum(cz, cshape[2] - 1)), cshape)
-                rows.append(fine[ok])
-                cols.append(flat[ok])
-                vals.append(w[ok])
-    rows, cols, vals = (np.concatenate(v) for v in (rows, cols, vals))
-    used = np.zeros(int(np.prod(cshape)), bool)
-    used[cols] = True
-    number = np.full(used.shape, -1, np.int64)
-    number[used] = np.arange(int(used.sum()))
-    P = sp.csr_matrix((vals, (rows, number[cols])), shape=(n_f, int(used.sum())))
+    # P restricted from the tensor product P_0 (x) P_1 (x) P_2 of the 1-D interpolations
+    # (row i: weight 1 at column i/2 for even i, 1/2 at (i-1)/2 and (i+1)/2 for odd i)
+    full = None
+    for n, nc in zip(shape, cshape):
+        i = np.arange(n)
+        odd = i % 2 == 1
+        rows = np.concatenate([i, i[odd]])
+        cols = np.concatenate([i // 2, i[odd] // 2 + 1])
+        vals = np.concatenate([np.where(odd, 0.5, 1.0), np.full(int(odd.sum()), 0.5)])
+        p1 = sp.csr_matrix((vals, (rows, cols)), shape=(n, nc))
+        full = p1 if full is None else sp.kron(full, p1, format="csr")
+    P = full[np.flatnonzero(active)]
+    used = np.diff(P.tocsc().indptr) > 0
+    P = P[:, np.flatnonzero(used)].tocsr()
     return P, used.reshape(cshape)
 
 
