@@ -1,8 +1,12 @@
 """``fvsolver bench``: time the standard workloads, each in a fresh process.
 
 Every workload runs in its own child process so its peak memory is its own: the reported
-peak is the child's maximum resident set plus that of its multigrid helper processes (an
-upper bound: forked helpers share pages with their parent).  Oxygen workloads also report
+peak is the largest total proportional set size (PSS, from /proc/PID/smaps_rollup) of the
+workload process and its multigrid helpers, sampled every 0.1 s by a thread.  PSS charges a
+page shared by k processes 1/k to each, so the sum is the physical memory the process tree
+holds; forked helpers share most of their pages with their parent, and summing resident
+sets would count those twice.  (Where /proc is unavailable the peak falls back to the
+process's maximum resident set plus its largest finished child's.)  Oxygen workloads also report
 the peak of the memory allocated during the oxygen stage alone (tracemalloc, which sees
 numpy's allocations).  Stokes stages: geometry (masks), flow assembly (matrices, inlet
 profile, coarse space), multigrid setup, Krylov solve.  Oxygen workloads time the oxygen
@@ -14,8 +18,10 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -34,8 +40,70 @@ WORKLOADS = {
 }
 
 
+def _tree_pss_bytes(pid: int) -> int | None:
+    """Sum of the PSS of process ``pid`` and all its descendants [bytes], None without /proc."""
+    total, stack, seen = 0, [pid], set()
+    while stack:
+        p = stack.pop()
+        if p in seen:
+            continue
+        seen.add(p)
+        try:
+            with open(f"/proc/{p}/smaps_rollup") as fh:
+                for line in fh:
+                    if line.startswith("Pss:"):
+                        total += int(line.split()[1]) * 1024
+                        break
+            for task in os.listdir(f"/proc/{p}/task"):
+                with open(f"/proc/{p}/task/{task}/children") as fh:
+                    stack.extend(int(c) for c in fh.read().split())
+        except (FileNotFoundError, ProcessLookupError, PermissionError):
+            if p == pid:
+                return None
+    return total
+
+
+class TreeMemorySampler:
+    """Peak of :func:`_tree_pss_bytes` of this process tree while the context is open."""
+
+    def __init__(self, interval: float = 0.1):
+        self.interval = interval
+        self.peak: int | None = _tree_pss_bytes(os.getpid())
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def _run(self):
+        while not self._stop.wait(self.interval):
+            now = _tree_pss_bytes(os.getpid())
+            if now is None:
+                return
+            self.peak = max(self.peak or 0, now)
+
+    def __enter__(self):
+        if self.peak is not None:
+            self._thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join()
+
+
 def _workload(name: str) -> dict:
     """Run one workload in this process and return its measurements."""
+    with TreeMemorySampler() as mem:
+        out = _measure(name)
+    if mem.peak is not None:
+        out["peak_memory"] = max(mem.peak, _tree_pss_bytes(os.getpid()) or 0)
+        out["peak_memory_method"] = "sum of PSS of the process tree, sampled every 0.1 s"
+    else:
+        out["peak_memory_method"] = "max RSS of the process + largest child's"
+    return out
+
+
+def _measure(name: str) -> dict:
+    """The stages of one workload, timed."""
     import tracemalloc
 
     from .case import case_from_dict

@@ -30,7 +30,8 @@ Progress = Callable[[str, int, float], None]  # (stage, iteration, relative resi
 
 
 def peak_memory_bytes() -> int:
-    """Peak resident memory of this process plus its finished helper processes [bytes]."""
+    """Peak resident set of this process plus that of its largest finished child [bytes]
+    (getrusage; ``fvsolver bench`` measures the process tree's proportional set size)."""
     own = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     kids = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
     return int((own + kids) * 1024)
