@@ -185,10 +185,18 @@ def run_workload(name: str) -> dict:
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
-def main(*, quick: bool = False, out: str | None = None) -> int:
+def main(*, quick: bool = False, out: str | None = None, only=()) -> int:
+    from .errors import CaseError
     from .io.results import write_json
 
-    names = [n for n, s in WORKLOADS.items() if s["quick"] or not quick]
+    for name in only:
+        if name not in WORKLOADS:
+            raise CaseError("--only", f"unknown workload {name!r}; known: "
+                            + ", ".join(WORKLOADS))
+    if only:
+        names = [n for n in WORKLOADS if n in only]
+    else:
+        names = [n for n, s in WORKLOADS.items() if s["quick"] or not quick]
     ref = machine_reference()
     print(f"machine reference: 7-point matvec {ref['matvec_7pt_1e6_rows_ms']:.1f} ms per 1e6 rows")
     results = []

@@ -68,6 +68,8 @@ def _parser() -> argparse.ArgumentParser:
         sp = sub.add_parser(name, help=helptext)
         sp.add_argument("--quick", action="store_true", help="coarse grids only (seconds)")
         sp.add_argument("--out", help=f"output folder (default output/{name})")
+    sub.choices["bench"].add_argument("--only", action="append", default=[], metavar="NAME",
+                                      help="run only this workload (repeatable)")
     for sp in sub.choices.values():
         sp.add_argument("--quiet", action="store_true", help="no progress or log on stderr")
     return p
@@ -135,7 +137,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "bench":
             from .bench import main as bench_main
 
-            return bench_main(quick=args.quick, out=args.out)
+            return bench_main(quick=args.quick, out=args.out, only=args.only)
     except (CaseError, GeometryError) as err:
         progress.done()
         sys.stderr.write(f"fvsolver: error: {err}\n")

@@ -88,3 +88,18 @@ def test_sweep_writes_csv_and_points(root, tmp_path):
     slow, fast = (float(r.split(",")[1]) for r in rows[1:])
     assert fast > slow  # more flow brings more oxygen to the robot
     assert len(list((out / "runs").glob("*/summary.json"))) == 2
+
+
+def test_bench_only_runs_the_named_workload(tmp_path, capsys):
+    assert main(["bench", "--only", "c2_redcell_newton_dx200um", "--out", str(tmp_path),
+                 "--quiet"]) == 0
+    data = json.loads((tmp_path / "bench.json").read_text())
+    assert [w["workload"] for w in data["workloads"]] == ["c2_redcell_newton_dx200um"]
+    assert data["workloads"][0]["peak_memory"] > 0
+
+
+def test_bench_unknown_workload_exits_2(tmp_path, capsys):
+    assert main(["bench", "--only", "c9_nothing", "--out", str(tmp_path / "b")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("fvsolver: error: --only: unknown workload")
+    assert not (tmp_path / "b").exists()
