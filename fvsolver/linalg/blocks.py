@@ -12,7 +12,7 @@ Each helper also owns its block row and column of the saddle-point operator
 
 (``(B^T)_i`` the rows of B^T of block i, ``B_i`` the columns of B), so one product with K
 costs the main process its own block plus the sum of the pieces (measured at 1.1e6 cells:
-0.035 s against 0.07 s with B and B^T applied by the main process).
+0.046 s per product, against 0.057 s in one process).
 """
 
 from __future__ import annotations
@@ -94,17 +94,27 @@ class BlockAMG:
         self._p_view = (np.frombuffer(self._p_shared)[:self.n_p] if self._p_shared is not None
                         else None)
 
+    def _start(self, x: np.ndarray, command: bytes):
+        """Hand each helper its piece of x and start ``command`` on it."""
+        c = self.cuts
+        for i, _, conn, rin, _, _ in self.helpers:
+            rin[:] = x[c[i]:c[i + 1]]
+            conn.send_bytes(command)
+
+    def _finished(self):
+        """Wait for each helper in turn: (block index, its output piece, its B_i u_i)."""
+        for i, _, conn, _, rout, pout in self.helpers:
+            conn.recv_bytes()
+            yield i, rout, pout
+
     def __call__(self, r: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
         """One V-cycle per block of r (length n), into ``out`` if given."""
         out = np.empty(self.n) if out is None else out
         c = self.cuts
-        for i, _, conn, rin, _, _ in self.helpers:
-            rin[:] = r[c[i]:c[i + 1]]
-            conn.send_bytes(b"g")
+        self._start(r, b"g")
         for i, blk in zip(self.local_index, self.local):
             out[c[i]:c[i + 1]] = blk.M.matvec(r[c[i]:c[i + 1]])
-        for i, _, conn, _, rout, _ in self.helpers:
-            conn.recv_bytes()
+        for i, rout, _ in self._finished():
             out[c[i]:c[i + 1]] = rout
         return out
 
@@ -115,16 +125,13 @@ class BlockAMG:
         p = x[n:]
         if self.helpers:
             self._p_view[:] = p
-        for i, _, conn, rin, _, _ in self.helpers:
-            rin[:] = x[c[i]:c[i + 1]]
-            conn.send_bytes(b"k")
+        self._start(x, b"k")
         yp = y[n:]
         yp[:] = 0.0
         for i, blk in zip(self.local_index, self.local):
             blk.saddle(x[c[i]:c[i + 1]], p, y[c[i]:c[i + 1]], self._scratch)
             yp += self._scratch
-        for i, _, conn, _, rout, pout in self.helpers:
-            conn.recv_bytes()
+        for i, rout, pout in self._finished():
             y[c[i]:c[i + 1]] = rout
             yp += pout
         return y
