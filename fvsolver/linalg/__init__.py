@@ -24,10 +24,14 @@ Measured on C1 (dx = 0.25 um, 5.4e5 unknowns; Lanczos with full reorthogonalisat
 P K): eigenvalues in [-0.93, -0.16] U [0.71, 1.91] with the coarse space, while without it
 the negative interval reaches -0.004 (the layer modes) and MINRES needs 97 instead of 74
 iterations.  The V-cycle blocks alone give V A in [0.67, 1.0].  What limits the count now
-is the pressure side: the Ritz vectors nearest -0.16 live on the pressure cells cut by the
-vessel wall (97 % of their weight within 0.4 um of it), where diag(B diag(A)^{-1} B^T)
-overestimates S; rescaling those cells' diagonal by 0.5 or 2 made MINRES slower (90, 82),
-so a better estimate there needs more than a diagonal.  With the velocity blocks solved
+is the pressure side: the Ritz vectors nearest -0.16 live in the wedges where the robots
+touch the vessel wall (83-84 % of their weight on the 0.3 % of pressure cells within 1 um
+of a contact point; pressure of opposite sign on the two sides of the contact), where the
+cut cells of wall and robot meet and diag(B diag(A)^{-1} B^T) overestimates S.  Tried and
+not kept: rescaling the diagonal of all wall cells by 0.5 or 2 (90, 82 iterations); four
+quadrant indicators per contact added to the coarse space with their exact Z^T S Z (72);
+the sparse B diag(A)^{-1} B^T block of the contact cells inverted exactly (76; 68 only when
+scaled by a fitted factor 1.5, not adopted).  With the velocity blocks solved
 almost exactly MINRES needs 57 (dx = 0.25 um) and 71 (dx = 0.125 um) iterations; with one
 V-cycle 74 and 91.  Convergence of MINRES with such a P does not depend on h for Stokes
 on fixed domains (Silvester & Wathen, SIAM J. Numer. Anal. 31, 1994; Elman, Silvester &
