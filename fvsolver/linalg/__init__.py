@@ -70,13 +70,15 @@ class SolveInfo:
 
 
 def amg_hierarchy(A: sp.csr_matrix, active: np.ndarray | None = None, *,
-                  smoothing: str = "symmetric"):
+                  smoothing: str = "forward-backward"):
     """Multigrid V-cycle (:class:`.multigrid.VCycle`) for a block: geometric Galerkin
     multigrid when the block's point-grid mask ``active`` is known, else the levels of
-    classical Ruge-Stueben AMG (pyamg's coarsening and interpolation, symmetric Gauss-Seidel
-    as in pyamg's default).  ``smoothing`` (geometric only): see :data:`.multigrid.SWEEPS`;
-    the Stokes velocity blocks use "forward-backward", the oxygen solves "symmetric"
-    (measured there: fewer GMRES iterations for the same time)."""
+    classical Ruge-Stueben AMG (pyamg's coarsening and interpolation).  ``smoothing``: see
+    :data:`.multigrid.SWEEPS`.  Measured: "forward-backward" for the Stokes velocity blocks
+    (module docstring) and for the convection-dominated oxygen Jacobians on RS levels (C2 red
+    cells at 1.3e6 voxels: 17.6 s against 22.7 s with "symmetric"; Y-vein 14.1 s against
+    16.8 s, the same result to 1e-13); "symmetric" for the diffusion-dominated oxygen solves
+    on geometric levels (10 GMRES iterations against 12 on C1, the same time)."""
     from .multigrid import VCycle, geometric_hierarchy
 
     if active is not None:
@@ -84,8 +86,7 @@ def amg_hierarchy(A: sp.csr_matrix, active: np.ndarray | None = None, *,
     import pyamg
 
     ml = pyamg.ruge_stuben_solver(A, max_coarse=400)
-    return VCycle([(lv.A, lv.P, lv.R) for lv in ml.levels[:-1]], ml.levels[-1].A,
-                  "symmetric")
+    return VCycle([(lv.A, lv.P, lv.R) for lv in ml.levels[:-1]], ml.levels[-1].A, smoothing)
 
 
 from .blocks import BlockAMG  # noqa: E402

@@ -26,7 +26,7 @@ import scipy.sparse as sp
 def _hierarchy(A, mask):
     from . import amg_hierarchy
 
-    return amg_hierarchy(A, mask, smoothing="forward-backward")
+    return amg_hierarchy(A, mask)
 
 
 class _Block:

@@ -172,7 +172,10 @@ class _LinearSolver:
                 return x
             self.M = None
         if self.M is None:
-            self.M = amg_hierarchy(J, self.mask).aspreconditioner()
+            # symmetric sweeps on geometric levels (diffusion-dominated), forward then
+            # backward on RS levels (convection-dominated): see amg_hierarchy
+            smoothing = "symmetric" if self.mask is not None else "forward-backward"
+            self.M = amg_hierarchy(J, self.mask, smoothing=smoothing).aspreconditioner()
             self.builds += 1
         x, its, res = self._gmres(J, rhs, bn, rtol, 1200)
         self.iterations.append(its)

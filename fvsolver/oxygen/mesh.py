@@ -203,7 +203,7 @@ def _spd_solve(A, b, mask):
     from ..errors import ConvergenceError
     from ..linalg import amg_hierarchy
 
-    M = amg_hierarchy(A, mask).aspreconditioner()
+    M = amg_hierarchy(A, mask, smoothing="symmetric").aspreconditioner()
     x, info = cg(A, b, rtol=1e-10, atol=0.0, maxiter=500, M=M)
     res = np.linalg.norm(b - A @ x) / max(np.linalg.norm(b), 1e-300)
     if res > 1e-9:
