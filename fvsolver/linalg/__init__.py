@@ -27,7 +27,9 @@ iterations.  The V-cycle blocks alone give V A in [0.67, 1.0].  What limits the 
 is the pressure side: the Ritz vectors nearest -0.16 live in the wedges where the robots
 touch the vessel wall (83-84 % of their weight on the 0.3 % of pressure cells within 1 um
 of a contact point; pressure of opposite sign on the two sides of the contact), where the
-cut cells of wall and robot meet and diag(B diag(A)^{-1} B^T) overestimates S.  Tried and
+cut cells of wall and robot meet and diag(B diag(A)^{-1} B^T) overestimates S.  These are
+narrow-gap (lubrication) modes rather than a defect of the contact itself: with the robots
+lifted off the wall (standoff 0.25 or 0.5 um) MINRES needs 78 iterations.  Tried and
 not kept: rescaling the diagonal of all wall cells by 0.5 or 2 (90, 82 iterations); four
 quadrant indicators per contact added to the coarse space with their exact Z^T S Z (72);
 the sparse B diag(A)^{-1} B^T block of the contact cells inverted exactly (76; 68 only when
