@@ -188,10 +188,13 @@ def assemble_stokes(geometry, mu: float, inlet: EndCondition, outlet: EndConditi
         diag = np.zeros(n_a)
         rhs = np.zeros(n_a)
         # one slot per stencil entry, ordered by flat offset so that every row's columns come
-        # out ascending: (-x, -y, -z, centre, +z, +y, +x); column -1 marks "no entry"
+        # out ascending: (-x, -y, -z, centre, +z, +y, +x).  A slot without a neighbour unknown
+        # holds the value 0 at the row's own column and is dropped in place once the matrix
+        # is built (eliminate_zeros), so the 7 n_a arrays become the CSR arrays uncopied.
+        row = np.arange(n_a, dtype=np.int32)
         cols = np.empty((n_a, 7), dtype=np.int32)
         vals = np.empty((n_a, 7))
-        cols[:, 3] = np.arange(n_a, dtype=np.int32)
+        cols[:, 3] = row
         for slot, (b, s) in zip((0, 1, 2, 4, 5, 6),
                                 ((0, -1), (1, -1), (2, -1), (2, 1), (1, 1), (0, 1))):
             coef0 = mu / (h[b] * h[b])
@@ -208,7 +211,8 @@ def assemble_stokes(geometry, mu: float, inlet: EndCondition, outlet: EndConditi
                 coef = np.full(n_a, coef0)
                 is_known = None
             # (ii) neighbour unknown: off-diagonal
-            cols[:, slot] = nnum
+            np.copyto(cols[:, slot], row)
+            np.copyto(cols[:, slot], nnum, where=is_unk)
             off = np.where(is_unk, coef, 0.0)
             diag += off
             np.negative(off, out=vals[:, slot])
@@ -236,9 +240,10 @@ def assemble_stokes(geometry, mu: float, inlet: EndCondition, outlet: EndConditi
                 diag[w] += coef[w] / theta
         vals[:, 3] = diag
         vals *= half[:, None]
-        present = cols >= 0
-        indptr = np.concatenate([[0], np.cumsum(present.sum(axis=1))]).astype(np.int32)
-        A = sp.csr_matrix((vals[present], cols[present], indptr), shape=(n_a, n_a))
+        A = sp.csr_matrix((vals.ravel(), cols.ravel(), np.arange(0, 7 * n_a + 1, 7,
+                                                                 dtype=np.int32)),
+                          shape=(n_a, n_a))
+        A.eliminate_zeros()  # the diagonal is > 0, off-diagonal couplings are < 0
         A.has_sorted_indices = True
         rhs *= half
         # divergence couplings, as rows of D^T: the face's low-side cell (idx_a - 1; the face
