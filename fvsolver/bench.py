@@ -40,24 +40,40 @@ WORKLOADS = {
 }
 
 
+def _descendants(pid: int) -> list[int]:
+    """Process ids of all descendants of ``pid``, from the parent ids in /proc/*/stat."""
+    parent = {}
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                with open(f"/proc/{entry}/stat") as fh:
+                    stat = fh.read()
+            except OSError:
+                continue
+            parent[int(entry)] = int(stat.rsplit(")", 1)[1].split()[1])  # field 4: ppid
+    out, frontier = [], [pid]
+    while frontier:
+        kids = [p for p, pp in parent.items() if pp in frontier]
+        out += kids
+        frontier = kids
+    return out
+
+
 def _tree_pss_bytes(pid: int) -> int | None:
     """Sum of the PSS of process ``pid`` and all its descendants [bytes], None without /proc."""
-    total, stack, seen = 0, [pid], set()
-    while stack:
-        p = stack.pop()
-        if p in seen:
-            continue
-        seen.add(p)
+    total = 0
+    try:
+        procs = [pid] + _descendants(pid)
+    except OSError:
+        return None
+    for p in procs:
         try:
             with open(f"/proc/{p}/smaps_rollup") as fh:
                 for line in fh:
                     if line.startswith("Pss:"):
                         total += int(line.split()[1]) * 1024
                         break
-            for task in os.listdir(f"/proc/{p}/task"):
-                with open(f"/proc/{p}/task/{task}/children") as fh:
-                    stack.extend(int(c) for c in fh.read().split())
-        except (FileNotFoundError, ProcessLookupError, PermissionError):
+        except OSError:
             if p == pid:
                 return None
     return total
