@@ -23,6 +23,16 @@ deferred correction), stopping when ||R||_2 <= rtol ||b||_2.  Plasma-only proble
 linear: one Newton step, or a few deferred-correction steps with ``tvd_vanleer``.  Each
 linear solve is GMRES preconditioned by a geometric Galerkin multigrid V-cycle on the voxel
 hierarchy (:mod:`fvsolver.linalg.multigrid`), reused while the matrix does not change.
+
+Inner accuracy.  Newton steps are solved inexactly with the forcing term
+eta = min(0.1, ||R|| / ||b||) (Eisenstat-Walker type): tight enough to keep Newton's
+quadratic convergence.  Deferred-correction steps converge only linearly (mean contraction
+0.76-0.92 per step on the Y-vein), so solving each to eta = ``DEFERRED_FORCING`` = 0.1
+perturbs a step by at most a tenth of its own size and leaves the outer rate nearly
+unchanged; measured on the Y-vein (92k cells, tvd_vanalbada, red cells): full 78 -> 76
+steps, 15.1 -> 8.8 s; wall_avoid 233 -> 254 steps, 43 -> 21 s; fraction 76 -> 70 steps,
+14.1 -> 8.5 s; total uptake the same to 2e-12 (rtol 1e-10).  The stopping test is always
+on the true residual R(c), never on an inner solver's estimate.
 """
 
 from __future__ import annotations
@@ -44,6 +54,7 @@ log = logging.getLogger(__name__)
 
 BALANCE_TOL = 1e-8  # |inflow - outflow - uptake| / inflow accepted after convergence
 ANDERSON_DEPTH = 5  # deferred-correction history kept by the Anderson mixing
+DEFERRED_FORCING = 0.1  # relative accuracy of each deferred-correction solve (see above)
 C_LUNG = 7e22  # plasma O2 leaving the lung [molecules/m^3]: the scale of relative runs
 
 
@@ -275,9 +286,10 @@ def solve_oxygen(geometry, flow, case, *, callback=None) -> OxygenField:
             J = _fix_dead((sys_.C @ sp.diags(blood.dF(c)) + sys_.L + sp.diags(sys_.K)).tocsr(),
                           sys_.dead)
             changed = True
-        # inexact Newton (Eisenstat-Walker type forcing): ||J dc + R|| <= eta ||R|| with
-        # eta = min(0.1, ||R|| / ||b||), tight enough for superlinear convergence
-        eta = max(0.1 * ox.rtol / max(history[-1], 1e-300), min(0.1, history[-1]))
+        # inexact solves, ||J dc + R|| <= eta ||R||: eta = min(0.1, ||R|| / ||b||) for Newton,
+        # DEFERRED_FORCING for the deferred correction (module docstring)
+        floor = 0.1 * ox.rtol / max(history[-1], 1e-300)
+        eta = max(floor, DEFERRED_FORCING if deferred else min(0.1, history[-1]))
         if linear and not deferred:
             eta = 0.1 * ox.rtol / max(history[-1], 1e-300)  # one exact step
         dc = solver(J, -r, changed, rtol=min(eta, 0.1))
