@@ -388,8 +388,10 @@ def _field(geometry, mesh, sys_, blood, c, history, lin_its, D_eff, ox, h, secon
     power = ox.efficiency * ox.energy_per_glucose / 6.0 * uptake * scale
     conc = np.zeros(geometry.grid.shape)
     conc.flat[mesh.cell_index] = c
-    log.info("oxygen: %d cells, %d Newton steps, balance error %.2e, %.1f s", n,
-             len(history) - 1, balance, seconds)
+    steps = len(history) - 1
+    log.info("oxygen: %d cells, %d %s step%s, balance error %.2e, %.1f s", n, steps,
+             "deferred-correction" if ox.scheme in DEFERRED else "Newton",
+             "" if steps == 1 else "s", balance, seconds)
     return OxygenField(mesh, c, conc, relative, uptake, power, inflow, dif_in, outflow, sink,
                        float(balance), h, tuple(history), tuple(lin_its), ox.scheme)
 
