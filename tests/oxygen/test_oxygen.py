@@ -140,3 +140,25 @@ def test_newton_non_convergence_raises():
     g = build_geometry(case)
     with pytest.raises(ConvergenceError):
         solve_oxygen(g, solve_flow(g, case.flow), case)
+
+
+def test_deferred_correction_with_red_cells_converges_to_the_tight_solution(monkeypatch):
+    """Red cells + TVD (the Y-vein default path): loose inner solves, same fixed point."""
+    import fvsolver.oxygen as oxygen
+    from fvsolver.flow import solve_flow
+
+    case = case_from_dict({"geometry": {"kind": "straight_vein", "length": 10e-3},
+                           "grid": {"spacing": 0.2e-3}, "flow": {"model": "poiseuille"},
+                           "oxygen": {"scheme": "tvd_vanalbada"}})
+    g = build_geometry(case)
+    flow = solve_flow(g, case.flow)
+    loose = solve_oxygen(g, flow, case)
+    monkeypatch.setattr(oxygen, "DEFERRED_FORCING", 1e-9)
+    tight = solve_oxygen(g, flow, case)
+    for ox in (loose, tight):
+        assert ox.newton_residuals[-1] <= case.oxygen.rtol
+        assert abs(ox.balance_relative_error) < 1e-8
+        assert ox.c.min() >= 0 and ox.c.max() <= 0.5e22 * (1 + 1e-12)
+    assert sum(loose.linear_iterations) < sum(tight.linear_iterations)
+    assert loose.total_uptake == pytest.approx(tight.total_uptake, rel=1e-8)
+    np.testing.assert_allclose(loose.c, tight.c, rtol=1e-7, atol=1e-7 * 0.5e22)
