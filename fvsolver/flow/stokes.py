@@ -338,43 +338,79 @@ def cross_section_profile(geometry, plane_k: int, flow_rate: float) -> tuple[np.
     return out, phi_flux
 
 
+#: in-plane (x, y) 4-neighbour connectivity for labelling the pieces of one z-layer
+_IN_PLANE = np.zeros((3, 3, 3), bool)
+_IN_PLANE[1, 1, 1] = _IN_PLANE[0, 1, 1] = _IN_PLANE[2, 1, 1] = True
+_IN_PLANE[1, 0, 1] = _IN_PLANE[1, 2, 1] = True
+
+
 def axial_coarse_space(geometry, system: StokesSystem, inlet: EndCondition,
                        outlet: EndCondition) -> tuple[sp.csr_matrix, sp.csr_matrix]:
-    """Coarse space for the pressure Schur complement: layer-constant pressures along z.
+    """Coarse space for the pressure Schur complement: piecewise-constant pressures along z.
 
     In a long vessel the slowest pressure modes vary along the axis, and there the Schur
     complement S = D A^{-1} D^T is the 1-D Poiseuille resistance operator, far below the
-    local estimate (its ratio to ~1/mu is ~ (pi R / L)^2 / 8).  For layer-constant pressures
-    P_k, fully developed flux through z-plane k+1/2 is c (P_k - P_{k+1}) / h_z with the 2-D
-    conductance c = sum(phi) dx dy / mu of that plane (:func:`cross_section_profile`), so
+    local estimate (its ratio to ~1/mu is ~ (pi R / L)^2 / 8).  The coarse unknowns are the
+    pieces of each z-layer of pressure cells: its connected components in the (x, y) plane
+    (one per layer in a tube, one per branch below a Y-junction, where the two branches
+    carry different pressures at the same z).  A plane of z-faces between layers k-1 and k
+    splits the same way; for a face piece f joining cell piece i below to piece j above,
+    fully developed flux through it is c_f (P_i - P_j) / h_z with the 2-D conductance
+    c_f = sum_f(phi) dx dy / mu (:func:`cross_section_profile`; the plane's pieces are
+    uncoupled in 2-D, so one solve per plane gives all of them), so
 
-        Z^T S Z ~ T,   T = tridiag(-c_{k-1/2}, c_{k-1/2} + c_{k+1/2}, -c_{k+1/2}) / (h_z^2 dx dy)
+        Z^T S Z ~ T = sum_f  c_f (e_i - e_j)(e_i - e_j)^T / (h_z^2 dx dy)
 
-    with a pressure end adding 2 c / (h_z^2 dx dy) to its layer (the plane is h_z/2 away) and
-    a profile end adding nothing (Neumann).  Z (n_p x nz) maps layers to pressure cells.
-    Identical plane masks share one 2-D solve.  Returns (Z, T) in physical units.
+    (the tridiagonal Poiseuille chain for a tube), with a pressure end adding 2 c_f / (h_z^2
+    dx dy) to the piece it bounds (the plane is h_z/2 away) and a profile end nothing
+    (Neumann).  Z (n_p x pieces) maps pieces to pressure cells.  Identical plane masks share
+    one 2-D solve.  Measured: the same T as layers for the tubes; on the Y-vein (100 um)
+    MINRES needs 101 iterations instead of 118 with whole layers.  Returns (Z, T) in
+    physical units.
     """
+    from scipy import ndimage
+
     grid = geometry.grid
     nz = grid.shape[2]
     h = grid.spacing
-    mask = geometry.fluid_mask(2)
-    cache: dict[bytes, float] = {}
-    cond = np.zeros(nz + 1)
+    pcell = np.zeros(grid.shape, bool)
+    pcell.flat[system.cell_index] = True
+    cell_piece, n_pieces = ndimage.label(pcell, structure=_IN_PLANE)
+    faces = geometry.fluid_mask(2)
+    face_piece, n_face_pieces = ndimage.label(faces, structure=_IN_PLANE)
+    cond = np.zeros(n_face_pieces + 1)
+    cache: dict[bytes, np.ndarray] = {}
     for k in range(nz + 1):
-        key = np.packbits(mask[:, :, k]).tobytes()
+        m = faces[:, :, k]
+        if not m.any():
+            continue
+        key = np.packbits(m).tobytes()
         if key not in cache:
-            cache[key] = cross_section_profile(geometry, k, 1.0)[1] / system.mu
-        cond[k] = cache[key]
-    main = np.zeros(nz)
-    main[:-1] += cond[1:nz]
-    main[1:] += cond[1:nz]
-    if inlet.kind == "pressure":
-        main[0] += 2 * cond[0]
-    if outlet.kind == "pressure":
-        main[-1] += 2 * cond[nz]
+            profile, phi_flux = cross_section_profile(geometry, k, 1.0)
+            cache[key] = profile * phi_flux  # phi of -lap phi = 1, unscaled
+        cond += np.bincount(face_piece[:, :, k].ravel(), cache[key].ravel(),
+                            n_face_pieces + 1) * (h[0] * h[1] / system.mu)
+    # one face of each face piece tells which cell pieces it joins (0: an open end)
+    fi, fj, fk = np.nonzero(faces)
+    _, first = np.unique(face_piece[fi, fj, fk], return_index=True)
+    fi, fj, fk = fi[first], fj[first], fk[first]
+    c = cond[face_piece[fi, fj, fk]]
+    below = np.where(fk > 0, cell_piece[fi, fj, np.maximum(fk - 1, 0)], 0) - 1
+    above = np.where(fk < nz, cell_piece[fi, fj, np.minimum(fk, nz - 1)], 0) - 1
+    inner = (below >= 0) & (above >= 0)
+    i, j, ci = below[inner], above[inner], c[inner]
+    rows, cols, vals = [i, j, i, j], [i, j, j, i], [ci, ci, -ci, -ci]
+    for end, piece, cond_end in ((fk == 0, above, inlet), (fk == nz, below, outlet)):
+        sel = end & (piece >= 0)
+        if cond_end.kind == "pressure":
+            rows.append(piece[sel])
+            cols.append(piece[sel])
+            vals.append(2.0 * c[sel])
     scale = 1.0 / (h[2] ** 2 * h[0] * h[1])
-    T = sp.diags([main, -cond[1:nz], -cond[1:nz]], [0, 1, -1], format="csr") * scale
-    layer = system.cell_index % nz
-    Z = sp.csr_matrix((np.ones(len(layer)), (np.arange(len(layer)), layer)),
-                      shape=(len(layer), nz))
+    T = sp.csr_matrix((np.concatenate(vals) * scale, (np.concatenate(rows), np.concatenate(cols))),
+                      shape=(n_pieces, n_pieces))
+    piece_of_cell = cell_piece.flat[system.cell_index] - 1
+    Z = sp.csr_matrix((np.ones(len(piece_of_cell)), (np.arange(len(piece_of_cell)),
+                                                      piece_of_cell)),
+                      shape=(len(piece_of_cell), n_pieces))
     return Z, T

@@ -138,3 +138,48 @@ def test_exact_poiseuille_model():
     assert f.flow_rate == pytest.approx(1e-3 * math.pi * 16e-12)
     q_faces = f.velocity_faces[2][:, :, 0].sum() * 0.04e-12
     assert q_faces == pytest.approx(f.flow_rate, rel=0.01)
+
+
+def _coarse_space(case, inlet_kind="profile", outlet_kind="pressure"):
+    from fvsolver.flow.stokes import axial_coarse_space
+
+    g = build_geometry(case)
+    nz = g.grid.shape[2]
+    ends = []
+    for kind, k in ((inlet_kind, 0), (outlet_kind, nz)):
+        if kind == "profile":
+            ends.append(EndCondition("profile", cross_section_profile(g, k, 1e-12)[0]))
+        else:
+            ends.append(EndCondition("pressure", pressure=0.0))
+    system = assemble_stokes(g, 1e-3, *ends)
+    Z, T = axial_coarse_space(g, system, *ends)
+    return g, system, Z.tocsr(), T.tocsr()
+
+
+def test_coarse_space_of_a_tube_is_the_poiseuille_chain():
+    g, system, Z, T = _coarse_space(gallery.capillary_case(0.4e-6, robots=0, length=4e-6))
+    nz, h = g.grid.shape[2], g.grid.spacing
+    assert Z.shape[1] == nz and np.all(np.diff(Z.indptr) == 1)  # one layer per cell
+    c = cross_section_profile(g, 1, 1.0)[1] / 1e-3  # every plane of the empty tube is alike
+    expect = sp.diags([np.full(nz - 1, -c), np.full(nz - 1, -c)], [-1, 1]).toarray()
+    expect += np.diag(-expect.sum(axis=1))
+    expect[-1, -1] += 2 * c  # pressure outlet, h_z / 2 beyond the last layer
+    np.testing.assert_allclose(T.toarray(), expect / (h[2] ** 2 * h[0] * h[1]), rtol=1e-12)
+
+
+def test_coarse_space_splits_the_branches_of_the_y_vein():
+    case = case_from_dict({"geometry": {"kind": "y_vein"}, "grid": {"spacing": 0.25e-3},
+                           "flow": {"inlet": "pressure", "outlet": "profile"}})
+    g, system, Z, T = _coarse_space(case, "pressure", "profile")
+    nz = g.grid.shape[2]
+    assert np.all(np.diff(Z.indptr) == 1)  # every pressure cell in exactly one piece
+    layer = system.cell_index % nz
+    pieces_per_layer = np.array([len(np.unique(Z.indices[layer == k])) for k in range(nz)])
+    assert pieces_per_layer[0] == 2 and pieces_per_layer[-1] == 1  # two inlets, one outlet
+    assert np.abs(T - T.T).max() <= 1e-12 * np.abs(T).max()
+    row_sums = np.asarray(T.sum(axis=1)).ravel()
+    # conservative chain: rows sum to zero except where a pressure end (the inlets) bounds it
+    inlet_pieces = np.unique(Z.indices[layer == 0])
+    assert np.all(row_sums[inlet_pieces] > 0)
+    others = np.setdiff1d(np.arange(T.shape[0]), inlet_pieces)
+    assert np.abs(row_sums[others]).max() <= 1e-10 * np.abs(T.diagonal()).max()
