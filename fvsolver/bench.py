@@ -201,10 +201,15 @@ def run_workload(name: str) -> dict:
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
-def main(*, quick: bool = False, out: str | None = None, only=()) -> int:
+def main(*, quick: bool = False, out: str | None = None, only=(), repeat: int = 1) -> int:
+    """Run the workloads, each ``repeat`` times in fresh processes; the run with the median
+    total time (the lower middle one for an even count) is reported, and every run's total
+    is kept in ``bench.json`` (``all_seconds``)."""
     from .errors import CaseError
     from .io.results import write_json
 
+    if repeat < 1:
+        raise CaseError("--repeat", f"must be >= 1, not {repeat}")
     for name in only:
         if name not in WORKLOADS:
             raise CaseError("--only", f"unknown workload {name!r}; known: "
@@ -219,11 +224,15 @@ def main(*, quick: bool = False, out: str | None = None, only=()) -> int:
     print(f"{'workload':28s} {'cells':>9s} {'stage seconds':40s} {'total':>7s} {'iters':>5s} "
           f"{'peak MB':>8s}")
     for name in names:
-        r = run_workload(name)
+        runs = sorted((run_workload(name) for _ in range(repeat)), key=lambda r: r["seconds"])
+        r = runs[(len(runs) - 1) // 2]
+        r["all_seconds"] = [x["seconds"] for x in runs]
         results.append(r)
         stages = " ".join(f"{k}={v:.2f}" for k, v in r["stages"].items())
         extra = (f"  (oxygen stage alone {r['oxygen_stage_memory'] / 1e6:.0f} MB)"
                  if "oxygen_stage_memory" in r else "")
+        if repeat > 1:
+            extra += "  (median of " + ", ".join(f"{t:.2f}" for t in r["all_seconds"]) + " s)"
         print(f"{name:28s} {r['cells']:9d} {stages:40s} {r['seconds']:7.2f} "
               f"{r['iterations']:5d} {r['peak_memory'] / 1e6:8.0f}{extra}", flush=True)
     extra = {}
@@ -238,6 +247,7 @@ def main(*, quick: bool = False, out: str | None = None, only=()) -> int:
                   f"{rb['cells']} cells")
     out_dir = Path(out) if out else Path("output") / "bench"
     out_dir.mkdir(parents=True, exist_ok=True)
-    write_json(out_dir / "bench.json", {"quick": quick, "machine": ref, "workloads": results,
+    write_json(out_dir / "bench.json", {"quick": quick, "repeat": repeat, "machine": ref,
+                                        "workloads": results,
                                         **extra})
     return 0

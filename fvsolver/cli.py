@@ -70,6 +70,8 @@ def _parser() -> argparse.ArgumentParser:
         sp.add_argument("--out", help=f"output folder (default output/{name})")
     sub.choices["bench"].add_argument("--only", action="append", default=[], metavar="NAME",
                                       help="run only this workload (repeatable)")
+    sub.choices["bench"].add_argument("--repeat", type=int, default=1, metavar="N",
+                                      help="run each workload N times, report the median")
     for sp in sub.choices.values():
         sp.add_argument("--quiet", action="store_true", help="no progress or log on stderr")
     return p
@@ -137,7 +139,8 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "bench":
             from .bench import main as bench_main
 
-            return bench_main(quick=args.quick, out=args.out, only=args.only)
+            return bench_main(quick=args.quick, out=args.out, only=args.only,
+                              repeat=args.repeat)
     except (CaseError, GeometryError) as err:
         progress.done()
         sys.stderr.write(f"fvsolver: error: {err}\n")

@@ -91,11 +91,19 @@ def test_sweep_writes_csv_and_points(root, tmp_path):
 
 
 def test_bench_only_runs_the_named_workload(tmp_path, capsys):
-    assert main(["bench", "--only", "c2_redcell_newton_dx200um", "--out", str(tmp_path),
-                 "--quiet"]) == 0
+    assert main(["bench", "--only", "c2_redcell_newton_dx200um", "--repeat", "3",
+                 "--out", str(tmp_path), "--quiet"]) == 0
     data = json.loads((tmp_path / "bench.json").read_text())
     assert [w["workload"] for w in data["workloads"]] == ["c2_redcell_newton_dx200um"]
-    assert data["workloads"][0]["peak_memory"] > 0
+    w = data["workloads"][0]
+    assert w["peak_memory"] > 0
+    assert len(w["all_seconds"]) == 3 and w["seconds"] == sorted(w["all_seconds"])[1]
+
+
+def test_bench_repeat_must_be_positive(tmp_path, capsys):
+    assert main(["bench", "--repeat", "0", "--out", str(tmp_path / "b")]) == 2
+    assert "--repeat: must be >= 1" in capsys.readouterr().err
+    assert not (tmp_path / "b").exists()
 
 
 def test_bench_unknown_workload_exits_2(tmp_path, capsys):
