@@ -56,6 +56,7 @@ import scipy.sparse as sp
 
 
 from ..errors import ConvergenceError
+from .blocks import BlockAMG
 
 log = logging.getLogger(__name__)
 
@@ -91,41 +92,6 @@ def amg_hierarchy(A: sp.csr_matrix, active: np.ndarray | None = None, *,
     return VCycle([(lv.A, lv.P, lv.R) for lv in ml.levels[:-1]], ml.levels[-1].A, smoothing)
 
 
-from .blocks import BlockAMG  # noqa: E402
-
-
-class SaddleOperator:
-    """y = K x for K = [[blockdiag(A_i), B^T], [B, 0]] without forming K.
-
-    Applying the blocks one by one costs the same as one product with the assembled K but
-    skips its assembly (3 s and 0.7 GB at 1e6 cells).  ``parallel`` (a :class:`BlockAMG`
-    holding B) computes the product with its helper processes instead."""
-
-    def __init__(self, A_blocks, B: sp.csr_matrix, parallel=None):
-        self.A = [sp.csr_matrix(a) for a in A_blocks]
-        self.parallel = parallel
-        self.B = sp.csr_matrix(B)
-        self.BT = self.B.T.tocsr()
-        self.cuts = np.cumsum([0] + [a.shape[0] for a in self.A])
-        self.n_u = int(self.cuts[-1])
-        n = self.n_u + self.B.shape[0]
-        self.shape = (n, n)
-
-    def __matmul__(self, x: np.ndarray) -> np.ndarray:
-        return self.matvec(x)
-
-    def matvec(self, x: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
-        """K x, into ``out`` when given."""
-        if self.parallel is not None:
-            return self.parallel.saddle(x, out)
-        n_u, c = self.n_u, self.cuts
-        y = np.empty(self.shape[0]) if out is None else out
-        for i, a in enumerate(self.A):
-            y[c[i]:c[i + 1]] = a @ x[c[i]:c[i + 1]]
-        y[:n_u] += self.BT @ x[n_u:]
-        y[n_u:] = self.B @ x[:n_u]
-        return y
-
 
 def solve_saddle(A_blocks, B: sp.csr_matrix, rhs: np.ndarray, *, rtol: float = 1e-9,
                  maxiter: int = 2000,
@@ -141,9 +107,9 @@ def solve_saddle(A_blocks, B: sp.csr_matrix, rhs: np.ndarray, *, rtol: float = 1
     from threadpoolctl import threadpool_limits
 
     t0 = time.perf_counter()
-    K = SaddleOperator(A_blocks, B)
-    dinv = 1.0 / np.concatenate([a.diagonal() for a in K.A])
-    schur_diag = np.asarray(K.B.multiply(K.B) @ dinv).ravel()
+    B = sp.csr_matrix(B)
+    dinv = 1.0 / np.concatenate([a.diagonal() for a in A_blocks])
+    schur_diag = np.asarray(B.multiply(B) @ dinv).ravel()
     schur_diag[schur_diag == 0] = 1.0
     sinv = 1.0 / schur_diag
     if coarse is not None:
@@ -153,12 +119,10 @@ def solve_saddle(A_blocks, B: sp.csr_matrix, rhs: np.ndarray, *, rtol: float = 1
         ZT = Z.T.tocsr()
         T = sp.csc_matrix(coarse[1])
         T_lu = splu(T + sp.identity(T.shape[0], format="csc") * (1e-12 * abs(T.diagonal()).max()))
-    n_u = K.n_u
+    n_u = B.shape[1]
     # One BLAS thread: the second core is the AMG helper's; BLAS threads spinning beside it
     # were measured to slow the C1 solve 1.8x.
-    with threadpool_limits(limits=1), BlockAMG(K.A, workers, masks, K.BT) as amg:
-        if amg.helpers:
-            K.parallel = amg
+    with threadpool_limits(limits=1), BlockAMG(A_blocks, B.T.tocsr(), workers, masks) as amg:
 
         def apply(r, out):
             amg(r[:n_u], out=out[:n_u])
@@ -170,7 +134,7 @@ def solve_saddle(A_blocks, B: sp.csr_matrix, rhs: np.ndarray, *, rtol: float = 1
 
         setup = time.perf_counter() - t0
         t1 = time.perf_counter()
-        x, its, res, hist = minres_p(K.matvec, rhs, apply, x0=x0, rtol=rtol,
+        x, its, res, hist = minres_p(amg.saddle, rhs, apply, x0=x0, rtol=rtol,
                                      maxiter=maxiter, callback=callback)
     info = SolveInfo("minres+block-multigrid", its, res, rtol, setup,
                      time.perf_counter() - t1, tuple(hist))

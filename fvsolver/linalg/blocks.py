@@ -10,8 +10,9 @@ Each helper also owns its block row and column of the saddle-point operator
 
     K [u; p] = [ A_i u_i + (B^T)_i p ]_i ,   B u = sum_i B_i u_i
 
-(``(B^T)_i`` the rows of B^T of block i, ``B_i`` the columns of B), so one product with K
-costs the main process its own block plus the sum of the pieces (measured at 1.1e6 cells:
+(``(B^T)_i`` the rows of B^T of block i, ``B_i`` the columns of B); K itself is never
+assembled (that would cost 3 s and 0.7 GB at 1e6 cells).  One product with K costs the
+main process its own block plus the sum of the pieces (measured at 1.1e6 cells:
 0.046 s per product, against 0.057 s in one process).
 """
 
@@ -23,21 +24,17 @@ import numpy as np
 import scipy.sparse as sp
 
 
-def _hierarchy(A, mask):
-    from . import amg_hierarchy
-
-    return amg_hierarchy(A, mask)
-
-
 class _Block:
     """Block i's operators: A_i, (B^T)_i (rows), B_i (columns), its V-cycle once built."""
 
-    def __init__(self, A, mask, BT_rows=None, B_cols=None):
+    def __init__(self, A, mask, BT_rows, B_cols):
         self.A, self.mask, self.BT, self.B = A, mask, BT_rows, B_cols
         self.M = None
 
     def build(self):
-        self.M = _hierarchy(self.A, self.mask)
+        from . import amg_hierarchy
+
+        self.M = amg_hierarchy(self.A, self.mask)
 
     def saddle(self, u, p, out_u, out_p):
         np.copyto(out_u, self.A @ u)
@@ -47,43 +44,41 @@ class _Block:
 
 class BlockAMG:
     """``P(r)``: one V-cycle per diagonal block; ``saddle(x)``: K x for
-    K = [[blockdiag(A_i), B^T], [B, 0]] (when B^T is given), both split over the helpers.
-    Use as a context manager (the helpers stop on exit)."""
+    K = [[blockdiag(A_i), B^T], [B, 0]] without forming K; both split over the helpers
+    (with ``workers = 1`` everything runs here).  Use as a context manager (the helpers stop
+    on exit)."""
 
-    def __init__(self, blocks, workers: int = 1, masks=None, BT: sp.csr_matrix | None = None):
+    def __init__(self, blocks, BT: sp.csr_matrix, workers: int = 1, masks=None):
         masks = list(masks) if masks is not None else [None] * len(blocks)
         self.cuts = np.cumsum([0] + [b.shape[0] for b in blocks])
         self.n = int(self.cuts[-1])
-        self.n_p = BT.shape[1] if BT is not None else 0
+        self.n_p = BT.shape[1]
+        self.shape = (self.n + self.n_p,) * 2
         c = self.cuts
-        if BT is not None:
-            BT = sp.csr_matrix(BT)
-            # row slices of B^T are cheap; their transposes are B's column blocks
-            parts = [(BT[c[i]:c[i + 1]], BT[c[i]:c[i + 1]].T.tocsr()) for i in range(len(blocks))]
-        else:
-            parts = [(None, None)] * len(blocks)
-        self.blocks = [_Block(blocks[i], masks[i], *parts[i]) for i in range(len(blocks))]
+        BT = sp.csr_matrix(BT)
+        # row slices of B^T are cheap; their transposes are B's column blocks
+        blocks = [_Block(sp.csr_matrix(blocks[i]), masks[i], BT[c[i]:c[i + 1]],
+                         BT[c[i]:c[i + 1]].T.tocsr()) for i in range(len(blocks))]
         self.helpers = []  # (block index, process, connection, in, out, pressure out views)
         n_help = len(blocks) - 1 if workers > 1 and "fork" in mp.get_all_start_methods() else 0
         ctx = mp.get_context("fork") if n_help else None
         self._p_shared = mp.RawArray("d", max(self.n_p, 1)) if n_help else None
         for i in range(n_help):
-            size = max(int(blocks[i].shape[0]), 1)
+            size = max(int(blocks[i].A.shape[0]), 1)
             shared = (mp.RawArray("d", size), mp.RawArray("d", size),
                       mp.RawArray("d", max(self.n_p, 1)))
             conn, child = ctx.Pipe()
             proc = ctx.Process(target=_helper_loop,
-                               args=(self.blocks[i], shared, self._p_shared, child),
+                               args=(blocks[i], shared, self._p_shared, child),
                                daemon=True)
             proc.start()
             child.close()
-            n_i = blocks[i].shape[0]
+            n_i = blocks[i].A.shape[0]
             self.helpers.append((i, proc, conn, np.frombuffer(shared[0])[:n_i],
                                  np.frombuffer(shared[1])[:n_i],
                                  np.frombuffer(shared[2])[:self.n_p]))
-        self.local = self.blocks[n_help:]
-        self.local_index = list(range(n_help, len(blocks)))
-        for blk in self.local:
+        self.local = list(enumerate(blocks))[n_help:]  # (block index, block) kept here
+        for _, blk in self.local:
             blk.build()
         for i, proc, conn, *_ in self.helpers:
             msg = conn.recv()  # the helper finished its setup
@@ -112,7 +107,7 @@ class BlockAMG:
         out = np.empty(self.n) if out is None else out
         c = self.cuts
         self._start(r, b"g")
-        for i, blk in zip(self.local_index, self.local):
+        for i, blk in self.local:
             out[c[i]:c[i + 1]] = blk.M.matvec(r[c[i]:c[i + 1]])
         for i, rout, _ in self._finished():
             out[c[i]:c[i + 1]] = rout
@@ -128,7 +123,7 @@ class BlockAMG:
         self._start(x, b"k")
         yp = y[n:]
         yp[:] = 0.0
-        for i, blk in zip(self.local_index, self.local):
+        for i, blk in self.local:
             blk.saddle(x[c[i]:c[i + 1]], p, y[c[i]:c[i + 1]], self._scratch)
             yp += self._scratch
         for i, rout, pout in self._finished():
@@ -162,7 +157,7 @@ def _helper_loop(block: _Block, shared, p_shared, conn):
     except Exception as err:  # report to the parent instead of dying silently
         conn.send(f"{type(err).__name__}: {err}")
         return
-    n, n_p = block.A.shape[0], (block.B.shape[0] if block.B is not None else 0)
+    n, n_p = block.A.shape[0], block.B.shape[0]
     rin, rout = np.frombuffer(shared[0])[:n], np.frombuffer(shared[1])[:n]
     pout, pin = np.frombuffer(shared[2])[:n_p], np.frombuffer(p_shared)[:n_p]
     while True:

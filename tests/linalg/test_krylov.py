@@ -6,7 +6,7 @@ import scipy.sparse as sp
 from scipy.sparse.linalg import spsolve
 
 from fvsolver.errors import ConvergenceError
-from fvsolver.linalg import SaddleOperator, minres_p, solve_saddle
+from fvsolver.linalg import minres_p, solve_saddle
 
 
 def _saddle(n_u=(40, 30), n_p=25, seed=0):
@@ -29,8 +29,11 @@ def test_minres_reaches_the_true_residual():
         np.multiply(d, r, out=out)
         return out
 
-    op = SaddleOperator(blocks, B)
-    x, its, res, hist = minres_p(op.matvec, b, P, rtol=1e-10, maxiter=500)
+    def Kx(x, out):
+        np.copyto(out, K @ x)
+        return out
+
+    x, its, res, hist = minres_p(Kx, b, P, rtol=1e-10, maxiter=500)
     assert res <= 1e-10
     assert np.linalg.norm(b - K @ x) / np.linalg.norm(b) == pytest.approx(res, rel=1e-6)
     assert np.allclose(x, spsolve(K.tocsc(), b), rtol=1e-7, atol=1e-9)
@@ -39,6 +42,7 @@ def test_minres_reaches_the_true_residual():
 
 @pytest.mark.parametrize("workers", [1, 2])
 def test_solve_saddle_matches_direct_solve(workers):
+    """Also checks the blockwise product K x (serial, and split over helper processes)."""
     blocks, B, K, b = _saddle(n_u=(60, 50, 40), n_p=45, seed=3)
     x, info = solve_saddle(blocks, B, b, rtol=1e-10, workers=workers)
     assert info.residual <= 1e-10
