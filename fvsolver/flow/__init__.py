@@ -124,7 +124,7 @@ def solve_flow(geometry, flow_cfg, *, callback=None) -> FlowField:
     rhs = np.concatenate([system.f / mu, -s * system.g])
     Z, T = axial_coarse_space(geometry, system, conds["inlet"], conds["outlet"])
     log.info("stokes: %d velocity + %d pressure unknowns", sum(system.sizes), B.shape[0])
-    x, info = solve_saddle(A_scaled, B.tocsr(), rhs, rtol=flow_cfg.rtol,
+    x, info = solve_saddle(A_scaled, B, rhs, rtol=flow_cfg.rtol,
                            maxiter=flow_cfg.maxiter, callback=callback,
                            coarse=(Z, T * (s * s * mu)), workers=flow_cfg.workers,
                            masks=system.unknown_masks(grid))

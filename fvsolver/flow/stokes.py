@@ -65,7 +65,7 @@ class StokesSystem:
     """The assembled saddle-point system and the maps back to the grid."""
 
     A: tuple  # per-component velocity matrices, A[a] shape (n_a, n_a), SPD
-    D: sp.csr_matrix  # divergence, shape (n_p, n_u) with n_u = sum n_a, rows per unit volume
+    D: sp.csc_matrix  # divergence, shape (n_p, n_u) with n_u = sum n_a, rows per unit volume
     f: np.ndarray  # momentum right-hand side, shape (n_u,)
     g: np.ndarray  # continuity right-hand side D u = g, shape (n_p,)
     face_index: tuple  # per component: flat face-grid indices of the unknowns, shape (n_a,)
@@ -272,7 +272,7 @@ def assemble_stokes(geometry, mu: float, inlet: EndCondition, outlet: EndConditi
                     np.add.at(g_vec, cnum, -sign * kval[ki, kj, k] / h[2])
         A_blocks.append(A)
         f_parts.append(rhs)
-    D = sp.vstack(DT_blocks, format="csr").T.tocsr()
+    D = sp.vstack(DT_blocks, format="csr").T  # CSC: its transpose D^T is free for the solver
     face_index = tuple(np.ravel_multi_index(np.nonzero(unknown[a]), grid.face_shape(a))
                        for a in range(3))
     known_out = tuple((np.ravel_multi_index(np.nonzero(known[a][0]), grid.face_shape(a)),

@@ -100,14 +100,15 @@ def solve_saddle(A_blocks, B: sp.csr_matrix, rhs: np.ndarray, *, rtol: float = 1
                  workers: int = 1, masks=None) -> tuple[np.ndarray, SolveInfo]:
     """Solve K x = rhs for the saddle-point K of the module docstring (see stopping rule).
 
-    A_blocks: SPD velocity blocks; B: (n_p, n_u) constraint block; masks: per block the bool
+    A_blocks: SPD velocity blocks; B: (n_p, n_u) constraint block (any sparse format; CSC
+    avoids a transpose copy); masks: per block the bool
     point-grid mask of its unknowns (enables geometric multigrid) or None; coarse: (Z, T)
     for the two-level pressure block; workers: 2 to apply the blocks on both cores.
     """
     from threadpoolctl import threadpool_limits
 
     t0 = time.perf_counter()
-    B = sp.csr_matrix(B)
+    BT = sp.csr_matrix(B.T)  # no copy when B is the CSC transpose of a CSR matrix
     dinv = 1.0 / np.concatenate([a.diagonal() for a in A_blocks])
     schur_diag = np.asarray(B.multiply(B) @ dinv).ravel()
     schur_diag[schur_diag == 0] = 1.0
@@ -122,7 +123,7 @@ def solve_saddle(A_blocks, B: sp.csr_matrix, rhs: np.ndarray, *, rtol: float = 1
     n_u = B.shape[1]
     # One BLAS thread: the second core is the AMG helper's; BLAS threads spinning beside it
     # were measured to slow the C1 solve 1.8x.
-    with threadpool_limits(limits=1), BlockAMG(A_blocks, B.T.tocsr(), workers, masks) as amg:
+    with threadpool_limits(limits=1), BlockAMG(A_blocks, BT, workers, masks) as amg:
 
         def apply(r, out):
             amg(r[:n_u], out=out[:n_u])
