@@ -288,10 +288,11 @@ def solve_oxygen(geometry, flow, case, *, callback=None) -> OxygenField:
             changed = True
         # inexact solves, ||J dc + R|| <= eta ||R||: eta = min(0.1, ||R|| / ||b||) for Newton,
         # DEFERRED_FORCING for the deferred correction (module docstring)
-        floor = 0.1 * ox.rtol / max(history[-1], 1e-300)
-        eta = max(floor, DEFERRED_FORCING if deferred else min(0.1, history[-1]))
+        floor = 0.1 * ox.rtol / max(history[-1], 1e-300)  # this step alone reaches rtol
         if linear and not deferred:
-            eta = 0.1 * ox.rtol / max(history[-1], 1e-300)  # one exact step
+            eta = floor  # one exact step
+        else:
+            eta = max(floor, DEFERRED_FORCING if deferred else min(0.1, history[-1]))
         dc = solver(J, -r, changed, rtol=min(eta, 0.1))
         lam, rn0 = 1.0, np.linalg.norm(r)
         if deferred:
