@@ -1,7 +1,7 @@
 """``fvsolver bench``: time the standard workloads, each in a fresh process.
 
 Every workload runs in its own child process so its peak memory is its own: the reported
-peak is the largest total proportional set size (PSS, from /proc/PID/smaps_rollup) of the
+peak is the largest total proportional set size (PSS, read with psutil) of the
 workload process and its multigrid helpers, sampled every 0.1 s by a thread.  PSS charges a
 page shared by k processes 1/k to each, so the sum is the physical memory the process tree
 holds; forked helpers share most of their pages with their parent, and summing resident
@@ -40,42 +40,22 @@ WORKLOADS = {
 }
 
 
-def _descendants(pid: int) -> list[int]:
-    """Process ids of all descendants of ``pid``, from the parent ids in /proc/*/stat."""
-    parent = {}
-    for entry in os.listdir("/proc"):
-        if entry.isdigit():
-            try:
-                with open(f"/proc/{entry}/stat") as fh:
-                    stat = fh.read()
-            except OSError:
-                continue
-            parent[int(entry)] = int(stat.rsplit(")", 1)[1].split()[1])  # field 4: ppid
-    out, frontier = [], [pid]
-    while frontier:
-        kids = [p for p, pp in parent.items() if pp in frontier]
-        out += kids
-        frontier = kids
-    return out
-
-
 def _tree_pss_bytes(pid: int) -> int | None:
-    """Sum of the PSS of process ``pid`` and all its descendants [bytes], None without /proc."""
-    total = 0
+    """Sum of the PSS of process ``pid`` and all its descendants [bytes] (psutil; None where
+    the system does not report PSS).  A process that ends while it is read is skipped."""
+    import psutil
+
     try:
-        procs = [pid] + _descendants(pid)
-    except OSError:
+        root = psutil.Process(pid)
+        procs = [root] + root.children(recursive=True)
+        total = int(root.memory_full_info().pss)
+    except (psutil.Error, AttributeError):  # no such process, or no PSS on this system
         return None
-    for p in procs:
+    for p in procs[1:]:
         try:
-            with open(f"/proc/{p}/smaps_rollup") as fh:
-                for line in fh:
-                    if line.startswith("Pss:"):
-                        total += int(line.split()[1]) * 1024
-                        break
-        except OSError:
-            if p == pid:
-                return None
+            total += int(p.memory_full_info().pss)
+        except psutil.Error:
+            continue
     return total
 
 

@@ -15,125 +15,117 @@ from __future__ import annotations
 
 import copy
 import itertools
-import math
 import tomllib
-from dataclasses import asdict, dataclass, field, fields, replace
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 from .errors import CaseError
+from .geometry import VESSELS, Vessel, vessel_class
+from .oxygen.schemes import SCHEMES
+from .params import fraction, nonnegative, number_list, one_of, param, positive, rows, section
 
-GEOMETRY_KINDS = ("capillary", "straight_vein", "y_vein", "sphere_in_box", "stl")
 LAYOUTS = ("uniform", "quadratic", "explicit")
 STRATEGIES = ("full", "wall_avoid", "fraction")
 FLOW_MODELS = ("stokes", "poiseuille", "none")
 FLOW_BCS = ("profile", "pressure")
-SCHEMES = ("auto", "upwind", "exponential", "tvd_vanleer", "tvd_vanalbada")
 
 
-def _positive(v):
-    return None if v > 0 else "must be > 0"
+def _spacing(key, value):
+    v = number_list(key, value)
+    if len(v) == 1:
+        v = v * 3
+    if len(v) != 3:
+        raise CaseError(key, f"must be one number or [dx, dy, dz] (got {len(v)} entries)")
+    if min(v) <= 0:
+        raise CaseError(key, "must be > 0")
+    return v
 
 
-def _nonnegative(v):
-    return None if v >= 0 else "must be >= 0"
+def _centers(key, value):
+    if not isinstance(value, (list, tuple)):
+        raise CaseError(key, "must be a list of [x, y, z]")
+    return tuple(number_list(key, c, 3) for c in value)
 
 
-def _fraction(v):
-    return None if 0 <= v <= 1 else "must be in [0, 1]"
-
-
-def _one_of(options):
-    def check(v):
-        return None if v in options else f"must be one of {', '.join(options)}"
-
-    return check
-
-
-def _spec(default, check=None, doc=""):
-    return field(default=default, metadata={"check": check, "doc": doc})
-
-
-@dataclass(frozen=True)
-class GeometryConfig:
-    kind: str = _spec("capillary", _one_of(GEOMETRY_KINDS), "vessel kind")
-    diameter: float = _spec(8e-6, _positive, "tube diameter [m] (capillary, straight_vein)")
-    length: float = _spec(34e-6, _positive, "tube length along z [m]")
-    size: float = _spec(16e-6, _positive, "sphere_in_box: cube edge [m]")
-    branch_diameter: float = _spec(2e-3, _positive, "y_vein branch diameter [m]")
-    main_diameter: float = _spec(2.5e-3, _positive, "y_vein main-vessel diameter [m]")
-    branch_length: float = _spec(8e-3, _positive, "y_vein branch length along its axis [m]")
-    main_length: float = _spec(8e-3, _positive, "y_vein main-vessel length [m]")
-    branch_angles_deg: tuple = _spec((30.0, 45.0), None, "y_vein branch angles to the main axis")
-    path: str = _spec("", None, "stl: closed STL surface of the lumen (inlet at min z)")
+def _hematocrit(key, v):
+    if isinstance(v, str):
+        if v != "pries":
+            raise CaseError(key, f'must be "pries" or a number in [0, 1) (got {v!r})')
+        return v
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 <= v < 1:
+        raise CaseError(key, f'must be "pries" or a number in [0, 1) (got {v!r})')
+    return float(v)
 
 
 @dataclass(frozen=True)
 class RobotsConfig:
-    count: int = _spec(5, _nonnegative, "number of resolved (absorbing) robots")
-    radius: float = _spec(1e-6, _positive, "robot radius a [m]")
-    layout: str = _spec("uniform", _one_of(LAYOUTS), "axial placement rule")
-    spacing: float = _spec(5.5e-6, _positive, "uniform: centre-to-centre distance along z [m]")
-    first_gap: float = _spec(2.5e-6, _positive, "quadratic: first centre gap [m]")
-    theta_deg: float = _spec(0.0, None, "azimuth step between successive robots [deg]")
-    standoff: float = _spec(0.0, _nonnegative, "gap between robot surface and wall [m]")
-    centers: tuple = _spec((), None, "explicit: robot centres [[x, y, z], ...] [m]")
+    count: int = param(5, nonnegative, "number of resolved (absorbing) robots")
+    radius: float = param(1e-6, positive, "robot radius a [m]")
+    layout: str = param("uniform", one_of(LAYOUTS), "axial placement rule")
+    spacing: float = param(5.5e-6, positive, "uniform: centre-to-centre distance along z [m]")
+    first_gap: float = param(2.5e-6, positive, "quadratic: first centre gap [m]")
+    theta_deg: float = param(0.0, None, "azimuth step between successive robots [deg]")
+    standoff: float = param(0.0, nonnegative, "gap between robot surface and wall [m]")
+    centers: tuple = param((), None, "explicit: robot centres [[x, y, z], ...] [m]",
+                           parse=_centers)
 
 
 @dataclass(frozen=True)
 class PopulationConfig:
-    count: float = _spec(0.0, _nonnegative, "distributed robots in the body")
-    blood_volume: float = _spec(5.4e-3, _positive, "V_blood [m^3]")
-    strategy: str = _spec("full", _one_of(STRATEGIES), "consumption rule q(x)")
-    wall_distance: float = _spec(0.3e-3, _nonnegative, "wall_avoid: no uptake within w [m]")
-    fraction: float = _spec(0.5, _fraction, "fraction: constant q")
+    count: float = param(0.0, nonnegative, "distributed robots in the body")
+    blood_volume: float = param(5.4e-3, positive, "V_blood [m^3]")
+    strategy: str = param("full", one_of(STRATEGIES), "consumption rule q(x)")
+    wall_distance: float = param(0.3e-3, nonnegative, "wall_avoid: no uptake within w [m]")
+    fraction: float = param(0.5, fraction, "fraction: constant q")
 
 
 @dataclass(frozen=True)
 class FlowConfig:
-    model: str = _spec("stokes", _one_of(FLOW_MODELS), "stokes | poiseuille | none")
-    mean_speed: float = _spec(1e-3, _positive, "mean speed over the inlet (outlet: y_vein) [m/s]")
-    viscosity: float = _spec(1.2e-3, _positive, "mu [Pa s]")
-    inlet: str = _spec("profile", _one_of(FLOW_BCS), "inlet condition")
-    outlet: str = _spec("pressure", _one_of(FLOW_BCS), "outlet condition")
-    rtol: float = _spec(1e-9, _positive, "relative residual tolerance of the Stokes solve")
-    maxiter: int = _spec(2000, _positive, "MINRES iteration limit")
-    workers: int = _spec(2, _positive, "processes applying the AMG blocks (2 = both cores)")
+    model: str = param("stokes", one_of(FLOW_MODELS),
+                       "stokes, poiseuille (exact, straight tubes) or none")
+    mean_speed: float = param(1e-3, positive, "mean speed over the inlet (outlet: y_vein) [m/s]")
+    viscosity: float = param(1.2e-3, positive, "mu [Pa s]")
+    inlet: str = param("profile", one_of(FLOW_BCS), "inlet condition")
+    outlet: str = param("pressure", one_of(FLOW_BCS), "outlet condition")
+    rtol: float = param(1e-9, positive, "relative residual tolerance of the Stokes solve")
+    maxiter: int = param(2000, positive, "MINRES iteration limit")
+    workers: int = param(2, positive, "processes applying the AMG blocks (2 = both cores)")
 
 
 @dataclass(frozen=True)
 class OxygenConfig:
-    enabled: bool = _spec(True, None, "solve the oxygen field")
-    diffusivity: float = _spec(2e-9, _positive, "D [m^2/s]")
-    inlet: float = _spec(1.0, _positive, "inlet concentration (relative or molecules/m^3)")
-    red_cells: bool = _spec(False, None, "red-cell equilibrium model")
-    hematocrit: Any = _spec("pries", None, '"pries" or a number in [0, 1)')
-    scheme: str = _spec("auto", _one_of(SCHEMES), "convection scheme; auto: see "
-                        "fvsolver.oxygen.auto_scheme")
-    c_max: float = _spec(1e25, _nonnegative, "O2 in a saturated red cell [molecules/m^3]")
-    c_half: float = _spec(2.1875e22, _positive, "P50 / H [molecules/m^3]")
-    hill_n: float = _spec(2.7, _positive, "Hill exponent n")
-    hematocrit_systemic: float = _spec(0.45, _fraction, "h_full")
-    energy_per_glucose: float = _spec(4e-18, _positive, "e [J]")
-    efficiency: float = _spec(0.5, _fraction, "fuel-cell efficiency f")
-    rtol: float = _spec(1e-10, _positive, "Newton / linear tolerance ||R|| <= rtol ||b||")
-    max_newton: int = _spec(400, _positive, "Newton (or deferred-correction) step limit")
+    enabled: bool = param(True, None, "solve the oxygen field")
+    diffusivity: float = param(2e-9, positive, "D [m^2/s]")
+    inlet: float = param(1.0, positive, "inlet concentration (relative or molecules/m^3)")
+    red_cells: bool = param(False, None, "red-cell equilibrium model")
+    hematocrit: Any = param("pries", None, '"pries" or a number in [0, 1)', parse=_hematocrit)
+    scheme: str = param("auto", one_of(["auto", *SCHEMES]), "convection scheme: "
+                        + ", ".join(SCHEMES) + "; auto: see fvsolver.oxygen.auto_scheme")
+    c_max: float = param(1e25, nonnegative, "O2 in a saturated red cell [molecules/m^3]")
+    c_half: float = param(2.1875e22, positive, "P50 / H [molecules/m^3]")
+    hill_n: float = param(2.7, positive, "Hill exponent n")
+    hematocrit_systemic: float = param(0.45, fraction, "h_full")
+    energy_per_glucose: float = param(4e-18, positive, "e [J]")
+    efficiency: float = param(0.5, fraction, "fuel-cell efficiency f")
+    rtol: float = param(1e-10, positive, "Newton / linear tolerance ||R|| <= rtol ||b||")
+    max_newton: int = param(400, positive, "Newton (or deferred-correction) step limit")
 
 
 @dataclass(frozen=True)
 class GridConfig:
-    spacing: tuple = _spec((0.25e-6,) * 3, None, "voxel edge [m], one number or [dx, dy, dz]")
+    spacing: tuple = param((0.25e-6,) * 3, None, "voxel edge [m], one number or [dx, dy, dz]",
+                           parse=_spacing)
 
 
 @dataclass(frozen=True)
 class OutputConfig:
-    vtk: bool = _spec(True, None, "write fields.vti")
-    plots: bool = _spec(True, None, "write PNG figures")
-    stl: bool = _spec(False, None, "write the fluid-domain surface as surface.stl")
+    vtk: bool = param(True, None, "write fields.vti")
+    plots: bool = param(True, None, "write PNG figures")
+    stl: bool = param(False, None, "write the fluid-domain surface as surface.stl")
 
 
 SECTIONS = {
-    "geometry": GeometryConfig,
     "robots": RobotsConfig,
     "population": PopulationConfig,
     "flow": FlowConfig,
@@ -141,14 +133,16 @@ SECTIONS = {
     "grid": GridConfig,
     "output": OutputConfig,
 }
+DEFAULT_KIND = "capillary"
 
 
 @dataclass(frozen=True)
 class Case:
-    """A fully resolved case: every parameter set, checked and typed."""
+    """A fully resolved case: every parameter set, checked and typed.  ``geometry`` is the
+    vessel (:mod:`fvsolver.geometry.vessel`): its kind and its [geometry] keys."""
 
     name: str = "case"
-    geometry: GeometryConfig = GeometryConfig()
+    geometry: Vessel = field(default_factory=lambda: VESSELS[DEFAULT_KIND]())
     robots: RobotsConfig = RobotsConfig()
     population: PopulationConfig = PopulationConfig()
     flow: FlowConfig = FlowConfig()
@@ -158,7 +152,9 @@ class Case:
     sweep: tuple = ()  # ((dotted_key, (values...)), ...)
 
     def to_dict(self) -> dict:
-        d = asdict(self)
+        d = {"name": self.name, "geometry": {"kind": self.geometry.kind,
+                                             **asdict(self.geometry)}}
+        d.update({s: asdict(getattr(self, s)) for s in SECTIONS})
         d["sweep"] = {k: list(v) for k, v in self.sweep}
         return d
 
@@ -176,32 +172,6 @@ class Case:
             return []
         keys = [k for k, _ in self.sweep]
         return [dict(zip(keys, combo)) for combo in itertools.product(*(v for _, v in self.sweep))]
-
-
-# Paper values that differ by vessel kind (MODEL.md "Reference cases").  Applied under the
-# user's keys: anything the case sets wins.
-KIND_DEFAULTS: dict[str, dict[str, Any]] = {
-    "capillary": {
-        "geometry.diameter": 8e-6, "geometry.length": 34e-6,
-        "robots.count": 5, "flow.mean_speed": 1e-3, "grid.spacing": 0.25e-6,
-        "oxygen.inlet": 1.0,
-    },
-    "straight_vein": {
-        "geometry.diameter": 2e-3, "geometry.length": 40e-3,
-        "robots.count": 0, "population.count": 1e12, "flow.mean_speed": 2.5e-3,
-        "grid.spacing": 0.1e-3, "oxygen.red_cells": True, "oxygen.inlet": 0.5e22,
-    },
-    "y_vein": {
-        "robots.count": 0, "population.count": 1e12, "flow.mean_speed": 2.5e-3,
-        "flow.inlet": "pressure", "flow.outlet": "profile",
-        "grid.spacing": 0.1e-3, "oxygen.red_cells": True, "oxygen.inlet": 0.5e22,
-    },
-    "sphere_in_box": {
-        "geometry.size": 16e-6, "robots.count": 1, "robots.layout": "explicit",
-        "robots.centers": ((0.0, 0.0, 0.0),), "flow.model": "none", "grid.spacing": 0.2e-6,
-    },
-    "stl": {"robots.count": 0},
-}
 
 
 def _set_dotted(raw: dict, key: str, value: Any) -> None:
@@ -224,108 +194,27 @@ def _has_dotted(raw: dict, key: str) -> bool:
     return True
 
 
-def _coerce(key: str, value: Any, default: Any) -> Any:
-    """Convert a TOML value to the type of the field's default, or raise CaseError."""
-    if isinstance(default, bool):
-        if not isinstance(value, bool):
-            raise CaseError(key, f"must be true or false (got {value!r})")
-        return value
-    if isinstance(default, int):
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or value != int(value):
-            raise CaseError(key, f"must be an integer (got {value!r})")
-        return int(value)
-    if isinstance(default, float):
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise CaseError(key, f"must be a number (got {value!r})")
-        if not math.isfinite(value):
-            raise CaseError(key, f"must be finite (got {value!r})")
-        return float(value)
-    if isinstance(default, str):
-        if not isinstance(value, str):
-            raise CaseError(key, f"must be a string (got {value!r})")
-        return value
-    return value
-
-
-def _number_list(key: str, value: Any, length: int | None = None) -> tuple:
-    seq = value if isinstance(value, (list, tuple)) else [value]
-    out = []
-    for v in seq:
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-            raise CaseError(key, f"must be a number or a list of numbers (got {value!r})")
-        out.append(float(v))
-    if length is not None and len(out) != length:
-        raise CaseError(key, f"must have {length} entries (got {len(out)})")
-    return tuple(out)
-
-
-def _section(name: str, cls, raw: dict) -> Any:
-    if not isinstance(raw, dict):
-        raise CaseError(name, "must be a table")
-    known = {f.name: f for f in fields(cls)}
-    for key in raw:
-        if key not in known:
-            raise CaseError(f"{name}.{key}", f"unknown key (known: {', '.join(known)})")
-    values = {}
-    for fname, f in known.items():
-        key = f"{name}.{fname}"
-        if fname not in raw:
-            continue
-        v = raw[fname]
-        if key == "grid.spacing":
-            v = _number_list(key, v)
-            if len(v) == 1:
-                v = v * 3
-            if len(v) != 3:
-                raise CaseError(key, f"must be one number or [dx, dy, dz] (got {len(v)} entries)")
-            if min(v) <= 0:
-                raise CaseError(key, "must be > 0")
-        elif fname == "branch_angles_deg":
-            v = _number_list(key, v, 2)
-            if not all(0 < a < 90 for a in v):
-                raise CaseError(key, "angles must be in (0, 90) degrees")
-        elif fname == "centers":
-            if not isinstance(v, (list, tuple)):
-                raise CaseError(key, "must be a list of [x, y, z]")
-            v = tuple(_number_list(key, c, 3) for c in v)
-        elif fname == "hematocrit":
-            if isinstance(v, str):
-                if v != "pries":
-                    raise CaseError(key, f'must be "pries" or a number in [0, 1) (got {v!r})')
-            elif isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 <= v < 1:
-                raise CaseError(key, f'must be "pries" or a number in [0, 1) (got {v!r})')
-            else:
-                v = float(v)
-        else:
-            v = _coerce(key, v, f.default)
-        check = f.metadata.get("check")
-        if check is not None:
-            problem = check(v)
-            if problem:
-                raise CaseError(key, f"{problem} (got {v!r})")
-        values[fname] = v
-    return cls(**values)
-
-
 def _build(raw: dict, explicit: dict) -> Case:
     raw = copy.deepcopy(raw)
     for key in raw:
-        if key not in SECTIONS and key not in ("name", "sweep", "include"):
-            raise CaseError(key, "unknown key (known: name, include, sweep, "
+        if key not in SECTIONS and key not in ("name", "sweep", "include", "geometry"):
+            raise CaseError(key, "unknown key (known: name, include, sweep, geometry, "
                             f"{', '.join(SECTIONS)})")
-    kind = raw.get("geometry", {}).get("kind", "capillary") if isinstance(
-        raw.get("geometry", {}), dict) else "capillary"
-    if kind not in GEOMETRY_KINDS:
-        raise CaseError("geometry.kind", f"must be one of {', '.join(GEOMETRY_KINDS)} "
-                        f"(got {kind!r})")
-    for key, value in KIND_DEFAULTS[kind].items():
+    geo = raw.get("geometry", {})
+    if not isinstance(geo, dict):
+        raise CaseError("geometry", "must be a table")
+    vessel = vessel_class(geo.get("kind", DEFAULT_KIND))
+    # the kind's paper values, under the keys the case sets
+    for key, value in vessel.case_defaults.items():
         if not _has_dotted(explicit, key):
             _set_dotted(raw, key, value)
-    name = raw.get("name", kind)
+    name = raw.get("name", vessel.kind)
     if not isinstance(name, str) or not name or "/" in name:
         raise CaseError("name", f"must be a non-empty string without '/' (got {name!r})")
-    sections = {s: _section(s, cls, raw.get(s, {})) for s, cls in SECTIONS.items()}
-    case = Case(name=name, **sections)
+    geometry = section("geometry", vessel, raw.get("geometry", {}), ignore=("kind",),
+                       what=f" for kind {vessel.kind!r}")
+    sections = {s: section(s, cls, raw.get(s, {})) for s, cls in SECTIONS.items()}
+    case = Case(name=name, geometry=geometry, **sections)
     _check_consistency(case)
     sweep_raw = raw.get("sweep", {})
     if not isinstance(sweep_raw, dict):
@@ -334,7 +223,7 @@ def _build(raw: dict, explicit: dict) -> Case:
     for key, values in sweep_raw.items():
         if not isinstance(values, list) or not values:
             raise CaseError(f"sweep.{key}", "must be a non-empty list of values")
-        if key.split(".")[0] not in SECTIONS:
+        if key.split(".")[0] not in (*SECTIONS, "geometry"):
             raise CaseError(f"sweep.{key}", "must name a dotted key such as robots.theta_deg")
         for v in values:  # each value must make a valid case on its own
             trial = copy.deepcopy(raw)
@@ -353,16 +242,14 @@ def _check_consistency(case: Case) -> None:
     if r.layout == "explicit" and r.count and len(r.centers) != r.count:
         raise CaseError("robots.centers", f"has {len(r.centers)} centres but robots.count = "
                         f"{r.count}")
-    g = case.geometry
-    if g.kind == "stl" and not g.path:
-        raise CaseError("geometry.path", "is required for kind = 'stl'")
-    if g.kind == "sphere_in_box" and r.count != 1:
-        raise CaseError("robots.count", "sphere_in_box holds exactly one robot")
-    if case.flow.model == "poiseuille" and g.kind not in ("capillary", "straight_vein"):
+    case.geometry.check(case)
+    if case.flow.model == "poiseuille" and not case.geometry.straight_tube:
         raise CaseError("flow.model", "'poiseuille' is exact only for straight tubes")
-    if case.oxygen.scheme == "exponential" and case.oxygen.red_cells:
-        raise CaseError("oxygen.scheme", "'exponential' is for linear (plasma-only) problems; "
-                        "use 'upwind', 'tvd_vanleer' or 'tvd_vanalbada' with red cells")
+    scheme = SCHEMES.get(case.oxygen.scheme)
+    if scheme is not None and scheme.linear_only and case.oxygen.red_cells:
+        others = [s.name for s in SCHEMES.values() if not s.linear_only]
+        raise CaseError("oxygen.scheme", f"{scheme.name!r} is for linear (plasma-only) "
+                        f"problems; use one of {', '.join(others)} with red cells")
     if case.flow.inlet == "pressure" and case.flow.outlet == "pressure":
         raise CaseError("flow.outlet", "one of flow.inlet / flow.outlet must be 'profile' "
                         "(it sets the flow rate)")
@@ -442,23 +329,35 @@ def load_case(path: str | Path, overrides: dict[str, Any] | None = None) -> Case
     return case_from_dict(load_raw(path), overrides)
 
 
+def _cell(v) -> str:
+    v = list(v) if isinstance(v, tuple) else v
+    return f"`{v!r}`" if isinstance(v, str) else f"`{v}`"
+
+
 def parameter_table() -> str:
     """Markdown table of every case key with its default and meaning (used in README.md).
 
-    Defaults that depend on the geometry kind are listed after the table.
+    [geometry] keys belong to vessel kinds: a key's default is given per kind where kinds
+    differ.  Defaults of other keys that depend on the kind are listed after the table.
     """
-    lines = ["| key | default | meaning |", "|---|---|---|"]
-    for section, cls in SECTIONS.items():
-        for f in fields(cls):
-            default = f.default
-            if isinstance(default, tuple):
-                default = list(default)
-            text = repr(default) if isinstance(default, str) else str(default)
-            lines.append(f"| `{section}.{f.name}` | `{text}` | {f.metadata.get('doc', '')} |")
-    lines.append("")
-    lines.append("Kind-specific defaults (applied under the keys a case sets):")
-    lines.append("")
-    for kind, d in KIND_DEFAULTS.items():
-        items = ", ".join(f"`{k}` = {v!r}" for k, v in d.items())
+    lines = ["| key | default | meaning |", "|---|---|---|",
+             f"| `geometry.kind` | {_cell(DEFAULT_KIND)} | vessel kind: "
+             f"{', '.join(VESSELS)} |"]
+    geo: dict[str, list] = {}
+    for kind, cls in VESSELS.items():
+        for key, default, doc in rows("geometry", cls):
+            geo.setdefault(key, []).append((kind, default, doc))
+    for key, entries in geo.items():
+        kinds = [k for k, _, _ in entries]
+        if len({repr(d) for _, d, _ in entries}) == 1:
+            default = _cell(entries[0][1])
+        else:
+            default = ", ".join(f"{_cell(d)} ({k})" for k, d, _ in entries)
+        lines.append(f"| `{key}` | {default} | {entries[0][2]} ({', '.join(kinds)}) |")
+    for name, cls in SECTIONS.items():
+        lines += [f"| `{key}` | {_cell(d)} | {doc} |" for key, d, doc in rows(name, cls)]
+    lines += ["", "Kind-specific defaults (applied under the keys a case sets):", ""]
+    for kind, cls in VESSELS.items():
+        items = ", ".join(f"`{k}` = {v!r}" for k, v in cls.case_defaults.items())
         lines.append(f"- `{kind}`: {items}")
     return "\n".join(lines)

@@ -107,8 +107,8 @@ def convection_diffusion_1d(n_cells: int, scheme: str, *, peclet: float = 50.0,
     over cell centres and the discrete balance error.
     """
     from .flow import FlowField
+    from .geometry import Geometry, Vessel
     from .geometry.shapes import Everything
-    from .geometry.vessels import Geometry
     from .grid import VoxelGrid
     from .oxygen import solve_oxygen
 
@@ -118,7 +118,9 @@ def convection_diffusion_1d(n_cells: int, scheme: str, *, peclet: float = 50.0,
     a = 1e-6
     h = L / n_cells
     grid = VoxelGrid((1, 1, n_cells), (h, h, h), (-h / 2, -h / 2, 0.0))
-    geom = Geometry("column", grid, Everything(), (), True, h * h, h * h, L)
+    column = type("Column", (Vessel,), {"kind": "column"})()  # an open box, not registered
+    geom = Geometry(column, grid, Everything(), (), open_ends=True, inlet_area=h * h,
+                    outlet_area=h * h, length=L, hydraulic_diameter=h)
     faces = (np.zeros(grid.face_shape(0)), np.zeros(grid.face_shape(1)),
              np.full(grid.face_shape(2), U))
     flow = FlowField(faces, np.zeros(grid.shape), np.ones(grid.shape, bool), U * h * h,

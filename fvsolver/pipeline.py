@@ -7,10 +7,10 @@
 
 from __future__ import annotations
 
+import copy
 import logging
 import resource
 import time
-import copy
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
@@ -101,12 +101,13 @@ class Summary:
         if self.case.output.plots:
             from .io import plots
 
-            if self.flow is not None:
+            figures = self.geometry.vessel.figures
+            if self.flow is not None and "flow_slice" in figures:
                 written.append(plots.flow_figure(self, out_dir / "flow_slice.png"))
-            if self.oxygen is not None:
+            if self.oxygen is not None and "concentration_slice" in figures:
                 written.append(plots.concentration_figure(self,
                                                           out_dir / "concentration_slice.png"))
-                if self.geometry.kind in ("straight_vein", "y_vein") and self.flow is not None:
+                if "wall_profile" in self.geometry.vessel.figures and self.flow is not None:
                     written.append(plots.wall_profile_figure(self, out_dir / "wall_profile.png"))
         return written
 
@@ -129,7 +130,7 @@ def run_case(case: Case, *, progress: Progress | None = None,
         log.info("geometry and flow reused from the previous sweep point")
         return _with_oxygen(case, geometry, flow, t0, t0, t0, progress)
     geometry = build_geometry(case)
-    geometry.fluid_mask()
+    geometry.fluid_cells  # the cell mask, timed with the geometry
     t1 = time.perf_counter()
     log.info("geometry: %s, grid %s, %d fluid cells, %d robots", geometry.kind,
              "x".join(map(str, geometry.grid.shape)), geometry.fluid_cells,
@@ -201,7 +202,7 @@ def write_sweep(results: list[tuple[dict, Summary]], out_dir: str | Path) -> lis
 
         written.append(relative_power_figure(results, out_dir / "relative_power.png"))
     if first is not None and first.case.output.plots and first.oxygen is not None and \
-            first.flow is not None and first.geometry.kind in ("straight_vein", "y_vein"):
+            first.flow is not None and "wall_profile" in first.geometry.vessel.figures:
         from .io.plots import wall_profile_figure
 
         others = [(point_name(p), s) for p, s in results[1:]]

@@ -6,31 +6,36 @@ import numpy as np
 
 
 def wall_line(geometry, concentration) -> tuple[np.ndarray, np.ndarray]:
-    """c on the vessel wall along the symmetry plane y ~ 0, +x side (the outer wall of the +x
-    branch, then the main vessel, for the Y-vein), against arc length s [m].
+    """c on the vessel wall along the geometry's :class:`~fvsolver.geometry.WallLine`: in the
+    grid row nearest y = 0, on the ``side`` of x (for the Y-vein's +x side: the outer wall of
+    branch 0, then the main vessel), against arc length s [m].
 
     In each z-layer the outermost fluid cell (centre x_1) and its inner neighbour (x_2) of
-    the row y ~ 0 are used, with the wall at x_w found on the true surface (sub-voxel).  The
-    wall is impermeable, so c ~ c_w + a (x - x_w)^2 near it; the two cells give
+    the row are used, with the wall at x_w found on the true surface (sub-voxel).  The wall
+    is impermeable, so c ~ c_w + a (x - x_w)^2 near it; the two cells give
 
         a = (c_2 - c_1) / (d_2^2 - d_1^2),  c_w = c_1 - a d_1^2,   d_i = x_w - x_i,
 
     a wall value that does not zigzag with the staircase of an inclined wall.
     """
     grid = geometry.grid
+    side = geometry.wall_line.side
     j = int(np.argmin(np.abs(grid.centers(1))))
     fluid = geometry.fluid_mask()[:, j, :]
     x, y, z = grid.centers(0), grid.centers(1)[j], grid.centers(2)
     ks = np.flatnonzero(fluid.any(axis=0))
-    i1 = fluid.shape[0] - 1 - np.argmax(fluid[::-1, ks], axis=0)  # outermost fluid row
+    if side > 0:  # outermost fluid row on the wall's side, and its inner neighbour
+        i1 = fluid.shape[0] - 1 - np.argmax(fluid[::-1, ks], axis=0)
+    else:
+        i1 = np.argmax(fluid[:, ks], axis=0)
+    i2 = np.clip(i1 - side, 0, fluid.shape[0] - 1)
     p = np.column_stack([x[i1], np.full(len(ks), y), z[ks]])
-    q = p.copy()
-    q[:, 0] += grid.spacing[0]
-    xw = p[:, 0] + geometry.wall_fraction(p, q) * grid.spacing[0]
+    hx = side * grid.spacing[0]
+    xw = p[:, 0] + geometry.wall_step(p, 0, hx) * hx
     c1 = concentration[i1, j, ks]
-    has2 = (i1 > 0) & fluid[np.maximum(i1 - 1, 0), ks]
-    c2 = np.where(has2, concentration[np.maximum(i1 - 1, 0), j, ks], c1)
-    d1 = xw - x[i1]
+    has2 = (i2 != i1) & fluid[i2, ks]
+    c2 = np.where(has2, concentration[i2, j, ks], c1)
+    d1 = np.abs(xw - x[i1])
     d2 = d1 + grid.spacing[0]
     a = (c2 - c1) / (d2 * d2 - d1 * d1)
     cw = np.clip(c1 - a * d1 * d1, 0.0, None)
@@ -67,8 +72,9 @@ def oxygen_summary(geometry, flow, ox) -> dict:
     if robots:
         out["uptake_mean"] = float(ox.robot_uptake.mean())
     if flow is not None and geometry.open_ends:
-        s, cw = wall_line(geometry, ox.concentration)
         zs, cm = cup_mixed(geometry, flow, ox.concentration)
-        out["profiles"] = {"wall": {"s": s.tolist(), "c": cw.tolist()},
-                           "cup_mixed": {"s": zs.tolist(), "c": cm.tolist()}}
+        out["profiles"] = {"cup_mixed": {"s": zs.tolist(), "c": cm.tolist()}}
+        if geometry.wall_line is not None:
+            s, cw = wall_line(geometry, ox.concentration)
+            out["profiles"]["wall"] = {"s": s.tolist(), "c": cw.tolist()}
     return out

@@ -52,15 +52,22 @@ def test_straight_vein(root):
 
 
 def test_y_vein(root):
+    """Moved once, deliberately, by the one spacing rule of all kinds (fitted_grid): the axial
+    extent is now divided into whole voxels (75 of 0.19904 mm) instead of being rounded to
+    whole 0.2 mm voxels (75, extent 15.0 mm instead of 14.928 mm).  Before: split 0.5467168 /
+    0.4532832, dp 0.2787563 Pa, cup-mixed 4.289644e21, 2.257196e21, 1.360626e21, sink
+    1.0025917e15."""
     s = _run(root, "y_vein", **{"grid.spacing": 0.2e-3})
+    assert s.geometry.grid.shape[2] == 75
+    assert s.geometry.grid.spacing[2] == pytest.approx((8e-3 + 8e-3 * np.cos(np.pi / 6)) / 75)
     split = {k: v / s.flow.flow_rate for k, v in s.flow.branch_flows.items()}
-    assert split == pytest.approx({"branch_0": 0.5467167583742362,
-                                   "branch_1": 0.45328324162576394}, rel=REL)
-    assert s.flow.pressure_drop == pytest.approx(0.2787563384141394, rel=REL)
+    assert split == pytest.approx({"branch_0": 0.5466861498639876,
+                                   "branch_1": 0.4533138501360125}, rel=REL)
+    assert s.flow.pressure_drop == pytest.approx(0.2768128514170145, rel=REL)
     np.testing.assert_allclose(_profile(s, "cup_mixed", (2e-3, 8e-3, 12e-3)),
-                               [4.2896438430209304e+21, 2.2571961118053192e+21,
-                                1.360625775689072e+21], rtol=REL)
-    assert s.oxygen.sink_total == pytest.approx(1002591736948110.0, rel=REL)
+                               [4.296751077872226e+21, 2.267642408753374e+21,
+                                1.3642081299938298e+21], rtol=REL)
+    assert s.oxygen.sink_total == pytest.approx(1000718441220791.5, rel=REL)
 
 
 def test_sphere_in_box(root):

@@ -9,8 +9,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..linalg import SolveInfo, solve_saddle
-from .stokes import (EndCondition, StokesSystem, assemble_stokes, axial_coarse_space,
-                     cross_section_profile)
+from .cross_section import axial_coarse_space, cross_section_profile
+from .stokes import EndCondition, StokesSystem, assemble_stokes
 
 log = logging.getLogger(__name__)
 
@@ -82,18 +82,21 @@ def _end_pressure(p, cells, fluid, k0, k1, cond):
     return 1.5 * _layer_mean(p, cells, fluid, k0) - 0.5 * _layer_mean(p, cells, fluid, k1)
 
 
-def _empty_pressure_drop(geometry, mu, flow_rate):
-    """Pressure drop of the robot-free straight tube at the same grid and flow rate.
+def _empty_pressure_drop(geometry, flow_cfg, flow_rate):
+    """Pressure drop of the same vessel without its robots, on the same grid, at the same
+    flow rate (the reference of the resistance ratio).
 
-    The discrete robot-free tube is solved exactly by the z-invariant field (see
-    :mod:`fvsolver.flow.stokes`), so dp0 = G L with G = mu Q / sum(phi) dx dy from the 2-D
-    cross-section problem: no 3-D solve is needed.
+    A straight tube without robots is solved exactly by the z-invariant field (see
+    :mod:`fvsolver.flow.stokes`), so there dp0 = G L with G = mu Q / sum(phi) dx dy from the
+    2-D cross-section problem; any other vessel is solved again without its robots, with
+    the same end conditions (a profile end carries the same flow rate).
     """
-    from dataclasses import replace
-
-    empty = replace(geometry, robots=(), _cache={})
-    _, phi_flux = cross_section_profile(empty, 0, flow_rate)
-    return mu * flow_rate / phi_flux * geometry.length
+    empty = geometry.without_robots()
+    if geometry.vessel.straight_tube:
+        _, phi_flux = cross_section_profile(empty, 0, flow_rate)
+        return flow_cfg.viscosity * flow_rate / phi_flux * geometry.length
+    log.info("stokes: solving the vessel again without its robots (empty-vessel drop)")
+    return solve_flow(empty, flow_cfg).pressure_drop
 
 
 def solve_flow(geometry, flow_cfg, *, callback=None) -> FlowField:
@@ -103,7 +106,6 @@ def solve_flow(geometry, flow_cfg, *, callback=None) -> FlowField:
     h = np.asarray(grid.spacing)
     mu = flow_cfg.viscosity
     U = flow_cfg.mean_speed
-    straight = geometry.kind in ("capillary", "straight_vein")
     fluid = geometry.fluid_mask()
     if flow_cfg.model == "poiseuille":
         return _poiseuille(geometry, flow_cfg)
@@ -149,16 +151,9 @@ def solve_flow(geometry, flow_cfg, *, callback=None) -> FlowField:
     q_out = float(faces[2][:, :, nz].sum() * dA)
     dp = (_end_pressure(pressure, pcells, fluid, 0, 1, conds["inlet"])
           - _end_pressure(pressure, pcells, fluid, nz - 1, nz - 2, conds["outlet"]))
-    if straight and geometry.robots:
-        dp0 = _empty_pressure_drop(geometry, mu, q_in)
-    else:
-        dp0 = dp
-    branches = {}
-    if geometry.inlet_branches:
-        x_c = grid.centers(0)
-        for name, sign in geometry.inlet_branches:
-            sel = np.sign(x_c) == sign
-            branches[name] = float(faces[2][sel, :, 0].sum() * dA)
+    dp0 = _empty_pressure_drop(geometry, flow_cfg, q_in) if geometry.robots else dp
+    branches = {name: float(faces[2][:, :, 0][section].sum() * dA)
+                for name, section in geometry.inlet_sections.items()}
     log.info("stokes: %d iterations, residual %.2e, Q = %.4e m^3/s, dp = %.4e Pa",
              info.iterations, info.residual, q_in, dp)
     return FlowField(tuple(faces), pressure, pcells, q_in, q_out, float(dp), float(dp0),
@@ -169,7 +164,7 @@ def _poiseuille(geometry, flow_cfg) -> FlowField:
     """The exact profile u_z = 2U (1 - r^2/R^2) on the z-faces of a straight tube (no solve);
     the pressure is the exact linear field p = G (L - z), G = 8 mu U / R^2."""
     grid = geometry.grid
-    R, U, mu = geometry.radius, flow_cfg.mean_speed, flow_cfg.viscosity
+    R, U, mu = geometry.vessel.radius, flow_cfg.mean_speed, flow_cfg.viscosity
     x, y, z = grid.points(2)
     r2 = x * x + y * y
     uz = np.broadcast_to(np.where(r2 < R * R, 2 * U * (1 - r2 / (R * R)), 0.0),

@@ -33,7 +33,8 @@ with the Dirichlet faces moved to g.  The gradient is exactly G = -D^T, so the s
 
 is symmetric indefinite (MINRES).  A straight, robot-free tube is solved exactly by the
 z-invariant field u_z = w(x, y), linear p, where w solves the 2-D version of the same operator
-(:func:`cross_section_profile`): the inlet profile is the discrete fully developed flow.
+(:func:`.cross_section.cross_section_profile`): the inlet profile is the discrete fully
+developed flow.
 """
 
 from __future__ import annotations
@@ -45,9 +46,9 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
-log = logging.getLogger(__name__)
+from ..geometry.domain import THETA_MIN
 
-THETA_MIN = 1e-3
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -234,9 +235,7 @@ def assemble_stokes(geometry, mu: float, inlet: EndCondition, outlet: EndConditi
             w = np.flatnonzero(wall)
             if len(w):
                 p = np.column_stack([coords[c][idx[c][w]] for c in range(3)])
-                q = p.copy()
-                q[:, b] += s * h[b]
-                theta = np.maximum(geometry.wall_fraction(p, q), THETA_MIN)
+                theta = np.maximum(geometry.wall_step(p, b, s * h[b]), THETA_MIN)
                 diag[w] += coef[w] / theta
         vals[:, 3] = diag
         vals *= half[:, None]
@@ -279,138 +278,3 @@ def assemble_stokes(geometry, mu: float, inlet: EndCondition, outlet: EndConditi
                        known[a][1][known[a][0]]) for a in range(3))
     return StokesSystem(tuple(A_blocks), D, np.concatenate(f_parts), g_vec, face_index,
                         known_out, np.flatnonzero(pcell), mu)
-
-
-def cross_section_profile(geometry, plane_k: int, flow_rate: float) -> tuple[np.ndarray, float]:
-    """Discrete fully developed axial profile on the z-faces of plane ``plane_k``.
-
-    Solves the 2-D version of the momentum operator, -lap_xy w = 1 on the plane's fluid faces
-    with the same cut-cell wall treatment, and scales w so that sum(w) dx dy = ``flow_rate``.
-    Returns the (nx, ny) array (0 off the fluid) and ``sum(phi) dx dy`` of the unscaled
-    solution phi of -lap phi = 1: the fully developed flow has u = (G / mu) phi for the
-    pressure gradient -G, so G = mu Q / sum(phi) dx dy.
-    """
-    grid = geometry.grid
-    h = grid.spacing
-    m = geometry.fluid_mask(2)[:, :, plane_k].copy()
-    cx, cy, cz = grid.axes_coords(2)
-    idx = np.nonzero(m)
-    n = len(idx[0])
-    if n == 0:
-        return np.zeros(m.shape), 0.0
-    num = np.full(m.shape, -1, np.int64)
-    num[m] = np.arange(n)
-    z = cz[plane_k]
-    pts = np.column_stack([cx[idx[0]], cy[idx[1]], np.full(n, z)])
-    diag = np.zeros(n)
-    rows, cols = [], []
-    for b in (0, 1):
-        for s in (-1, 1):
-            nb = [idx[0], idx[1]]
-            nb[b] = idx[b] + s
-            ok = (nb[b] >= 0) & (nb[b] < m.shape[b])
-            safe = [np.clip(nb[c], 0, m.shape[c] - 1) for c in (0, 1)]
-            nn = num[safe[0], safe[1]]
-            unk = ok & (nn >= 0)
-            rows.append(np.nonzero(unk)[0])
-            cols.append(nn[unk])
-            diag[unk] += 1.0 / h[b] ** 2
-            wall = ~unk
-            if wall.any():
-                p = pts[wall]
-                q = p.copy()
-                q[:, b] += s * h[b]
-                theta = np.maximum(geometry.wall_fraction(p, q), THETA_MIN)
-                diag[wall] += 1.0 / (theta * h[b] ** 2)
-    rows = np.concatenate(rows)
-    cols = np.concatenate(cols)
-    bx, by = (1.0 / h[0] ** 2, 1.0 / h[1] ** 2)
-    offv = np.where(np.abs(idx[0][rows] - idx[0][cols]) == 1, -bx, -by)
-    L = sp.coo_matrix((np.concatenate([offv, diag]), (np.concatenate([rows, np.arange(n)]),
-                                                      np.concatenate([cols, np.arange(n)]))),
-                      shape=(n, n)).tocsc()
-    from scipy.sparse.linalg import spsolve
-
-    w = spsolve(L, np.ones(n))
-    phi_flux = float(w.sum() * h[0] * h[1])
-    out = np.zeros(m.shape)
-    out[m] = w * flow_rate / phi_flux
-    return out, phi_flux
-
-
-#: in-plane (x, y) 4-neighbour connectivity for labelling the pieces of one z-layer
-_IN_PLANE = np.zeros((3, 3, 3), bool)
-_IN_PLANE[1, 1, 1] = _IN_PLANE[0, 1, 1] = _IN_PLANE[2, 1, 1] = True
-_IN_PLANE[1, 0, 1] = _IN_PLANE[1, 2, 1] = True
-
-
-def axial_coarse_space(geometry, system: StokesSystem, inlet: EndCondition,
-                       outlet: EndCondition) -> tuple[sp.csr_matrix, sp.csr_matrix]:
-    """Coarse space for the pressure Schur complement: piecewise-constant pressures along z.
-
-    In a long vessel the slowest pressure modes vary along the axis, and there the Schur
-    complement S = D A^{-1} D^T is the 1-D Poiseuille resistance operator, far below the
-    local estimate (its ratio to ~1/mu is ~ (pi R / L)^2 / 8).  The coarse unknowns are the
-    pieces of each z-layer of pressure cells: its connected components in the (x, y) plane
-    (one per layer in a tube, one per branch below a Y-junction, where the two branches
-    carry different pressures at the same z).  A plane of z-faces between layers k-1 and k
-    splits the same way; for a face piece f joining cell piece i below to piece j above,
-    fully developed flux through it is c_f (P_i - P_j) / h_z with the 2-D conductance
-    c_f = sum_f(phi) dx dy / mu (:func:`cross_section_profile`; the plane's pieces are
-    uncoupled in 2-D, so one solve per plane gives all of them), so
-
-        Z^T S Z ~ T = sum_f  c_f (e_i - e_j)(e_i - e_j)^T / (h_z^2 dx dy)
-
-    (the tridiagonal Poiseuille chain for a tube), with a pressure end adding 2 c_f / (h_z^2
-    dx dy) to the piece it bounds (the plane is h_z/2 away) and a profile end nothing
-    (Neumann).  Z (n_p x pieces) maps pieces to pressure cells.  Identical plane masks share
-    one 2-D solve.  Measured: the same T as layers for the tubes; on the Y-vein (100 um)
-    MINRES needs 101 iterations instead of 118 with whole layers.  Returns (Z, T) in
-    physical units.
-    """
-    from scipy import ndimage
-
-    grid = geometry.grid
-    nz = grid.shape[2]
-    h = grid.spacing
-    pcell = np.zeros(grid.shape, bool)
-    pcell.flat[system.cell_index] = True
-    cell_piece, n_pieces = ndimage.label(pcell, structure=_IN_PLANE)
-    faces = geometry.fluid_mask(2)
-    face_piece, n_face_pieces = ndimage.label(faces, structure=_IN_PLANE)
-    cond = np.zeros(n_face_pieces + 1)
-    cache: dict[bytes, np.ndarray] = {}
-    for k in range(nz + 1):
-        m = faces[:, :, k]
-        if not m.any():
-            continue
-        key = np.packbits(m).tobytes()
-        if key not in cache:
-            profile, phi_flux = cross_section_profile(geometry, k, 1.0)
-            cache[key] = profile * phi_flux  # phi of -lap phi = 1, unscaled
-        cond += np.bincount(face_piece[:, :, k].ravel(), cache[key].ravel(),
-                            n_face_pieces + 1) * (h[0] * h[1] / system.mu)
-    # one face of each face piece tells which cell pieces it joins (0: an open end)
-    fi, fj, fk = np.nonzero(faces)
-    _, first = np.unique(face_piece[fi, fj, fk], return_index=True)
-    fi, fj, fk = fi[first], fj[first], fk[first]
-    c = cond[face_piece[fi, fj, fk]]
-    below = np.where(fk > 0, cell_piece[fi, fj, np.maximum(fk - 1, 0)], 0) - 1
-    above = np.where(fk < nz, cell_piece[fi, fj, np.minimum(fk, nz - 1)], 0) - 1
-    inner = (below >= 0) & (above >= 0)
-    i, j, ci = below[inner], above[inner], c[inner]
-    rows, cols, vals = [i, j, i, j], [i, j, j, i], [ci, ci, -ci, -ci]
-    for end, piece, cond_end in ((fk == 0, above, inlet), (fk == nz, below, outlet)):
-        sel = end & (piece >= 0)
-        if cond_end.kind == "pressure":
-            rows.append(piece[sel])
-            cols.append(piece[sel])
-            vals.append(2.0 * c[sel])
-    scale = 1.0 / (h[2] ** 2 * h[0] * h[1])
-    T = sp.csr_matrix((np.concatenate(vals) * scale, (np.concatenate(rows), np.concatenate(cols))),
-                      shape=(n_pieces, n_pieces))
-    piece_of_cell = cell_piece.flat[system.cell_index] - 1
-    Z = sp.csr_matrix((np.ones(len(piece_of_cell)), (np.arange(len(piece_of_cell)),
-                                                      piece_of_cell)),
-                      shape=(len(piece_of_cell), n_pieces))
-    return Z, T

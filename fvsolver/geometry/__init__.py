@@ -1,6 +1,20 @@
-"""Geometry stage: signed-distance shapes, robot placement, voxel masks, STL surfaces."""
+"""Geometry stage: vessel kinds (one module each), robot placement, voxel masks, STL surfaces.
 
+Importing the package registers the shipped kinds; :func:`build_geometry` voxelizes a case.
+"""
+
+# registration order is the order of the key table: the paper's cases, then the others
+from . import capillary, straight_vein, y_vein  # noqa: F401, I001
+from . import sphere_in_box, stl  # noqa: F401, I001
+from .domain import Geometry, WallLine
 from .robots import Robot, axial_positions
-from .vessels import Geometry, build_geometry
+from .vessel import VESSELS, Vessel, register, unregister, vessel_class
 
-__all__ = ["Geometry", "Robot", "axial_positions", "build_geometry"]
+
+def build_geometry(case) -> Geometry:
+    """The voxel geometry of a case (raises GeometryError for impossible placements)."""
+    return case.geometry.build(case)
+
+
+__all__ = ["Geometry", "Robot", "VESSELS", "Vessel", "WallLine", "axial_positions",
+           "build_geometry", "register", "unregister", "vessel_class"]

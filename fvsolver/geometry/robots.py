@@ -48,6 +48,11 @@ def axial_positions(count: int, length: float, layout: str, spacing: float,
     return 0.5 * length - 0.5 * span + offsets
 
 
+def explicit_robots(robots_cfg) -> tuple[Robot, ...]:
+    """The robots at the centres ``robots.centers`` (layout "explicit")."""
+    return tuple(Robot(i, tuple(c), robots_cfg.radius) for i, c in enumerate(robots_cfg.centers))
+
+
 def tube_robots(robots_cfg, tube_radius: float, length: float) -> tuple[Robot, ...]:
     """Robots against the wall of a tube of radius R on the z axis, z in [0, length].
 
@@ -58,7 +63,7 @@ def tube_robots(robots_cfg, tube_radius: float, length: float) -> tuple[Robot, .
     if r.count == 0:
         return ()
     if r.layout == "explicit":
-        return tuple(Robot(i, tuple(c), r.radius) for i, c in enumerate(r.centers))
+        return explicit_robots(r)
     rc = tube_radius - r.radius - r.standoff
     if rc < 0:
         raise GeometryError("robots.radius", f"a robot of radius {r.radius:g} m with standoff "

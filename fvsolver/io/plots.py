@@ -121,10 +121,10 @@ def wall_profile_figure(summary, path: str | Path, others=()) -> Path:
     return _save(plt, fig, path)
 
 
-def relative_power_figure(results, path: str | Path) -> Path:
-    """Average and last-robot uptake against theta, each relative to the uniform theta = 0
-    point of the same sweep at the same speed (or the group's first point)."""
-    plt = _plt()
+def relative_power_curves(results) -> dict[str, tuple[list, list, list]]:
+    """{label: (theta, average, last robot)} of a sweep: per group of points that differ
+    only in theta, the robots' mean and last uptake against theta, each relative to the
+    uniform theta = 0 point at the same speed (or the group's first point)."""
     groups: dict = {}
     for point, s in results:
         key = tuple((k, v) for k, v in point.items() if k != "robots.theta_deg")
@@ -133,14 +133,23 @@ def relative_power_figure(results, path: str | Path) -> Path:
     for point, s in results:
         if s.case.robots.theta_deg == 0 and s.case.robots.layout == "uniform":
             ref[s.case.flow.mean_speed] = s.oxygen.robot_uptake
-    fig, ax = plt.subplots(figsize=(10, 4.5))
+    curves = {}
     for key, pts in groups.items():
         pts.sort(key=lambda t: t[0])
-        th = [t for t, _ in pts]
         base = ref.get(pts[0][1].case.flow.mean_speed, pts[0][1].oxygen.robot_uptake)
-        avg = [s.oxygen.robot_uptake.mean() / base.mean() for _, s in pts]
-        last = [s.oxygen.robot_uptake[-1] / base[-1] for _, s in pts]
         name = ", ".join(f"{k.split('.')[-1]}={v}" for k, v in key) or "sweep"
+        curves[name] = ([t for t, _ in pts],
+                        [float(s.oxygen.robot_uptake.mean() / base.mean()) for _, s in pts],
+                        [float(s.oxygen.robot_uptake[-1] / base[-1]) for _, s in pts])
+    return curves
+
+
+def relative_power_figure(results, path: str | Path) -> Path:
+    """Average (solid) and last-robot (dashed) power against theta
+    (:func:`relative_power_curves`)."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(10, 4.5))
+    for name, (th, avg, last) in relative_power_curves(results).items():
         line, = ax.plot(th, avg, "o-", label=f"average ({name})")
         ax.plot(th, last, "s--", color=line.get_color(), label=f"last robot ({name})")
     ax.set_xlabel("offset angle theta [deg]")

@@ -23,6 +23,8 @@ import multiprocessing as mp
 import numpy as np
 import scipy.sparse as sp
 
+from .multigrid import amg_hierarchy
+
 
 class _Block:
     """Block i's operators: A_i, (B^T)_i (rows), B_i (columns), its V-cycle once built."""
@@ -32,8 +34,6 @@ class _Block:
         self.M = None
 
     def build(self):
-        from . import amg_hierarchy
-
         self.M = amg_hierarchy(self.A, self.mask)
 
     def saddle(self, u, p, out_u, out_p):

@@ -31,11 +31,14 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
+from ..errors import ConvergenceError
+from ..geometry.domain import THETA_MIN
 from ..geometry.shapes import Sphere
+from ..linalg import amg_hierarchy, krylov_solve
 
 log = logging.getLogger(__name__)
 
-THETA_MIN = 1e-3
+PROJECTION_RTOL = 1e-10  # relative residual of the flux projection's Poisson solve
 
 
 @dataclass(frozen=True)
@@ -95,7 +98,7 @@ def build_mesh(geometry, flow=None) -> OxygenMesh:
     strides = (shape[1] * shape[2], shape[2], 1)
     num_flat = num.ravel()
     centers = np.column_stack([grid.centers(b)[idx[b]] for b in range(3)])
-    box = geometry.kind == "sphere_in_box"
+    box = geometry.dirichlet_box
     P, N, AX, G, F = [], [], [], [], []
     r_cell, r_g, r_id = [], [], []
     d_cell, d_g, d_F = [], [], []
@@ -140,10 +143,9 @@ def build_mesh(geometry, flow=None) -> OxygenMesh:
             if geometry.robots and cut.any():
                 c = np.flatnonzero(cut)
                 p = centers[c]
-                q = p.copy()
-                q[:, b] += s * h[b]
-                theta = geometry.wall_fraction(p, q)
-                xc = p + theta[:, None] * (q - p)
+                theta = geometry.wall_step(p, b, s * h[b])
+                xc = p.copy()
+                xc[:, b] += theta * s * h[b]
                 rid = _robot_at(geometry, xc)
                 on = rid >= 0
                 r_cell.append(c[on])
@@ -196,19 +198,14 @@ def divergence(n, P, N, F, mesh) -> np.ndarray:
 
 
 def _spd_solve(A, b, mask):
-    """CG with a geometric multigrid V-cycle, to 1e-10 relative residual (A may be singular
-    with b in its range: CG then converges to a solution)."""
-    from scipy.sparse.linalg import cg
-
-    from ..errors import ConvergenceError
-    from ..linalg import amg_hierarchy
-
+    """CG with a geometric multigrid V-cycle to ``PROJECTION_RTOL`` (A may be singular with b
+    in its range: CG then converges to a solution)."""
     M = amg_hierarchy(A, mask, smoothing="symmetric").aspreconditioner()
-    x, info = cg(A, b, rtol=1e-10, atol=0.0, maxiter=500, M=M)
-    res = np.linalg.norm(b - A @ x) / max(np.linalg.norm(b), 1e-300)
-    if res > 1e-9:
-        raise ConvergenceError("flux projection CG", 500, float(res), 1e-10)
-    return x
+    res = krylov_solve(A, b, M, method="cg", rtol=PROJECTION_RTOL, maxiter=500)
+    if res.residual > 10 * PROJECTION_RTOL:
+        raise ConvergenceError("flux projection CG", res.iterations, res.residual,
+                               PROJECTION_RTOL)
+    return res.x
 
 
 def _project(n, P, N, G, F, mesh, mask, labels) -> np.ndarray:

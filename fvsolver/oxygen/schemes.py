@@ -1,25 +1,32 @@
-"""Convection schemes: face coefficients selected by name (``oxygen.scheme``).
+"""Convection schemes: one record per scheme, selected by name (``oxygen.scheme``).
 
 For an interior face with diffusive conductance G = D_eff A/h and volume flux F (from the
-low-side cell P to the high-side cell N), a scheme gives the face flux
+low-side cell P to the high-side cell N) the face flux is
 
-    J = alpha q_P - beta q_N        (q the convected quantity: c, or F(c) with red cells)
+    J = G (c_P - c_N)  +  a q_P - b q_N  [ + F psi(r) (q_D - q_U) / 2 ]
 
-for the linear (matrix) part; ``tvd_vanleer`` adds an explicit deferred correction.
+(q the convected quantity: c, or F(c) with red cells).  A scheme is its convective weights
+(a, b) = ``weights(G, F)``, an optional ``limiter`` psi for the bracketed high-order part
+(applied by deferred correction, so the scheme is not linear), and whether the weights hold
+only when q = c (``linear_only``):
 
-    upwind        alpha = G + max(F, 0),  beta = G + max(-F, 0)         first order, bounded
-    exponential   alpha = G B(-Pe),       beta = G B(Pe),  Pe = F / G,  B(x) = x / (e^x - 1)
-                  (Scharfetter-Gummel / FiPy's exponential scheme: the exact flux of 1-D
-                  steady convection-diffusion between two nodes; central, second order, for
-                  |Pe| << 1, upwind for |Pe| >> 1; bounded; linear problems only)
-    tvd_vanleer   upwind plus  F psi(r) (q_D - q_U) / 2,  r = (q_U - q_UU) / (q_D - q_U),
-                  psi(r) = (r + |r|) / (1 + |r|)  (van Leer 1974), applied by deferred
-                  correction: second order where the solution is smooth, bounded (TVD)
+    upwind        a = max(F, 0),  b = max(-F, 0)                          first order, bounded
+    exponential   a = G (B(-Pe) - 1),  b = G (B(Pe) - 1),  Pe = F / G,  B(x) = x / (e^x - 1)
+                  i.e. J = G B(-Pe) c_P - G B(Pe) c_N (Scharfetter-Gummel / FiPy's
+                  exponential scheme): the exact flux of 1-D steady convection-diffusion
+                  between two nodes; central, second order, for |Pe| << 1, upwind for
+                  |Pe| >> 1; bounded; it blends diffusion into the weights, so it needs q = c
+    tvd_vanleer   upwind plus the limited part with r = (q_U - q_UU) / (q_D - q_U) and
+                  psi(r) = (r + |r|) / (1 + |r|)  (van Leer 1974): second order where the
+                  solution is smooth, bounded (TVD)
     tvd_vanalbada the same with psi(r) = (r^2 + r) / (r^2 + 1), r > 0 (van Albada 1982),
                   smooth in r, which helps the deferred correction converge
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 
@@ -38,17 +45,14 @@ def bernoulli(x: np.ndarray) -> np.ndarray:
 
 
 def upwind(G, F):
-    return G + np.maximum(F, 0.0), G + np.maximum(-F, 0.0)
+    """Upwind convective weights: the face carries the upstream cell's q."""
+    return np.maximum(F, 0.0), np.maximum(-F, 0.0)
 
 
 def exponential(G, F):
+    """Scharfetter-Gummel weights, less the diffusive part G (module docstring)."""
     pe = np.where(G > 0, F / np.where(G > 0, G, 1.0), 0.0)
-    return G * bernoulli(-pe), G * bernoulli(pe)
-
-
-SCHEMES = {"upwind": upwind, "exponential": exponential, "tvd_vanleer": upwind,
-           "tvd_vanalbada": upwind}
-DEFERRED = {"tvd_vanleer", "tvd_vanalbada"}
+    return G * (bernoulli(-pe) - 1.0), G * (bernoulli(pe) - 1.0)
 
 
 def van_leer(r: np.ndarray) -> np.ndarray:
@@ -60,7 +64,51 @@ def van_albada(r: np.ndarray) -> np.ndarray:
     return np.where(r > 0, (r * r + r) / (r * r + 1.0), 0.0)
 
 
-LIMITERS = {"tvd_vanleer": van_leer, "tvd_vanalbada": van_albada}
+@dataclass(frozen=True)
+class Scheme:
+    name: str
+    weights: Callable  # (G, F) -> convective weights (a, b) per face
+    limiter: Callable | None = None  # psi(r) of the deferred high-order part
+    linear_only: bool = False  # the weights hold only for q = c (no red cells)
+    doc: str = ""
+
+    @property
+    def deferred(self) -> bool:
+        """Solved by deferred correction (the limited flux is not linear in q)."""
+        return self.limiter is not None
+
+
+SCHEMES = {s.name: s for s in (
+    Scheme("upwind", upwind, doc="first order, bounded"),
+    Scheme("exponential", exponential, linear_only=True,
+           doc="exact for 1-D convection-diffusion; plasma-only problems"),
+    Scheme("tvd_vanleer", upwind, van_leer, doc="bounded second order (van Leer limiter)"),
+    Scheme("tvd_vanalbada", upwind, van_albada,
+           doc="bounded second order (van Albada limiter)"),
+)}
+
+
+def auto_scheme(red_cells: bool, grid_aligned_flow: bool) -> str:
+    """The default convection scheme, chosen by measurement.
+
+    Linear (plasma-only) problems: ``exponential``, one linear solve.  On
+    gallery.convection_diffusion_1d at Pe = 50 (cell Peclet 2 to 0.25) it converges at order
+    2.2 (max error 1.1e-2 to 1.2e-4), tvd_vanleer at 1.5 with smaller errors (8e-4 to 3e-5)
+    after ~7 deferred-correction solves, upwind at 1.2 (3e-2 to 2.6e-3).  In C1 (cell Peclet
+    <= 0.13) exponential and tvd_vanleer uptakes agree within 0.1 %, so the single solve wins.
+    Red cells (the exponential weights need a linear problem): where the flow runs along a
+    grid axis (straight tubes) ``upwind``, whose Newton iteration converges quadratically
+    (7 steps on C2, against 23 deferred-correction steps for tvd_vanleer, for a cup-mixed
+    profile within 0.2 %).  Where the flow crosses the grid obliquely (Y-vein branches, STL
+    lumens) upwind's cross-stream numerical diffusion (~U h / 4, some 50 times (1 - h) D at
+    100 um) puts the Y-vein's outlet cup-mixed O2 28 % below that of the two TVD schemes,
+    which agree within 2 %; ``tvd_vanalbada`` is taken there because its smooth limiter lets
+    the deferred correction converge in all three consumption strategies (73-185 steps at
+    100 um), where van Leer's stalled at 3e-4 for wall_avoid.
+    """
+    if not red_cells:
+        return "exponential"
+    return "upwind" if grid_aligned_flow else "tvd_vanalbada"
 
 
 def tvd_correction(q: np.ndarray, mesh, F: np.ndarray, limiter=van_leer,
@@ -70,10 +118,7 @@ def tvd_correction(q: np.ndarray, mesh, F: np.ndarray, limiter=van_leer,
     Where the upwind cell U lies on the inlet plane (no far-upwind cell, flow along +z), the
     far-upwind value is the ghost 2 q_inlet - q_U, the linear extrapolation through the
     Dirichlet value held h/2 upstream of U.  Other faces without a far-upwind cell (next to a
-    wall) get no correction.  (Tried and dropped: a Newton Jacobian with psi frozen stalls,
-    since the limiter is not smooth; the exact Jacobian of the van Albada flux cut the Y-vein
-    wall_avoid run from 269 to 49 steps but, preconditioned by the upwind hierarchy, its GMRES
-    solves made the run 6x slower.)
+    wall) get no correction.
     """
     P, N = mesh.P, mesh.N
     fwd = F >= 0

@@ -7,8 +7,13 @@ import scipy.sparse as sp
 from fvsolver import gallery
 from fvsolver.case import case_from_dict
 from fvsolver.errors import ConvergenceError
-from fvsolver.flow import (EndCondition, assemble_stokes, cross_section_profile, solve_flow)
-from fvsolver.flow import _empty_pressure_drop
+from fvsolver.flow import (
+    EndCondition,
+    _empty_pressure_drop,
+    assemble_stokes,
+    cross_section_profile,
+    solve_flow,
+)
 from fvsolver.geometry import build_geometry
 
 
@@ -101,7 +106,8 @@ def test_empty_tube_3d_equals_2d_cross_section():
     case = gallery.capillary_case(0.4e-6, robots=0, length=6e-6)
     g = build_geometry(case)
     f = solve_flow(g, case.flow)
-    assert _empty_pressure_drop(g, 1.2e-3, f.flow_rate) == pytest.approx(f.pressure_drop, rel=1e-7)
+    assert _empty_pressure_drop(g, case.flow, f.flow_rate) == pytest.approx(f.pressure_drop,
+                                                                 rel=1e-7)
 
 
 def test_pressure_inlet_gives_the_same_resistance():
@@ -141,7 +147,7 @@ def test_exact_poiseuille_model():
 
 
 def _coarse_space(case, inlet_kind="profile", outlet_kind="pressure"):
-    from fvsolver.flow.stokes import axial_coarse_space
+    from fvsolver.flow.cross_section import axial_coarse_space
 
     g = build_geometry(case)
     nz = g.grid.shape[2]

@@ -53,3 +53,38 @@ def test_solve_saddle_raises_when_maxiter_is_too_small():
     blocks, B, K, b = _saddle(seed=4)
     with pytest.raises(ConvergenceError):
         solve_saddle(blocks, B, b, rtol=1e-12, maxiter=3)
+
+
+def test_minres_agrees_with_scipys_minres():
+    """The same preconditioned MINRES recurrence as scipy.sparse.linalg.minres: the same
+    solution and, to within an iteration or two, the same count."""
+    from scipy.sparse.linalg import LinearOperator, minres
+
+    blocks, B, K, b = _saddle(seed=5)
+    d = 1.0 / np.abs(K.diagonal() + (K.diagonal() == 0))
+    x, its, res, _ = minres_p(lambda v, out: np.copyto(out, K @ v) or out, b,
+                              lambda r, out: np.multiply(d, r, out=out), rtol=1e-11,
+                              maxiter=500)
+    M = LinearOperator(K.shape, matvec=lambda r: d * r)
+    counted = []
+    y, info = minres(K, b, M=M, rtol=1e-11, maxiter=500, callback=lambda _: counted.append(1))
+    assert info == 0 and res <= 1e-11
+    np.testing.assert_allclose(x, y, rtol=1e-8, atol=1e-10 * np.abs(y).max())
+    assert abs(its - len(counted)) <= 3
+
+
+def _poisson(n=400):
+    e = np.ones(n)
+    return sp.diags([-e[:-1], 2 * e, -e[:-1]], [-1, 0, 1], format="csr"), np.ones(n)
+
+
+@pytest.mark.parametrize("method", ["gmres", "cg"])
+def test_krylov_solve_reports_the_iterations_it_ran(method):
+    from fvsolver.linalg import krylov_solve
+
+    A, b = _poisson()
+    short = krylov_solve(A, b, None, method=method, rtol=1e-10, maxiter=7)
+    assert short.iterations == 7 and short.residual > 1e-3
+    assert short.residual == pytest.approx(np.linalg.norm(b - A @ short.x) / np.linalg.norm(b))
+    full = krylov_solve(A, b, None, method=method, rtol=1e-10, maxiter=2000, restart=400)
+    assert full.residual < 1e-9 and 7 < full.iterations <= 2000

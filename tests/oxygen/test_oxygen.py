@@ -144,7 +144,7 @@ def test_newton_non_convergence_raises():
 
 def test_deferred_correction_with_red_cells_converges_to_the_tight_solution(monkeypatch):
     """Red cells + TVD (the Y-vein default path): loose inner solves, same fixed point."""
-    import fvsolver.oxygen as oxygen
+    import fvsolver.oxygen.iteration as iteration
     from fvsolver.flow import solve_flow
 
     case = case_from_dict({"geometry": {"kind": "straight_vein", "length": 10e-3},
@@ -153,7 +153,7 @@ def test_deferred_correction_with_red_cells_converges_to_the_tight_solution(monk
     g = build_geometry(case)
     flow = solve_flow(g, case.flow)
     loose = solve_oxygen(g, flow, case)
-    monkeypatch.setattr(oxygen, "DEFERRED_FORCING", 1e-9)
+    monkeypatch.setattr(iteration, "DEFERRED_FORCING", 1e-9)
     tight = solve_oxygen(g, flow, case)
     for ox in (loose, tight):
         assert ox.newton_residuals[-1] <= case.oxygen.rtol

@@ -1,0 +1,201 @@
+"""The voxelized fluid domain every stage works on: :class:`Geometry`.
+
+The fluid is ``lumen minus robots`` inside the computational box; its signed distance is
+
+    phi(x) = max( phi_lumen(x), phi_sides(x), -min_j phi_robot_j(x) )
+
+where ``phi_sides`` closes the box laterally (x and y sides are walls).  With open ends the two
+z-planes of the box carry the flow: z = z_min is the inlet, z = z_max the outlet; otherwise
+they are walls too, or (``dirichlet_box``) all six box faces hold the oxygen at a given value.
+A cell, or a face, is fluid when ``phi`` at its centre is < 0.  The true wall position between
+two grid points is found from the sign change of phi
+(:func:`~fvsolver.geometry.shapes.crossing_fraction`): that sub-voxel information is what makes
+the boundary conditions second-order accurate.
+
+A vessel kind (:mod:`fvsolver.geometry.vessel`) builds a Geometry; the stages after it ask the
+Geometry (and its ``vessel``) what they need and never test the kind's name.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+
+from ..grid import VoxelGrid
+from .robots import Robot
+from .shapes import Sphere, crossing_fraction
+
+log = logging.getLogger(__name__)
+
+#: Smallest wall fraction theta used in a cut-cell coefficient 1 / (theta h): a grid point
+#: within 1e-3 h of the wall then couples to it with a bounded coefficient.
+THETA_MIN = 1e-3
+
+
+@dataclass(frozen=True)
+class WallLine:
+    """Where wall profiles are sampled: in the grid row nearest the plane y = 0, the outermost
+    fluid cell on the ``side`` (+1 or -1) of x, in every z-layer."""
+
+    side: int = 1
+
+
+class Geometry:
+    """A vessel voxelized on a grid (read-only; masks are computed once, when first asked).
+
+    vessel          the vessel kind that built it (its case parameters and answers)
+    grid            the voxel grid
+    lumen           signed distance of the vessel lumen (robots not removed)
+    robots          the resolved robots
+    open_ends       the z-min / z-max planes are the inlet / outlet
+    dirichlet_box   the six box faces hold c = oxygen.inlet (no flow)
+    inlet_area, outlet_area   exact areas of the inlet and outlet cross-sections [m^2]
+    length          axial length between the end planes [m]
+    hydraulic_diameter   4 A / P of the vessel (the Pries hematocrit's diameter) [m]
+    inlet_sections  {name: bool mask of shape (nx, ny)}: parts of the inlet plane whose flow
+                    is reported separately (the branches of a Y-vein)
+    wall_line       the wall profile's line, or None
+    """
+
+    def __init__(self, vessel, grid: VoxelGrid, lumen, robots: tuple[Robot, ...], *,
+                 open_ends: bool, inlet_area: float, outlet_area: float, length: float,
+                 hydraulic_diameter: float, dirichlet_box: bool = False,
+                 inlet_sections: dict | None = None, wall_line: WallLine | None = WallLine()):
+        self.vessel = vessel
+        self.grid = grid
+        self.lumen = lumen
+        self.robots = tuple(robots)
+        self.open_ends = open_ends
+        self.dirichlet_box = dirichlet_box
+        self.inlet_area = inlet_area
+        self.outlet_area = outlet_area
+        self.length = length
+        self.hydraulic_diameter = hydraulic_diameter
+        self.inlet_sections = dict(inlet_sections or {})
+        self.wall_line = wall_line
+
+    @property
+    def kind(self) -> str:
+        return self.vessel.kind
+
+    def without_robots(self) -> "Geometry":
+        """The same vessel and grid with the robots removed (the empty-vessel reference)."""
+        return Geometry(self.vessel, self.grid, self.lumen, (), open_ends=self.open_ends,
+                        inlet_area=self.inlet_area, outlet_area=self.outlet_area,
+                        length=self.length, hydraulic_diameter=self.hydraulic_diameter,
+                        dirichlet_box=self.dirichlet_box, inlet_sections=self.inlet_sections,
+                        wall_line=self.wall_line)
+
+    # ---- signed distances -------------------------------------------------------------
+    def _sides(self, x, y, z):
+        lo, hi = self.grid.origin, self.grid.upper
+        return np.maximum(np.abs(x - 0.5 * (lo[0] + hi[0])) - 0.5 * (hi[0] - lo[0]),
+                          np.abs(y - 0.5 * (lo[1] + hi[1])) - 0.5 * (hi[1] - lo[1]))
+
+    def robot_phi(self, x, y, z):
+        """min_j phi_robot_j: < 0 inside some robot (+inf when there are none)."""
+        out = np.full(np.broadcast(x, y, z).shape, np.inf)
+        for rb in self.robots:
+            out = np.minimum(out, Sphere(rb.center, rb.radius)(x, y, z))
+        return out
+
+    def phi(self, x, y, z):
+        """Signed distance of the fluid domain (< 0 in fluid)."""
+        vessel = np.maximum(self.lumen(x, y, z), self._sides(x, y, z))
+        if not self.robots:
+            return vessel
+        return np.maximum(vessel, -self.robot_phi(x, y, z))
+
+    # ---- masks ------------------------------------------------------------------------
+    def _mask(self, axis: int | None) -> np.ndarray:
+        m = self.phi(*self.grid.points(axis)) < 0
+        m = np.broadcast_to(m, self.grid.face_shape(axis) if axis is not None
+                            else self.grid.shape).copy()
+        if axis in (0, 1):  # faces on the box sides are walls
+            sl = [slice(None)] * 3
+            for end in (0, -1):
+                sl[axis] = end
+                m[tuple(sl)] = False
+        if not self.open_ends and axis == 2:
+            m[:, :, 0] = m[:, :, -1] = False
+        m.flags.writeable = False
+        return m
+
+    @cached_property
+    def _cell_mask(self):
+        return self._mask(None)
+
+    @cached_property
+    def _x_face_mask(self):
+        return self._mask(0)
+
+    @cached_property
+    def _y_face_mask(self):
+        return self._mask(1)
+
+    @cached_property
+    def _z_face_mask(self):
+        return self._mask(2)
+
+    def fluid_mask(self, axis: int | None = None) -> np.ndarray:
+        """Read-only bool array: fluid cells (axis None, shape grid.shape) or fluid faces
+        normal to ``axis`` (shape grid.face_shape(axis)).  Faces normal to x or y on the box
+        sides are never fluid (the sides are walls)."""
+        if axis is None:
+            return self._cell_mask
+        return getattr(self, ("_x_face_mask", "_y_face_mask", "_z_face_mask")[axis])
+
+    @cached_property
+    def fluid_cells(self) -> int:
+        return int(self.fluid_mask().sum())
+
+    def robot_labels(self) -> np.ndarray:
+        """int array of grid.shape: index of the robot containing the cell centre, else -1."""
+        x, y, z = self.grid.points()
+        lab = np.full(self.grid.shape, -1, dtype=np.int32)
+        for rb in self.robots:
+            inside = Sphere(rb.center, rb.radius)(x, y, z) < 0
+            lab[np.broadcast_to(inside, lab.shape)] = rb.index
+        return lab
+
+    # ---- the sub-voxel wall -----------------------------------------------------------
+    def wall_fraction(self, p: np.ndarray, q: np.ndarray) -> np.ndarray:
+        """Fraction t in (0, 1] of the segments p -> q ((n, 3); p fluid, q not) where the
+        wall sits."""
+        return crossing_fraction(self.phi, p, q)
+
+    def wall_step(self, p: np.ndarray, axis: int, step: float) -> np.ndarray:
+        """theta of the steps p -> p + step e_axis that leave the fluid (p: (n, 3) points):
+        the wall sits at p + theta step e_axis, theta in (0, 1]."""
+        q = np.array(p, dtype=float)
+        q[:, axis] += step
+        return self.wall_fraction(p, q)
+
+
+def fitted_grid(lo, hi, spacing, fit=(False, False, True)) -> VoxelGrid:
+    """The voxel grid of a vessel's box [lo, hi], with its rule for spacings.
+
+    Along an axis in ``fit`` the box's extent L is fixed by the vessel (a tube's length, a
+    cube's edge): it is divided into n = max(1, round(L / h)) whole voxels of spacing L / n,
+    starting at lo.  The spacing used replaces the requested h when the two differ by more
+    than 1e-9 relative (logged; summary.json records the spacing used).  Along the other
+    axes the box is covered by voxels of the requested spacing, centred on it.
+    """
+    cover = VoxelGrid.covering(lo, hi, spacing)
+    shape, h, origin = list(cover.shape), list(cover.spacing), list(cover.origin)
+    for a in range(3):
+        if not fit[a]:
+            continue
+        extent = float(hi[a] - lo[a])
+        n = max(1, round(extent / spacing[a]))
+        used = extent / n
+        if abs(used - spacing[a]) > 1e-9 * spacing[a]:
+            log.info("grid.spacing: %s = %.6g m used (%.6g m does not divide %.6g m into "
+                     "whole voxels)", "d" + "xyz"[a], used,
+                     spacing[a], extent)
+            h[a] = used
+        shape[a], origin[a] = n, float(lo[a])
+    return VoxelGrid(tuple(shape), tuple(h), tuple(origin))

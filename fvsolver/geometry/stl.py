@@ -1,0 +1,93 @@
+"""A user's closed STL lumen, axis along z: inlet at its min z, outlet at its max z.
+
+The lumen is cut by the planes z_min + dz and z_max - dz of its bounding box, so the open ends
+are flat grid planes; that axial extent is divided into whole voxels
+(:func:`~fvsolver.geometry.domain.fitted_grid`).  trimesh reads the file; the signed distance
+comes from VTK's implicit poly-data distance (through pyvista).  Both are imported here only.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import ClassVar
+
+import numpy as np
+
+from ..errors import CaseError, GeometryError
+from ..params import param
+from .domain import Geometry, fitted_grid
+from .robots import check_robots, explicit_robots
+from .vessel import Vessel, register
+
+
+@dataclass(frozen=True)
+class MeshLumen:
+    """Signed distance of a closed triangulated surface (< 0 inside), via VTK."""
+
+    vertices: np.ndarray
+    faces: np.ndarray
+
+    def __call__(self, x, y, z):
+        import pyvista as pv
+
+        shape = np.broadcast(x, y, z).shape
+        pts = np.column_stack([np.broadcast_to(v, shape).ravel() for v in (x, y, z)])
+        surf = pv.PolyData(self.vertices, np.hstack([np.full((len(self.faces), 1), 3),
+                                                     self.faces]).ravel())
+        cloud = pv.PolyData(pts).compute_implicit_distance(surf)
+        return np.asarray(cloud["implicit_distance"]).reshape(shape)
+
+
+def _load(path: Path):
+    import trimesh
+
+    if not path.is_file():
+        raise GeometryError("geometry.path", f"file not found: {path}")
+    try:
+        mesh = trimesh.load(path, force="mesh")
+    except Exception as err:  # trimesh raises many types for unreadable files
+        raise GeometryError("geometry.path", f"cannot read {path}: {err}") from None
+    if not mesh.is_watertight:
+        raise GeometryError("geometry.path", f"{path} is not a closed (watertight) surface")
+    if mesh.volume < 0:
+        mesh.invert()
+    return mesh
+
+
+@register
+@dataclass(frozen=True)
+class StlLumen(Vessel):
+    kind = "stl"
+    case_defaults = {"robots.count": 0}
+    grid_aligned_flow: ClassVar[bool] = False
+    path: str = param("", None, "closed STL surface of the lumen (inlet at min z)")
+
+    def check(self, case) -> None:
+        if not self.path:
+            raise CaseError("geometry.path", "is required for kind = 'stl'")
+
+    def build(self, case) -> Geometry:
+        mesh = _load(Path(self.path))
+        h = case.grid.spacing
+        lo, hi = mesh.bounds[0].copy(), mesh.bounds[1].copy()
+        lo[2] += h[2]
+        hi[2] -= h[2]
+        grid = fitted_grid(lo, hi, h)
+        # pyvista's implicit distance is negative inside for outward normals
+        lumen = MeshLumen(np.asarray(mesh.vertices), np.asarray(mesh.faces))
+        robots = explicit_robots(case.robots)
+        check_robots(robots, lumen, grid.origin, grid.upper, grid.spacing)
+        x, y = grid.points(2)[:2]
+        cell = grid.spacing[0] * grid.spacing[1]
+        area_in = float((lumen(x, y, np.float64(grid.origin[2])) < 0).sum() * cell)
+        area_out = float((lumen(x, y, np.float64(grid.upper[2])) < 0).sum() * cell)
+        # 4 A / P on the inlet plane: the exact perimeter of the surface's section there,
+        # the area of the inlet plane's fluid faces
+        section = mesh.section(plane_origin=(0.0, 0.0, grid.origin[2]),
+                               plane_normal=(0.0, 0.0, 1.0))
+        perimeter = float(section.length) if section is not None else 0.0
+        d_h = 4.0 * area_in / perimeter if perimeter > 0 else 0.0
+        return Geometry(self, grid, lumen, robots, open_ends=True, inlet_area=area_in,
+                        outlet_area=area_out, length=grid.upper[2] - grid.origin[2],
+                        hydraulic_diameter=d_h)

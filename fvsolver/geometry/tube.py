@@ -1,0 +1,38 @@
+"""Straight circular tubes along z (the capillary and the straight vein share this shape)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import ClassVar
+
+from ..params import param, positive
+from .domain import Geometry, fitted_grid
+from .robots import check_robots, tube_robots
+from .shapes import Tube
+from .vessel import Vessel
+
+
+@dataclass(frozen=True)
+class StraightTube(Vessel):
+    """A tube of ``diameter`` on the z axis, z in [0, length]: inlet at z = 0, outlet at
+    z = length, robots against its wall (:func:`~fvsolver.geometry.robots.tube_robots`).
+    The length is divided into whole voxels (:func:`~fvsolver.geometry.domain.fitted_grid`)."""
+
+    straight_tube: ClassVar[bool] = True
+    diameter: float = param(8e-6, positive, "tube diameter [m]")
+    length: float = param(34e-6, positive, "tube length along z [m]")
+
+    @property
+    def radius(self) -> float:
+        return 0.5 * self.diameter
+
+    def build(self, case) -> Geometry:
+        R, L, h = self.radius, self.length, case.grid.spacing
+        grid = fitted_grid((-R, -R, 0.0), (R, R, L), h)
+        lumen = Tube((0.0, 0.0, 0.0), (0.0, 0.0, 1.0), R)
+        robots = tube_robots(case.robots, R, L)
+        check_robots(robots, lumen, grid.origin, grid.upper, grid.spacing)
+        area = math.pi * R * R
+        return Geometry(self, grid, lumen, robots, open_ends=True, inlet_area=area,
+                        outlet_area=area, length=L, hydraulic_diameter=self.diameter)

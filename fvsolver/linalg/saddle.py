@@ -1,0 +1,95 @@
+"""The Stokes saddle-point solve: MINRES with a block-diagonal multigrid preconditioner.
+
+``solve_saddle`` solves the symmetric saddle-point system
+
+    K = [ A   B^T ]        A = blockdiag(A_0, A_1, A_2)  SPD  (velocity components)
+        [ B   0   ]        B = -D                         (negative divergence)
+
+by MINRES with the block-diagonal SPD preconditioner
+
+    P = blockdiag( V(A_0), V(A_1), V(A_2), S_hat^{-1} ),
+    S_hat^{-1} = diag( B diag(A)^{-1} B^T )^{-1} + Z T^{-1} Z^T
+
+V one multigrid V-cycle per velocity block (:func:`.multigrid.amg_hierarchy`: geometric
+Galerkin multigrid on the block's face grid).  The pressure block is two-level: the diagonal
+of the Schur complement with A replaced by its diagonal (equal to the classical (1/mu) M_p
+away from walls, smaller where cut cells make faces stiff), plus a coarse correction
+Z T^{-1} Z^T with T ~ Z^T S Z on a coarse space Z (the flow stage passes piecewise-constant
+pressures along the axis, whose S is the 1-D Poiseuille operator that the local estimate
+misses by orders of magnitude in long vessels).  MINRES with such a P converges in a number
+of iterations independent of h for Stokes on fixed domains (Silvester & Wathen, SIAM J.
+Numer. Anal. 31, 1994; Elman, Silvester & Wathen, "Finite Elements and Fast Iterative
+Solvers", ch. 4).  The measured spectrum and what limits the count are in
+docs/solver-notes.md.
+
+Stopping rule: the true residual ``||b - K x||_2 <= rtol ||b||_2`` (see
+:func:`.krylov.minres_p`); :class:`ConvergenceError` is raised when ``maxiter`` iterations do
+not reach it.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from typing import Callable
+
+import numpy as np
+import scipy.sparse as sp
+
+from ..errors import ConvergenceError
+from .blocks import BlockAMG
+from .krylov import SolveInfo, minres_p
+
+log = logging.getLogger(__name__)
+
+
+def solve_saddle(A_blocks, B: sp.csr_matrix, rhs: np.ndarray, *, rtol: float = 1e-9,
+                 maxiter: int = 2000,
+                 callback: Callable[[int, float], None] | None = None,
+                 coarse: tuple | None = None, x0: np.ndarray | None = None,
+                 workers: int = 1, masks=None) -> tuple[np.ndarray, SolveInfo]:
+    """Solve K x = rhs for the saddle-point K of the module docstring (see stopping rule).
+
+    A_blocks: SPD velocity blocks; B: (n_p, n_u) constraint block (any sparse format; CSC
+    avoids a transpose copy); masks: per block the bool
+    point-grid mask of its unknowns (enables geometric multigrid) or None; coarse: (Z, T)
+    for the two-level pressure block; workers: 2 to apply the blocks on both cores.
+    """
+    from threadpoolctl import threadpool_limits
+
+    t0 = time.perf_counter()
+    BT = sp.csr_matrix(B.T)  # no copy when B is the CSC transpose of a CSR matrix
+    dinv = 1.0 / np.concatenate([a.diagonal() for a in A_blocks])
+    schur_diag = np.asarray(B.multiply(B) @ dinv).ravel()
+    schur_diag[schur_diag == 0] = 1.0
+    sinv = 1.0 / schur_diag
+    if coarse is not None:
+        from scipy.sparse.linalg import splu
+
+        Z = sp.csr_matrix(coarse[0])
+        ZT = Z.T.tocsr()
+        T = sp.csc_matrix(coarse[1])
+        T_lu = splu(T + sp.identity(T.shape[0], format="csc") * (1e-12 * abs(T.diagonal()).max()))
+    n_u = B.shape[1]
+    # One BLAS thread: the second core is the AMG helper's; BLAS threads spinning beside it
+    # were measured to slow the C1 solve 1.8x.
+    with threadpool_limits(limits=1), BlockAMG(A_blocks, BT, workers, masks) as amg:
+
+        def apply(r, out):
+            amg(r[:n_u], out=out[:n_u])
+            rp = r[n_u:]
+            np.multiply(sinv, rp, out=out[n_u:])
+            if coarse is not None:
+                out[n_u:] += Z @ T_lu.solve(ZT @ rp)
+            return out
+
+        setup = time.perf_counter() - t0
+        t1 = time.perf_counter()
+        x, its, res, hist = minres_p(amg.saddle, rhs, apply, x0=x0, rtol=rtol,
+                                     maxiter=maxiter, callback=callback)
+    info = SolveInfo("minres+block-multigrid", its, res, rtol, setup,
+                     time.perf_counter() - t1, tuple(hist))
+    log.debug("minres: %d iterations, true residual %.3e", its, res)
+    if res > rtol:
+        raise ConvergenceError("Stokes MINRES", its, res, rtol)
+    return x, info

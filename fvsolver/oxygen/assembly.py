@@ -1,0 +1,96 @@
+"""The discrete oxygen balance: its matrices, right-hand side and residual.
+
+Per control volume i (:mod:`.mesh`), with q = F(c) the O2 carried per blood volume
+(:mod:`.blood`; q = c for plasma only) and D_eff = (1 - h) D,
+
+    R_i(c) = sum_faces J_f  +  k_i V c_i  -  b_i,
+    J_f    = D_eff g_f (c_P - c_N)  +  a_f q_P - b_f q_N  [ + limited part ]
+
+with the convective weights (a, b) and limiter of the scheme (:mod:`.schemes`), and the
+boundary faces of :mod:`.mesh`: robot c = 0 at its true surface (D_eff g c_P leaves), inlet /
+box Dirichlet at h/2 (D_eff g (c_P - c_in) and the convective inflow F q(c_in)), outlet
+outflow F q(c_P), walls zero flux.  In matrix form
+
+    R(c) = C q + L c + K c - b  [ + T(q) ],
+
+C the convection on q (with the outlet outflow), L the diffusion on c (with the robot and
+Dirichlet conductances), K = diag(k V) the distributed sink, T the limited correction.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from .mesh import OxygenMesh
+from .schemes import Scheme, tvd_correction
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class OxygenSystem:
+    C: sp.csr_matrix  # convection acting on q = F(c), shape (n, n)
+    L: sp.csr_matrix  # diffusion acting on c, shape (n, n)
+    K: np.ndarray  # sink k V per cell, shape (n,)
+    b: np.ndarray  # Dirichlet data and convective inflow, shape (n,)
+    dead: np.ndarray  # bool (n,): cells in pockets with no boundary data (c held at 0)
+    scheme: Scheme
+    q_inlet: float | None  # q(c_in) on the inlet plane (the TVD ghost value), None: no inlet
+
+    def residual(self, mesh: OxygenMesh, blood, c: np.ndarray) -> np.ndarray:
+        """R(c) of the module docstring (dead cells: R = c)."""
+        q = blood.F(c)
+        r = self.C @ q + self.L @ c + self.K * c - self.b
+        if self.scheme.limiter is not None:
+            corr = tvd_correction(q, mesh, mesh.F, self.scheme.limiter, self.q_inlet)
+            r += np.bincount(mesh.P, corr, mesh.n) - np.bincount(mesh.N, corr, mesh.n)
+        r[self.dead] = c[self.dead]
+        return r
+
+    def jacobian(self, blood, c: np.ndarray | None = None) -> sp.csr_matrix:
+        """dR/dc without the limited part: C diag(F'(c)) + L + K (c None: plasma, F' = 1);
+        dead rows are the identity."""
+        C = self.C if c is None else self.C @ sp.diags(blood.dF(c))
+        J = (C + self.L + sp.diags(self.K)).tocsr()
+        if not self.dead.any():
+            return J
+        keep = sp.diags((~self.dead).astype(float))
+        return (keep @ J + sp.diags(self.dead.astype(float))).tocsr()
+
+
+def _face_matrix(mesh: OxygenMesh, a, b, extra_diag) -> sp.csr_matrix:
+    """Per interior face P -> N: row P gets +a x_P - b x_N, row N gets -a x_P + b x_N."""
+    n, P, N = mesh.n, mesh.P, mesh.N
+    diag = np.bincount(P, a, n) + np.bincount(N, b, n) + extra_diag
+    rows = np.concatenate([P, N, np.arange(n)])
+    cols = np.concatenate([N, P, np.arange(n)])
+    return sp.csr_matrix((np.concatenate([-b, -a, diag]), (rows, cols)), shape=(n, n))
+
+
+def assemble(mesh: OxygenMesh, scheme: Scheme, D_eff: float, blood, c_bnd: float,
+             K: np.ndarray, open_ends: bool) -> OxygenSystem:
+    """C, L, K, b of the module docstring for the boundary value ``c_bnd``."""
+    n = mesh.n
+    G = D_eff * mesh.g
+    a, b = scheme.weights(G, mesh.F)
+    diag_L = (np.bincount(mesh.robot_cell, D_eff * mesh.robot_g, n)
+              + np.bincount(mesh.dir_cell, D_eff * mesh.dir_g, n))
+    L = _face_matrix(mesh, G, G, diag_L)
+    C = _face_matrix(mesh, a, b, np.bincount(mesh.out_cell, mesh.out_F, n))
+    q_bnd = float(blood.F(np.float64(c_bnd)))
+    rhs = (np.bincount(mesh.dir_cell, D_eff * mesh.dir_g * c_bnd, n)
+           + np.bincount(mesh.dir_cell, mesh.dir_F, n) * q_bnd)
+    # pockets with no boundary data have a singular operator: fix c = 0 there
+    labels = mesh.component
+    has_bc = np.zeros(int(labels.max()) + 1 if n else 0, bool)
+    has_bc[labels[mesh.robot_cell]] = True
+    has_bc[labels[mesh.dir_cell]] = True
+    dead = ~has_bc[labels]
+    if dead.any():
+        log.info("oxygen: %d cells in pockets without boundary data are held at c = 0",
+                 int(dead.sum()))
+    return OxygenSystem(C, L, K, rhs, dead, scheme, q_bnd if open_ends else None)

@@ -1,0 +1,114 @@
+"""Case parameters: how a section of a case file declares, parses and checks its keys.
+
+A section is a frozen dataclass whose fields are made with :func:`param`: the default (the
+paper's value), an optional ``parse`` (TOML value -> typed value, raising CaseError), an
+optional ``check`` (typed value -> problem text or None) and the one-line meaning shown in the
+key table.  :func:`section` turns a TOML table into such a dataclass, refusing unknown keys and
+bad values with a :class:`~fvsolver.errors.CaseError` that names the dotted key.  The vessel
+kinds (:mod:`fvsolver.geometry`) declare their ``[geometry]`` keys this way too, which is why
+this module sits below every stage.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import field, fields
+from typing import Any, Callable
+
+from .errors import CaseError
+
+Check = Callable[[Any], "str | None"]
+Parse = Callable[[str, Any], Any]
+
+
+def param(default, check: Check | None = None, doc: str = "", parse: Parse | None = None):
+    """A dataclass field declaring one case key (see the module docstring)."""
+    return field(default=default, metadata={"check": check, "doc": doc, "parse": parse})
+
+
+def positive(v):
+    return None if v > 0 else "must be > 0"
+
+
+def nonnegative(v):
+    return None if v >= 0 else "must be >= 0"
+
+
+def fraction(v):
+    return None if 0 <= v <= 1 else "must be in [0, 1]"
+
+
+def one_of(options):
+    options = tuple(options)
+
+    def check(v):
+        return None if v in options else f"must be one of {', '.join(options)}"
+
+    return check
+
+
+def number_list(key: str, value: Any, length: int | None = None) -> tuple:
+    """A number or a list of numbers -> tuple of floats (``length`` entries when given)."""
+    seq = value if isinstance(value, (list, tuple)) else [value]
+    out = []
+    for v in seq:
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            raise CaseError(key, f"must be a number or a list of numbers (got {value!r})")
+        out.append(float(v))
+    if length is not None and len(out) != length:
+        raise CaseError(key, f"must have {length} entries (got {len(out)})")
+    return tuple(out)
+
+
+def coerce(key: str, value: Any, default: Any) -> Any:
+    """Convert a TOML value to the type of the field's default, or raise CaseError."""
+    if isinstance(default, bool):
+        if not isinstance(value, bool):
+            raise CaseError(key, f"must be true or false (got {value!r})")
+        return value
+    if isinstance(default, int):
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or value != int(value):
+            raise CaseError(key, f"must be an integer (got {value!r})")
+        return int(value)
+    if isinstance(default, float):
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise CaseError(key, f"must be a number (got {value!r})")
+        if not math.isfinite(value):
+            raise CaseError(key, f"must be finite (got {value!r})")
+        return float(value)
+    if isinstance(default, str):
+        if not isinstance(value, str):
+            raise CaseError(key, f"must be a string (got {value!r})")
+        return value
+    return value
+
+
+def section(name: str, cls, raw: dict, *, ignore: tuple[str, ...] = (), what: str = ""):
+    """The dataclass ``cls`` from the TOML table ``raw`` of section ``name`` (keys in
+    ``ignore`` are handled by the caller; ``what`` qualifies the unknown-key message)."""
+    if not isinstance(raw, dict):
+        raise CaseError(name, "must be a table")
+    known = {f.name: f for f in fields(cls)}
+    for key in raw:
+        if key not in known and key not in ignore:
+            raise CaseError(f"{name}.{key}", f"unknown key{what} (known: "
+                            f"{', '.join([*ignore, *known])})")
+    values = {}
+    for fname, f in known.items():
+        if fname not in raw:
+            continue
+        key = f"{name}.{fname}"
+        parse = f.metadata.get("parse")
+        v = parse(key, raw[fname]) if parse is not None else coerce(key, raw[fname], f.default)
+        check = f.metadata.get("check")
+        if check is not None:
+            problem = check(v)
+            if problem:
+                raise CaseError(key, f"{problem} (got {v!r})")
+        values[fname] = v
+    return cls(**values)
+
+
+def rows(name: str, cls) -> list[tuple[str, Any, str]]:
+    """(dotted key, default, meaning) of every key of a section."""
+    return [(f"{name}.{f.name}", f.default, f.metadata.get("doc", "")) for f in fields(cls)]
