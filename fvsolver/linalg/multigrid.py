@@ -148,16 +148,12 @@ def geometric_hierarchy(A: sp.csr_matrix, active: np.ndarray, *, max_coarse: int
 
 def amg_hierarchy(A: sp.csr_matrix, active: np.ndarray | None = None, *,
                   smoothing: str = "forward-backward"):
-    """Multigrid V-cycle (:class:`.multigrid.VCycle`) for a block: geometric Galerkin
-    multigrid when the block's point-grid mask ``active`` is known, else the levels of
-    classical Ruge-Stueben AMG (pyamg's coarsening and interpolation).  ``smoothing``: see
-    :data:`.multigrid.SWEEPS`.  Measured: "forward-backward" for the Stokes velocity blocks
-    (module docstring) and for the convection-dominated oxygen Jacobians on RS levels (C2 red
-    cells at 1.3e6 voxels: 17.6 s against 22.7 s with "symmetric"; Y-vein 14.1 s against
-    16.8 s, the same result to 1e-13); "symmetric" for the diffusion-dominated oxygen solves
-    on geometric levels (10 GMRES iterations against 12 on C1, the same time)."""
-    from .multigrid import VCycle, geometric_hierarchy
-
+    """Multigrid V-cycle (:class:`VCycle`) for a block: geometric Galerkin multigrid when
+    the block's point-grid mask ``active`` is known, else the levels of classical
+    Ruge-Stueben AMG (pyamg's coarsening and interpolation).  ``smoothing``: see
+    :data:`SWEEPS`; "forward-backward" costs least per digit for the Stokes blocks and the
+    convection-dominated oxygen Jacobians, "symmetric" needs fewer GMRES iterations for the
+    diffusion-dominated oxygen solves (docs/solver-notes.md)."""
     if active is not None:
         return geometric_hierarchy(A, active, smoothing=smoothing)
     import pyamg

@@ -14,7 +14,9 @@ outflow F q(c_P), walls zero flux.  In matrix form
     R(c) = C q + L c + K c - b  [ + T(q) ],
 
 C the convection on q (with the outlet outflow), L the diffusion on c (with the robot and
-Dirichlet conductances), K = diag(k V) the distributed sink, T the limited correction.
+Dirichlet conductances), K = diag(k V) the distributed sink, T the limited correction.  A
+scheme whose weights hold only for q = c (``linear_only``) has its convection folded into L
+(C = 0).
 """
 
 from __future__ import annotations
@@ -79,8 +81,13 @@ def assemble(mesh: OxygenMesh, scheme: Scheme, D_eff: float, blood, c_bnd: float
     a, b = scheme.weights(G, mesh.F)
     diag_L = (np.bincount(mesh.robot_cell, D_eff * mesh.robot_g, n)
               + np.bincount(mesh.dir_cell, D_eff * mesh.dir_g, n))
-    L = _face_matrix(mesh, G, G, diag_L)
-    C = _face_matrix(mesh, a, b, np.bincount(mesh.out_cell, mesh.out_F, n))
+    diag_C = np.bincount(mesh.out_cell, mesh.out_F, n)
+    if scheme.linear_only:  # q = c: one matrix on c (one product per residual, one less matrix)
+        L = _face_matrix(mesh, G + a, G + b, diag_L + diag_C)
+        C = sp.csr_matrix((n, n))
+    else:
+        L = _face_matrix(mesh, G, G, diag_L)
+        C = _face_matrix(mesh, a, b, diag_C)
     q_bnd = float(blood.F(np.float64(c_bnd)))
     rhs = (np.bincount(mesh.dir_cell, D_eff * mesh.dir_g * c_bnd, n)
            + np.bincount(mesh.dir_cell, mesh.dir_F, n) * q_bnd)
