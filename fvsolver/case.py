@@ -15,8 +15,9 @@ from __future__ import annotations
 
 import copy
 import itertools
+import logging
 import tomllib
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -24,6 +25,8 @@ from .errors import CaseError
 from .geometry import VESSELS, Vessel, vessel_class
 from .oxygen.schemes import SCHEMES
 from .params import fraction, nonnegative, number_list, one_of, param, positive, rows, section
+
+log = logging.getLogger(__name__)
 
 LAYOUTS = ("uniform", "quadratic", "explicit")
 STRATEGIES = ("full", "wall_avoid", "fraction")
@@ -211,8 +214,8 @@ def _build(raw: dict, explicit: dict) -> Case:
     name = raw.get("name", vessel.kind)
     if not isinstance(name, str) or not name or "/" in name:
         raise CaseError("name", f"must be a non-empty string without '/' (got {name!r})")
-    geometry = section("geometry", vessel, raw.get("geometry", {}), ignore=("kind",),
-                       what=f" for kind {vessel.kind!r}")
+    geometry = section("geometry", vessel, _own_geometry_keys(vessel, raw.get("geometry", {})),
+                       ignore=("kind",), what=f" for kind {vessel.kind!r}")
     sections = {s: section(s, cls, raw.get(s, {})) for s, cls in SECTIONS.items()}
     case = Case(name=name, geometry=geometry, **sections)
     _check_consistency(case)
@@ -235,6 +238,19 @@ def _build(raw: dict, explicit: dict) -> Case:
                 raise CaseError(f"sweep.{key}", f"value {v!r}: {err.problem}") from None
         sweep.append((key, tuple(values)))
     return replace(case, sweep=tuple(sweep))
+
+
+def _own_geometry_keys(vessel, geo: dict) -> dict:
+    """The [geometry] table without the keys of other kinds (a case switched to another kind
+    with --set keeps its old kind's keys: they are ignored, with a warning); keys of no kind
+    stay, to be refused."""
+    mine = {f.name for f in fields(vessel)} | {"kind"}
+    others = {f.name for cls in VESSELS.values() for f in fields(cls)} - mine
+    dropped = sorted(k for k in geo if k in others)
+    if dropped:
+        log.warning("geometry.%s: not a key of kind %r; ignored", ", geometry.".join(dropped),
+                    vessel.kind)
+    return {k: v for k, v in geo.items() if k not in others}
 
 
 def _check_consistency(case: Case) -> None:
@@ -261,6 +277,13 @@ def _read_toml(path: Path) -> dict:
             return tomllib.load(fh)
     except FileNotFoundError:
         raise CaseError("case", f"file not found: {path}") from None
+    except IsADirectoryError:
+        raise CaseError("case", f"{path} is a folder, not a case file") from None
+    except UnicodeDecodeError as err:
+        raise CaseError("case", f"{path} is not UTF-8 text (byte {err.start}): a case file "
+                        "is TOML") from None
+    except OSError as err:
+        raise CaseError("case", f"cannot read {path}: {err.strerror}") from None
     except tomllib.TOMLDecodeError as err:
         raise CaseError("case", f"{path}: invalid TOML: {err}") from None
 

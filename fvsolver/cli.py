@@ -1,14 +1,18 @@
 """Command line: ``fvsolver run | validate | bench``.  A thin layer over the Python API.
 
 Exit codes: 0 success, 2 invalid input (one line naming the key, nothing written),
-3 a solver did not converge (nothing written as if valid).
+3 a solver did not converge (nothing written as if valid), 130 interrupted (Ctrl-C),
+143 terminated (SIGTERM), 1 anything else (one line, never a traceback).
 """
 
 from __future__ import annotations
 
 import argparse
 import logging
+import os
+import signal
 import sys
+import threading
 from pathlib import Path
 
 from . import __version__  # noqa: F401  (argparse --version)
@@ -63,6 +67,11 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                      help="override a dotted key with a TOML literal (repeatable)")
     run.add_argument("--out", help="output folder (default output/<case name>)")
+    run.add_argument("--force", action="store_true",
+                     help="write into an output folder fvsolver did not create")
+    run.add_argument("--max-memory", metavar="SIZE",
+                     help="refuse runs estimated to need more (e.g. 8G; default 80%% of "
+                          "this machine's memory)")
     for name, helptext in (("validate", "verification cases: measured vs expected"),
                            ("bench", "time the standard workloads")):
         sp = sub.add_parser(name, help=helptext)
@@ -79,26 +88,40 @@ def _parser() -> argparse.ArgumentParser:
 
 def _run(args, progress) -> int:
     from .case import load_case, parse_override
+    from .io.outdir import OutputFolder
     from .pipeline import point_name, run_case, run_sweep, write_sweep
+    from .resources import parse_size
 
     overrides = dict(parse_override(s) for s in args.set)
+    limit = parse_size("--max-memory", args.max_memory) if args.max_memory else None
     case = load_case(args.case, overrides)
     out = Path(args.out) if args.out else Path("output") / case.name
+    OutputFolder(out, force=args.force)  # a folder we may not write is refused before solving
     if case.sweep:
-        results = run_sweep(case, progress=progress)
+        results = run_sweep(case, progress=progress, max_memory=limit)
         progress.done()
-        written = write_sweep(results, out)
-        for point, summary in results:
-            _print_summary(point_name(point), summary)
+        written = write_sweep(results, out, force=args.force)
+        if not args.quiet:
+            for point, summary in results:
+                _print_summary(point_name(point), summary)
         log.info("sweep of %d points written to %s", len(results), out)
     else:
-        summary = run_case(case, progress=progress)
+        summary = run_case(case, progress=progress, max_memory=limit)
         progress.done()
-        written = summary.write(out)
-        _print_summary(case.name, summary)
+        written = summary.write(out, force=args.force)
+        if not args.quiet:
+            _print_summary(case.name, summary)
     for p in written:
         log.info("wrote %s", p)
     return 0
+
+
+class _Terminated(Exception):
+    """SIGTERM, raised in the main thread so that every solver and helper is unwound."""
+
+
+def _on_sigterm(signum, frame):
+    raise _Terminated()
 
 
 def _print_summary(name: str, summary) -> None:
@@ -129,6 +152,8 @@ def main(argv: list[str] | None = None) -> int:
     handler.setFormatter(logging.Formatter("%(message)s"))
     logging.basicConfig(level=logging.WARNING if args.quiet else logging.INFO,
                         handlers=[handler], force=True)
+    main_thread = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGTERM, _on_sigterm) if main_thread else None
     try:
         if args.command == "run":
             return _run(args, progress)
@@ -151,8 +176,32 @@ def main(argv: list[str] | None = None) -> int:
         return 3
     except KeyboardInterrupt:
         progress.done()
-        sys.stderr.write("fvsolver: interrupted\n")
+        sys.stderr.write("fvsolver: interrupted; no results written\n")
         return 130
+    except _Terminated:
+        progress.done()
+        sys.stderr.write("fvsolver: terminated (SIGTERM); no results written\n")
+        return 143
+    except MemoryError:
+        progress.done()
+        sys.stderr.write("fvsolver: error: grid.spacing: out of memory (the estimate fell "
+                         "short); use a coarser grid or a smaller --max-memory\n")
+        return 2
+    except OSError as err:
+        progress.done()
+        sys.stderr.write(f"fvsolver: error: cannot write {err.filename or ''}: "
+                         f"{err.strerror or err}\n")
+        return 1
+    except Exception as err:  # a bug: one line, not a traceback (FVSOLVER_DEBUG=1 shows it)
+        progress.done()
+        if os.environ.get("FVSOLVER_DEBUG"):
+            raise
+        sys.stderr.write(f"fvsolver: internal error: {type(err).__name__}: {err} (please "
+                         "report it; FVSOLVER_DEBUG=1 shows the traceback)\n")
+        return 1
+    finally:
+        if main_thread:
+            signal.signal(signal.SIGTERM, previous)
     return 1
 
 

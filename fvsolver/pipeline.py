@@ -23,6 +23,7 @@ from .flow import FlowField, solve_flow
 from .geometry import Geometry, build_geometry
 from .oxygen import OxygenField, solve_oxygen
 from .post import oxygen_summary
+from .resources import check_resources, gb
 
 log = logging.getLogger(__name__)
 
@@ -71,24 +72,34 @@ class Summary:
         return out
 
     def fields(self) -> dict[str, np.ndarray]:
-        """Cell arrays for fields.vti (INTERFACE.md names)."""
+        """Cell arrays for fields.vti (INTERFACE.md names).  Velocity, pressure and
+        concentration are NaN in the cells that are not fluid (``fluid`` = 0), so a viewer
+        shows them only where they mean something."""
         g = self.geometry
-        arrays = {"fluid": g.fluid_mask().astype(np.uint8),
-                  "robot": g.robot_labels()}
+        fluid = g.fluid_mask()
+        arrays = {"fluid": fluid.astype(np.uint8), "robot": g.robot_labels()}
         if self.flow is not None:
-            arrays["velocity"] = self.flow.cell_velocity()
-            arrays["pressure"] = self.flow.pressure
+            arrays["velocity"] = np.where(fluid[..., None], self.flow.cell_velocity(), np.nan)
+            arrays["pressure"] = np.where(fluid, self.flow.pressure, np.nan)
         if self.oxygen is not None:
-            arrays["concentration"] = self.oxygen.concentration
+            arrays["concentration"] = np.where(fluid, self.oxygen.concentration, np.nan)
         return arrays
 
-    def write(self, out_dir: str | Path) -> list[Path]:
+    def write(self, out_dir: str | Path, *, force: bool = False) -> list[Path]:
         """Write summary.json, fields.vti (output.vtk), surface.stl (output.stl) and figures
-        (output.plots)."""
+        (output.plots) into ``out_dir``, an output folder fvsolver owns
+        (:mod:`fvsolver.io.outdir`; ``force``: write into a foreign folder too).  Returns the
+        paths written, the manifest last."""
+        from .io.outdir import OutputFolder
+
+        return OutputFolder(out_dir, force=force).publish(self.case.to_dict(),
+                                                          self.write_files)
+
+    def write_files(self, out_dir: Path) -> list[Path]:
+        """The files of :meth:`write`, into the existing folder ``out_dir``."""
         from .io.results import write_json
 
         out_dir = Path(out_dir)
-        out_dir.mkdir(parents=True, exist_ok=True)
         written = [write_json(out_dir / "summary.json", self.to_dict())]
         if self.case.output.vtk:
             from .io.vtk import write_vti
@@ -118,13 +129,16 @@ def _flow_key(case: Case) -> tuple:
 
 
 def run_case(case: Case, *, progress: Progress | None = None,
-             reuse: Summary | None = None) -> Summary:
+             reuse: Summary | None = None, max_memory: int | None = None) -> Summary:
     """Solve one case (no sweep) and return its :class:`Summary`.  Writes nothing.
 
     ``reuse``: an earlier summary whose geometry and flow inputs are equal to this case's;
     its geometry and flow are taken as they are (sweeps over oxygen or population keys).
+    ``max_memory``: refuse (CaseError) a case whose estimated peak memory exceeds it [bytes]
+    (None: 80 % of this machine's; :mod:`fvsolver.resources`).
     """
     t0 = time.perf_counter()
+    need, limit = check_resources(case, max_memory)
     if reuse is not None and _flow_key(reuse.case) == _flow_key(case):
         geometry, flow = reuse.geometry, reuse.flow
         log.info("geometry and flow reused from the previous sweep point")
@@ -135,6 +149,7 @@ def run_case(case: Case, *, progress: Progress | None = None,
     log.info("geometry: %s, grid %s, %d fluid cells, %d robots", geometry.kind,
              "x".join(map(str, geometry.grid.shape)), geometry.fluid_cells,
              len(geometry.robots))
+    log.info("memory: estimated peak %s (limit %s)", gb(need), gb(limit))
     flow = None
     if case.flow.model != "none" and geometry.open_ends:
         cb = None if progress is None else (lambda it, res: progress("stokes", it, res))
@@ -161,16 +176,20 @@ def point_name(point: dict) -> str:
     return "_".join(parts).replace("/", "-")
 
 
-def run_sweep(case: Case, *, progress: Progress | None = None) -> list[tuple[dict, Summary]]:
-    """Solve every point of the case's sweep.  All points are built (and so checked) first."""
+def run_sweep(case: Case, *, progress: Progress | None = None,
+              max_memory: int | None = None) -> list[tuple[dict, Summary]]:
+    """Solve every point of the case's sweep.  All points are checked (resources, geometry)
+    before any solve."""
     points = case.sweep_points()
     cases = [case.with_overrides(p) for p in points]
-    for c in cases:
-        build_geometry(c)  # refuse a bad point before any solve
+    for c in cases:  # refuse a bad point before any solve
+        check_resources(c, max_memory)
+        build_geometry(c)
     out = []
     for i, (p, c) in enumerate(zip(points, cases)):
         log.info("sweep point %d/%d: %s", i + 1, len(points), p)
-        out.append((p, run_case(c, progress=progress, reuse=out[-1][1] if out else None)))
+        out.append((p, run_case(c, progress=progress, reuse=out[-1][1] if out else None,
+                                max_memory=max_memory)))
     return out
 
 
@@ -189,11 +208,20 @@ def sweep_row(point: dict, summary: Summary) -> dict:
     return row
 
 
-def write_sweep(results: list[tuple[dict, Summary]], out_dir: str | Path) -> list[Path]:
+def write_sweep(results: list[tuple[dict, Summary]], out_dir: str | Path, *,
+                force: bool = False) -> list[Path]:
+    """Write sweep.csv, the study figures and runs/<point>/summary.json into the output
+    folder ``out_dir`` (as :meth:`Summary.write`)."""
+    from .io.outdir import OutputFolder
+
+    cases = {"points": [s.case.to_dict() for _, s in results]}
+    return OutputFolder(out_dir, force=force).publish(
+        cases, lambda folder: _sweep_files(results, folder))
+
+
+def _sweep_files(results, out_dir: Path) -> list[Path]:
     from .io.results import write_csv, write_json
 
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
     written = [write_csv(out_dir / "sweep.csv", [sweep_row(p, s) for p, s in results])]
     first = results[0][1] if results else None
     if first is not None and first.case.output.plots and first.geometry.robots and \

@@ -2,6 +2,7 @@ import json
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from fvsolver.cli import main
@@ -76,7 +77,11 @@ def test_run_writes_summary_and_fields(root, tmp_path):
     assert {"fluid", "robot", "velocity", "pressure", "concentration"} <= set(arrays)
     assert arrays["fluid"].sum() == s["grid"]["fluid_cells"]
     assert arrays["robot"].max() == 0 and arrays["robot"].min() == -1
-    assert 0 <= arrays["concentration"].min() and arrays["concentration"].max() <= 1
+    solid = arrays["fluid"] == 0
+    for name in ("velocity", "pressure", "concentration"):  # NaN exactly where not fluid
+        a = arrays[name] if arrays[name].ndim == 3 else arrays[name][..., 0]
+        np.testing.assert_array_equal(np.isnan(a), solid, err_msg=name)
+    assert 0 <= np.nanmin(arrays["concentration"]) and np.nanmax(arrays["concentration"]) <= 1
 
 
 def test_sweep_writes_csv_and_points(root, tmp_path):

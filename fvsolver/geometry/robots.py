@@ -85,11 +85,11 @@ def check_robots(robots: tuple[Robot, ...], lumen, lo, hi, spacing) -> None:
         c = np.asarray(rb.center)
         if np.any(c - rb.radius < np.asarray(lo) - tol * a) or np.any(
                 c + rb.radius > np.asarray(hi) + tol * a):
-            raise GeometryError("robots", f"robot {rb.index} at {list(c)} sticks out of the "
+            raise GeometryError("robots", f"robot {rb.index} at {c.tolist()} sticks out of the "
                                 f"computational box")
         phi = float(lumen(c[0], c[1], c[2]))
         if phi > -rb.radius * (1 - tol):
-            raise GeometryError("robots", f"robot {rb.index} at {list(c)} is not inside the "
+            raise GeometryError("robots", f"robot {rb.index} at {c.tolist()} is not inside the "
                                 f"vessel (centre {-phi:g} m from the wall, radius {rb.radius:g} m)")
     centers = np.array([rb.center for rb in robots])
     radii = np.array([rb.radius for rb in robots])

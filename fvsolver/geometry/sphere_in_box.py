@@ -26,9 +26,13 @@ class SphereInBox(Vessel):
         if case.robots.count != 1:
             raise CaseError("robots.count", "sphere_in_box holds exactly one robot")
 
+    def grid(self, case):
+        s = 0.5 * self.size
+        return fitted_grid((-s,) * 3, (s,) * 3, case.grid.spacing, fit=(True, True, True))
+
     def build(self, case) -> Geometry:
         s = 0.5 * self.size
-        grid = fitted_grid((-s,) * 3, (s,) * 3, case.grid.spacing, fit=(True, True, True))
+        grid = self.grid(case)
         robots = explicit_robots(case.robots)
         check_robots(robots, Box((-s,) * 3, (s,) * 3), grid.origin, grid.upper, grid.spacing)
         # hydraulic diameter of a square section of edge s: 4 s^2 / 4 s

@@ -20,6 +20,9 @@ from .domain import Geometry, fitted_grid
 from .robots import check_robots, explicit_robots
 from .vessel import Vessel, register
 
+#: no blood vessel spans more than this [m]: a larger lumen is a file in other units
+MAX_SPAN = 2.0
+
 
 @dataclass(frozen=True)
 class MeshLumen:
@@ -48,6 +51,8 @@ def _load(path: Path):
         mesh = trimesh.load(path, force="mesh")
     except Exception as err:  # trimesh raises many types for unreadable files
         raise GeometryError("geometry.path", f"cannot read {path}: {err}") from None
+    if not hasattr(mesh, "faces") or len(mesh.faces) == 0:
+        raise GeometryError("geometry.path", f"cannot read {path}: no triangles found")
     if not mesh.is_watertight:
         raise GeometryError("geometry.path", f"{path} is not a closed (watertight) surface")
     if mesh.volume < 0:
@@ -67,13 +72,27 @@ class StlLumen(Vessel):
         if not self.path:
             raise CaseError("geometry.path", "is required for kind = 'stl'")
 
-    def build(self, case) -> Geometry:
-        mesh = _load(Path(self.path))
+    def _grid(self, mesh, case):
         h = case.grid.spacing
         lo, hi = mesh.bounds[0].copy(), mesh.bounds[1].copy()
+        span = float(np.max(hi - lo))
+        if span > MAX_SPAN:
+            raise GeometryError("geometry.path", f"the lumen in {self.path} spans {span:g} m; "
+                                "STL coordinates are read in metres (is the file in "
+                                "micrometres or millimetres?)")
         lo[2] += h[2]
         hi[2] -= h[2]
-        grid = fitted_grid(lo, hi, h)
+        if hi[2] <= lo[2]:
+            raise GeometryError("grid.spacing", f"dz = {h[2]:g} m leaves nothing of the "
+                                f"lumen's {span:g} m length between its end planes")
+        return fitted_grid(lo, hi, h)
+
+    def grid(self, case):
+        return self._grid(_load(Path(self.path)), case)
+
+    def build(self, case) -> Geometry:
+        mesh = _load(Path(self.path))
+        grid = self._grid(mesh, case)
         # pyvista's implicit distance is negative inside for outward normals
         lumen = MeshLumen(np.asarray(mesh.vertices), np.asarray(mesh.faces))
         robots = explicit_robots(case.robots)

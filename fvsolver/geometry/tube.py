@@ -27,9 +27,13 @@ class StraightTube(Vessel):
     def radius(self) -> float:
         return 0.5 * self.diameter
 
+    def grid(self, case):
+        R = self.radius
+        return fitted_grid((-R, -R, 0.0), (R, R, self.length), case.grid.spacing)
+
     def build(self, case) -> Geometry:
-        R, L, h = self.radius, self.length, case.grid.spacing
-        grid = fitted_grid((-R, -R, 0.0), (R, R, L), h)
+        R, L = self.radius, self.length
+        grid = self.grid(case)
         lumen = Tube((0.0, 0.0, 0.0), (0.0, 0.0, 1.0), R)
         robots = tube_robots(case.robots, R, L)
         check_robots(robots, lumen, grid.origin, grid.upper, grid.spacing)

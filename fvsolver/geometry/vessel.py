@@ -9,6 +9,8 @@ ask of the kind's name:
     case_defaults      paper values of keys outside [geometry] for this kind (applied under
                        the keys a case sets)
     check(case)        refuse (CaseError) inputs this kind cannot take
+    grid(case)         the voxel grid it will use, without voxelizing (resources are
+                       estimated from it before anything is allocated)
     build(case)        voxelize -> :class:`~fvsolver.geometry.domain.Geometry`, which carries
                        the boundary roles, hydraulic diameter, inlet sections and wall line
     straight_tube      a z-invariant circular tube (``radius``): exact Poiseuille flow exists
@@ -43,6 +45,11 @@ class Vessel:
 
     def check(self, case) -> None:
         """Raise CaseError for a case this kind cannot take (default: accept)."""
+
+    def grid(self, case):
+        """The voxel grid of :meth:`build` (default: build it; override when building is
+        not cheap before the masks are asked for)."""
+        return self.build(case).grid
 
     def build(self, case):
         raise NotImplementedError(f"{type(self).__name__}.build")

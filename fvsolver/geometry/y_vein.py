@@ -47,31 +47,49 @@ class YVein(Vessel):
     branch_angles_deg: tuple = param((30.0, 45.0), None, "branch angles to the main "
                                      "axis [deg]", parse=_angles)
 
-    def check(self, case) -> None:
-        if case.robots.count and case.robots.layout != "explicit":
-            raise CaseError("robots.layout", "y_vein takes only explicit robot centres")
-
-    def build(self, case) -> Geometry:
-        h = case.grid.spacing
+    def _layout(self):
+        """(lumen, box lo, box hi, z_in, inlet half-widths and axis positions per branch)."""
         Rb, Rm = 0.5 * self.branch_diameter, 0.5 * self.main_diameter
         a1, a2 = np.deg2rad(self.branch_angles_deg)
         z_in = -self.branch_length * math.cos(min(a1, a2))
-        d1 = np.array([math.sin(a1), 0.0, -math.cos(a1)])
-        d2 = np.array([-math.sin(a2), 0.0, -math.cos(a2)])
         ext = 2.0 * max(Rb, Rm)
         parts = [Capsule((0.0, 0.0, 0.0), (0.0, 0.0, self.main_length + ext), Rm)]
-        xs = []
-        for d, a in ((d1, a1), (d2, a2)):
-            t_end = (abs(z_in) + ext) / math.cos(a)
-            parts.append(Capsule((0.0, 0.0, 0.0), tuple(t_end * d), Rb))
-            x_axis = d[0] * abs(z_in) / math.cos(a)
-            xs += [x_axis + Rb / math.cos(a), x_axis - Rb / math.cos(a)]
-        lumen = Union(tuple(parts))
+        cuts = []  # per branch: (x of its axis on the inlet plane, half-width of its cut)
+        for sign, a in ((1.0, a1), (-1.0, a2)):
+            d = np.array([sign * math.sin(a), 0.0, -math.cos(a)])
+            parts.append(Capsule((0.0, 0.0, 0.0), tuple((abs(z_in) + ext) / math.cos(a) * d),
+                                 Rb))
+            cuts.append((d[0] * abs(z_in) / math.cos(a), Rb / math.cos(a)))
+        xs = [x + s * w for x, w in cuts for s in (1, -1)]
         lo = (min(min(xs), -Rm), -max(Rb, Rm), z_in)
         hi = (max(max(xs), Rm), max(Rb, Rm), self.main_length)
-        grid = fitted_grid(lo, hi, h)
+        return Union(tuple(parts)), lo, hi, z_in, cuts
+
+    def check(self, case) -> None:
+        if case.robots.count and case.robots.layout != "explicit":
+            raise CaseError("robots.layout", "y_vein takes only explicit robot centres")
+        _, _, _, z_in, ((x0, w0), (x1, w1)) = self._layout()
+        key = "geometry.branch_angles_deg"
+        if -z_in < 0.5 * self.main_diameter:
+            raise CaseError(key, f"{list(self.branch_angles_deg)}: the inlet plane lies "
+                            f"{-z_in:.3g} m below the junction, less than the main vessel's "
+                            "radius (the branches are nearly perpendicular to it); use "
+                            "smaller angles or longer branches")
+        if x0 - w0 <= x1 + w1:
+            raise CaseError(key, f"{list(self.branch_angles_deg)}: the two branches overlap "
+                            "on the inlet plane; use larger angles")
+
+    def grid(self, case):
+        _, lo, hi, _, _ = self._layout()
+        return fitted_grid(lo, hi, case.grid.spacing)
+
+    def build(self, case) -> Geometry:
+        lumen, _, _, z_in, _ = self._layout()
+        grid = self.grid(case)
         robots = explicit_robots(case.robots) if case.robots.count else ()
         check_robots(robots, lumen, grid.origin, grid.upper, grid.spacing)
+        Rb, Rm = 0.5 * self.branch_diameter, 0.5 * self.main_diameter
+        a1, a2 = np.deg2rad(self.branch_angles_deg)
         inlet_area = math.pi * Rb * Rb * (1 / math.cos(a1) + 1 / math.cos(a2))
         side = np.sign(grid.centers(0))[:, None] * np.ones(grid.shape[1])
         return Geometry(self, grid, lumen, robots, open_ends=True, inlet_area=inlet_area,

@@ -19,6 +19,8 @@ main process its own block plus the sum of the pieces (measured at 1.1e6 cells:
 from __future__ import annotations
 
 import multiprocessing as mp
+import os
+import signal
 
 import numpy as np
 import scipy.sparse as sp
@@ -69,7 +71,7 @@ class BlockAMG:
                       mp.RawArray("d", max(self.n_p, 1)))
             conn, child = ctx.Pipe()
             proc = ctx.Process(target=_helper_loop,
-                               args=(blocks[i], shared, self._p_shared, child),
+                               args=(blocks[i], shared, self._p_shared, child, os.getpid()),
                                daemon=True)
             proc.start()
             child.close()
@@ -150,7 +152,30 @@ class BlockAMG:
         self.close()
 
 
-def _helper_loop(block: _Block, shared, p_shared, conn):
+def die_with_parent(parent: int) -> None:
+    """Ask the kernel to SIGKILL this (forked) process when its parent dies, however it
+    dies (Linux prctl PR_SET_PDEATHSIG); exit at once if the parent is already gone.
+
+    Without it a helper outlives a killed run: the pipe it waits on stays open in the other
+    forked helpers, so it never sees end-of-file.  The signal follows the thread that forked
+    the helper, so helpers must be started from a thread that outlives them (the main thread
+    of a run, or a worker thread of a study's pool)."""
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, signal.SIGKILL, 0, 0, 0)  # PR_SET_PDEATHSIG = 1
+    except (OSError, AttributeError):  # not Linux: the pipe's end-of-file remains
+        pass
+    if os.getppid() != parent:
+        os._exit(1)
+
+
+def _helper_loop(block: _Block, shared, p_shared, conn, parent: int):
+    die_with_parent(parent)
+    # the parent handles Ctrl-C and SIGTERM for the run and stops its helpers itself
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
     try:
         block.build()
         conn.send("ready")

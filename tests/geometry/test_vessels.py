@@ -53,8 +53,8 @@ def test_a_new_kind_is_one_class_and_runs_end_to_end(duct):
     assert case.geometry == SquareDuct() and case.robots.count == 0
     assert "`geometry.width`" in parameter_table()
     with pytest.raises(CaseError) as err:
-        case_from_dict({"geometry": {"kind": "square_duct", "diameter": 1e-6}})
-    assert err.value.key == "geometry.diameter" and "square_duct" in str(err.value)
+        case_from_dict({"geometry": {"kind": "square_duct", "widht": 1e-6}})
+    assert err.value.key == "geometry.widht" and "square_duct" in str(err.value)
     s = run_case(case)
     exact = square_duct_resistance(case.flow.viscosity, 8e-6, 4e-6)
     fine = run_case(case.with_overrides({"grid.spacing": 0.25e-6, "oxygen.enabled": False}))

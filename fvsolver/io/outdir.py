@@ -1,0 +1,119 @@
+"""Output folders that fvsolver owns: checked before a solve, replaced whole, never half-written.
+
+A run writes into a folder that is new, empty, or marked as fvsolver's by its manifest
+(``manifest.json``: the files the last run wrote, relative to the folder, and the hash of its
+fully resolved case).  Writing goes
+
+    files written into a staging folder ``.fvsolver-staging-<pid>`` inside the target
+      -> each renamed into place (same file system: atomic)
+      -> files of the previous manifest that this run did not write are removed
+      -> the new manifest is written (through a temporary name and a rename) last,
+
+so a killed run leaves either the previous complete set or files whose manifest does not list
+them, never a file that looks complete and is not; a staging folder left by a killed run is
+removed by the next.  A non-empty folder without a manifest is someone else's: it is refused
+unless ``force`` (then fvsolver writes its files beside the others and removes none of them).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+from pathlib import Path
+from typing import Callable, Iterable
+
+from ..errors import CaseError
+
+MANIFEST = "manifest.json"
+STAGING_PREFIX = ".fvsolver-staging-"
+
+
+def case_hash(case_dict: dict) -> str:
+    """sha256 of the resolved case as canonical JSON (sorted keys)."""
+    text = json.dumps(case_dict, sort_keys=True, separators=(",", ":"), default=str)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def read_manifest(folder: Path) -> dict | None:
+    try:
+        data = json.loads((Path(folder) / MANIFEST).read_text())
+    except (OSError, ValueError):
+        return None
+    return data if isinstance(data, dict) and isinstance(data.get("files"), list) else None
+
+
+class OutputFolder:
+    """The output folder of one run (or study), checked on construction: nothing is created
+    until :meth:`publish`.  ``key`` names the option in error messages."""
+
+    def __init__(self, path: str | Path, *, force: bool = False, key: str = "--out"):
+        self.path = Path(path)
+        self.key = key
+        self.force = force
+        self._check()
+
+    def _check(self) -> None:
+        p = self.path
+        if p.exists() and not p.is_dir():
+            raise CaseError(self.key, f"{p} exists and is not a folder")
+        probe = p
+        while not probe.exists():  # the first existing ancestor must be a writable folder
+            if probe.parent == probe:
+                break
+            probe = probe.parent
+        if not probe.is_dir():
+            raise CaseError(self.key, f"{p}: {probe} is a file, not a folder")
+        if not os.access(probe, os.W_OK | os.X_OK):
+            raise CaseError(self.key, f"{p}: {probe} is not writable")
+        if p.is_dir() and not self.force and read_manifest(p) is None:
+            foreign = [e.name for e in p.iterdir() if not e.name.startswith(STAGING_PREFIX)]
+            if foreign:
+                raise CaseError(self.key, f"{p} holds files fvsolver did not write (e.g. "
+                                f"{sorted(foreign)[0]!r}); choose another folder, empty it, "
+                                "or pass --force to write beside them")
+
+    def publish(self, case_dict: dict, write: Callable[[Path], Iterable[Path]]) -> list[Path]:
+        """Run ``write(staging)`` (it writes its files under the staging folder and returns
+        their paths), then put them in place as the module docstring says.  Returns the
+        final paths (the manifest last)."""
+        self._check()
+        self.path.mkdir(parents=True, exist_ok=True)
+        for old in self.path.glob(STAGING_PREFIX + "*"):
+            shutil.rmtree(old, ignore_errors=True)
+        staging = self.path / f"{STAGING_PREFIX}{os.getpid()}"
+        staging.mkdir()
+        try:
+            rel = [Path(f).relative_to(staging) for f in write(staging)]
+            previous = read_manifest(self.path)
+            for r in rel:
+                target = self.path / r
+                target.parent.mkdir(parents=True, exist_ok=True)
+                os.replace(staging / r, target)
+            if previous is not None:
+                keep = {r.as_posix() for r in rel}
+                for name in previous["files"]:
+                    if name not in keep:
+                        self._remove(name)
+            manifest = {"written_by": "fvsolver", "case_hash": case_hash(case_dict),
+                        "files": [r.as_posix() for r in rel]}
+            tmp = staging / MANIFEST
+            tmp.write_text(json.dumps(manifest, indent=2) + "\n")
+            os.replace(tmp, self.path / MANIFEST)
+        finally:
+            shutil.rmtree(staging, ignore_errors=True)
+        return [self.path / r for r in rel] + [self.path / MANIFEST]
+
+    def _remove(self, name: str) -> None:
+        """Remove a file of the previous manifest (only inside the folder), and the folders
+        it leaves empty."""
+        target = (self.path / name).resolve()
+        root = self.path.resolve()
+        if root not in target.parents or not target.is_file():
+            return
+        target.unlink()
+        parent = target.parent
+        while parent != root and not any(parent.iterdir()):
+            parent.rmdir()
+            parent = parent.parent

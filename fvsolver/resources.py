@@ -1,0 +1,70 @@
+"""What a run will cost, estimated before anything is spent, and refused when it cannot fit.
+
+The estimate is linear in the cells of the voxel grid's box (known from the case alone,
+before any mask or matrix exists):
+
+    peak ~ BASE + n_cells * per_cell,   per_cell = STOKES (Stokes flow) or OXYGEN (otherwise)
+
+calibrated on the measured peaks of ``fvsolver bench`` (summed PSS of the process tree): C1
+Stokes 0.35 GB at 1.4e5 cells and 1.9-2.0 GB at 1.1e6 (1640 B per cell over 0.12 GB), the C1
+plasma oxygen stage 0.97 GB and C2 red cells 1.1 GB at 1.1-1.3e6 cells (860-870 B per cell);
+the constants round these up by about 10 %.  A run whose estimate exceeds the limit (default
+80 % of this machine's memory) is refused as bad input, naming ``grid.spacing``.
+"""
+
+from __future__ import annotations
+
+import re
+
+from .errors import CaseError
+
+BASE = 0.2e9  # interpreter, numpy, scipy, VTK [bytes]
+STOKES = 1800.0  # bytes per box cell with Stokes flow (matrices, multigrid, MINRES vectors)
+OXYGEN = 1000.0  # bytes per box cell otherwise (mesh, Jacobian, AMG levels, GMRES basis)
+DEFAULT_FRACTION = 0.8
+
+
+def machine_memory() -> int:
+    import psutil
+
+    return int(psutil.virtual_memory().total)
+
+
+def default_limit() -> int:
+    return int(DEFAULT_FRACTION * machine_memory())
+
+
+def parse_size(key: str, text: str) -> int:
+    """'8G', '500M', '2.5GB', '1e9' -> bytes (binary units: K = 1024)."""
+    m = re.fullmatch(r"\s*([0-9.eE+-]+)\s*([kKmMgGtT]?)[iI]?[bB]?\s*", str(text))
+    try:
+        value = float(m.group(1)) * 1024 ** " KMGT".index(m.group(2).upper() or " ")
+    except (AttributeError, ValueError):
+        raise CaseError(key, f"must be a size such as 8G or 500M (got {text!r})") from None
+    if not value > 0:
+        raise CaseError(key, f"must be > 0 (got {text!r})")
+    return int(value)
+
+
+def estimate_peak_memory(case, grid) -> int:
+    """Peak memory [bytes] of solving ``case`` on ``grid`` (module docstring)."""
+    per_cell = STOKES if case.flow.model == "stokes" else OXYGEN
+    return int(BASE + grid.n_cells * per_cell)
+
+
+def gb(n: float) -> str:
+    return f"{n / 1e9:.3g} GB"
+
+
+def check_resources(case, limit: int | None = None) -> tuple[int, int]:
+    """Refuse (CaseError on grid.spacing) a case whose estimated peak memory exceeds
+    ``limit`` (None: 80 % of this machine's); returns (estimate, limit) [bytes]."""
+    grid = case.geometry.grid(case)
+    need = estimate_peak_memory(case, grid)
+    limit = default_limit() if limit is None else limit
+    box = " x ".join(f"{n * h:.3g}" for n, h in zip(grid.shape, grid.spacing))
+    if need > limit:
+        raise CaseError("grid.spacing", f"{list(case.grid.spacing)} m makes {grid.n_cells:.3g} "
+                        f"cells over the {box} m box, an estimated {gb(need)} of memory, more "
+                        f"than the limit {gb(limit)} (--max-memory to change)")
+    return need, limit
