@@ -88,3 +88,19 @@ def test_readme_parameter_table_is_current(root):
     text = (root / "README.md").read_text()
     block = text.split("<!-- parameter-table -->\n")[1].split("\n<!-- /parameter-table -->")[0]
     assert block == parameter_table()
+
+
+def test_keys_of_another_kind_are_ignored_with_a_warning(root, caplog):
+    """capillary.toml switched to a Y-vein keeps the capillary's diameter and length: they
+    are not the Y-vein's keys, so they are dropped (and said), while a key of no kind is
+    refused."""
+    import logging
+
+    caplog.set_level(logging.WARNING, logger="fvsolver.case")
+    c = load_case(root / "cases" / "capillary.toml", {"geometry.kind": "y_vein",
+                                                      "robots.count": 0})
+    assert c.geometry.kind == "y_vein" and not hasattr(c.geometry, "diameter")
+    assert "geometry.diameter, geometry.length: not a key of kind 'y_vein'" in caplog.text
+    with pytest.raises(CaseError) as err:
+        load_case(root / "cases" / "capillary.toml", {"geometry.diamter": 1e-6})
+    assert err.value.key == "geometry.diamter"
