@@ -68,7 +68,12 @@ def _parser() -> argparse.ArgumentParser:
                      help="override a dotted key with a TOML literal (repeatable)")
     run.add_argument("--out", help="output folder (default output/<case name>)")
     run.add_argument("--force", action="store_true",
-                     help="write into an output folder fvsolver did not create")
+                     help="write into an output folder fvsolver did not create; recompute "
+                          "a study's finished points")
+    run.add_argument("--jobs", type=int, metavar="N",
+                     help="studies: local worker processes (default: the cores)")
+    run.add_argument("--scheduler", metavar="ADDRESS",
+                     help="studies: run on the Dask cluster at ADDRESS (tcp://host:8786)")
     run.add_argument("--max-memory", metavar="SIZE",
                      help="refuse runs estimated to need more (e.g. 8G; default 80%% of "
                           "this machine's memory)")
@@ -89,7 +94,7 @@ def _parser() -> argparse.ArgumentParser:
 def _run(args, progress) -> int:
     from .case import load_case, parse_override
     from .io.outdir import OutputFolder
-    from .pipeline import point_name, run_case, run_sweep, write_sweep
+    from .pipeline import run_case
     from .resources import parse_size
 
     overrides = dict(parse_override(s) for s in args.set)
@@ -98,13 +103,21 @@ def _run(args, progress) -> int:
     out = Path(args.out) if args.out else Path("output") / case.name
     OutputFolder(out, force=args.force)  # a folder we may not write is refused before solving
     if case.sweep:
-        results = run_sweep(case, progress=progress, max_memory=limit)
-        progress.done()
-        written = write_sweep(results, out, force=args.force)
+        from .study import run_study
+
+        r = run_study(case, out, jobs=args.jobs, scheduler=args.scheduler, force=args.force,
+                      max_memory=limit, quiet=args.quiet)
         if not args.quiet:
-            for point, summary in results:
-                _print_summary(point_name(point), summary)
-        log.info("sweep of %d points written to %s", len(results), out)
+            print(f"{case.name}: {r.points} points ({r.computed} solved, {r.reused} finished "
+                  f"before, {r.failed} failed), {r.stokes_solves} Stokes solves, "
+                  f"{r.seconds:.1f} s")
+        for p in r.written:
+            log.info("wrote %s", p)
+        if r.failed:
+            sys.stderr.write(f"fvsolver: {r.failed} of {r.points} points failed (their "
+                             f"errors are in {out / 'sweep.csv'})\n")
+            return 3
+        return 0
     else:
         summary = run_case(case, progress=progress, max_memory=limit)
         progress.done()

@@ -11,7 +11,7 @@ import copy
 import logging
 import resource
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import cached_property
 from pathlib import Path
 from typing import Callable
@@ -119,52 +119,65 @@ class Summary:
                 written.append(plots.concentration_figure(self,
                                                           out_dir / "concentration_slice.png"))
                 if "wall_profile" in self.geometry.vessel.figures and self.flow is not None:
-                    written.append(plots.wall_profile_figure(self, out_dir / "wall_profile.png"))
+                    written.append(plots.wall_profile_figure(
+                        [(f"strategy {self.case.population.strategy}", self.to_dict())],
+                        out_dir / "wall_profile.png", title=_profile_title(self.to_dict())))
         return written
 
 
-def _flow_key(case: Case) -> tuple:
-    """What the geometry and flow depend on: equal keys give the same geometry and flow."""
-    return (case.geometry, case.robots, case.grid, case.flow)
+def _profile_title(d: dict) -> str:
+    return f"{d['case']['name']}: dx = {d['grid']['spacing'][0] * 1e6:.3g} um"
 
 
-def run_case(case: Case, *, progress: Progress | None = None,
-             reuse: Summary | None = None, max_memory: int | None = None) -> Summary:
-    """Solve one case (no sweep) and return its :class:`Summary`.  Writes nothing.
+def flow_key(case: Case) -> tuple:
+    """What the geometry and the Stokes flow depend on, but for the mean speed: cases with
+    equal keys share one geometry, and their flows are one solution scaled by the speed."""
+    return (case.geometry, case.robots, case.grid,
+            replace(case.flow, mean_speed=1.0, workers=1))
 
-    ``reuse``: an earlier summary whose geometry and flow inputs are equal to this case's;
-    its geometry and flow are taken as they are (sweeps over oxygen or population keys).
-    ``max_memory``: refuse (CaseError) a case whose estimated peak memory exceeds it [bytes]
-    (None: 80 % of this machine's; :mod:`fvsolver.resources`).
-    """
+
+def solve_geometry_and_flow(case: Case, progress: Progress | None = None):
+    """(geometry, flow or None, seconds for each): the first two stages of a run."""
     t0 = time.perf_counter()
-    need, limit = check_resources(case, max_memory)
-    if reuse is not None and _flow_key(reuse.case) == _flow_key(case):
-        geometry, flow = reuse.geometry, reuse.flow
-        log.info("geometry and flow reused from the previous sweep point")
-        return _with_oxygen(case, geometry, flow, t0, t0, t0, progress)
     geometry = build_geometry(case)
     geometry.fluid_cells  # the cell mask, timed with the geometry
     t1 = time.perf_counter()
     log.info("geometry: %s, grid %s, %d fluid cells, %d robots", geometry.kind,
              "x".join(map(str, geometry.grid.shape)), geometry.fluid_cells,
              len(geometry.robots))
-    log.info("memory: estimated peak %s (limit %s)", gb(need), gb(limit))
     flow = None
     if case.flow.model != "none" and geometry.open_ends:
         cb = None if progress is None else (lambda it, res: progress("stokes", it, res))
         flow = solve_flow(geometry, case.flow, callback=cb)
+    return geometry, flow, (t1 - t0, time.perf_counter() - t1)
+
+
+def run_case(case: Case, *, progress: Progress | None = None, given: tuple | None = None,
+             max_memory: int | None = None) -> Summary:
+    """Solve one case (no sweep) and return its :class:`Summary`.  Writes nothing.
+
+    ``given``: (geometry, flow) already solved for a case with the same :func:`flow_key`
+    (a study's shared flow); the flow is scaled to this case's mean speed (Stokes flow is
+    linear in it).  ``max_memory``: refuse (CaseError) a case whose estimated peak memory
+    exceeds it [bytes] (None: 80 % of this machine's; :mod:`fvsolver.resources`).
+    """
+    t0 = time.perf_counter()
+    need, limit = check_resources(case, max_memory)
+    if given is not None:
+        geometry, flow = given
+        if flow is not None:
+            flow = flow.scaled_to(case.flow.mean_speed)
+        seconds = (0.0, 0.0)
+    else:
+        geometry, flow, seconds = solve_geometry_and_flow(case, progress)
+        log.info("memory: estimated peak %s (limit %s)", gb(need), gb(limit))
     t2 = time.perf_counter()
-    return _with_oxygen(case, geometry, flow, t0, t1, t2, progress)
-
-
-def _with_oxygen(case, geometry, flow, t0, t1, t2, progress) -> Summary:
     oxygen = None
     if case.oxygen.enabled:
         cb = None if progress is None else (lambda it, res: progress("oxygen", it, res))
         oxygen = solve_oxygen(geometry, flow, case, callback=cb)
     t3 = time.perf_counter()
-    timing = {"geometry": t1 - t0, "flow": t2 - t1, "oxygen": t3 - t2, "total": t3 - t0}
+    timing = {"geometry": seconds[0], "flow": seconds[1], "oxygen": t3 - t2, "total": t3 - t0}
     return Summary(case, geometry, flow, oxygen, timing, peak_memory_bytes())
 
 
@@ -178,65 +191,40 @@ def point_name(point: dict) -> str:
 
 def run_sweep(case: Case, *, progress: Progress | None = None,
               max_memory: int | None = None) -> list[tuple[dict, Summary]]:
-    """Solve every point of the case's sweep.  All points are checked (resources, geometry)
-    before any solve."""
+    """Solve every point of the case's sweep in this process, one Stokes solve per
+    :func:`flow_key` (the study engine, :mod:`fvsolver.study`, does the same on Dask and
+    writes as it goes).  All points are checked (resources, geometry) before any solve."""
     points = case.sweep_points()
     cases = [case.with_overrides(p) for p in points]
     for c in cases:  # refuse a bad point before any solve
         check_resources(c, max_memory)
         build_geometry(c)
+    shared: dict = {}
     out = []
     for i, (p, c) in enumerate(zip(points, cases)):
         log.info("sweep point %d/%d: %s", i + 1, len(points), p)
-        out.append((p, run_case(c, progress=progress, reuse=out[-1][1] if out else None,
+        key = flow_key(c)
+        if key not in shared:
+            shared[key] = solve_geometry_and_flow(c, progress)[:2]
+        out.append((p, run_case(c, progress=progress, given=shared[key],
                                 max_memory=max_memory)))
     return out
 
 
-def sweep_row(point: dict, summary: Summary) -> dict:
-    """One row of sweep.csv: the swept values, the per-robot uptakes, then the flow results."""
+def sweep_row(point: dict, summary: dict | None, error: str | None = None) -> dict:
+    """One row of sweep.csv from a point's summary.json content: the swept values, the
+    per-robot uptakes, then the flow results (or the error of a failed point)."""
     row = dict(point)
-    if summary.oxygen is not None and summary.geometry.robots:
-        for k, j in enumerate(summary.oxygen.robot_uptake):
-            row[f"uptake_{k}"] = float(j)
-        row["uptake_mean"] = float(summary.oxygen.robot_uptake.mean())
-        row["balance_relative_error"] = summary.oxygen.balance_relative_error
-    if summary.flow is not None:
-        f = summary.flow.summary()
+    if summary is None:
+        row["error"] = error
+        return row
+    ox, flow = summary.get("oxygen"), summary.get("flow")
+    if ox is not None and ox["robots"]:
+        uptakes = [r["uptake"] for r in ox["robots"]]
+        row.update({f"uptake_{k}": u for k, u in enumerate(uptakes)})
+        row["uptake_mean"] = sum(uptakes) / len(uptakes)
+        row["balance_relative_error"] = ox["balance_relative_error"]
+    if flow is not None:
         for k in ("flow_rate", "pressure_drop", "pressure_drop_empty", "resistance_ratio"):
-            row[k] = f[k]
+            row[k] = flow[k]
     return row
-
-
-def write_sweep(results: list[tuple[dict, Summary]], out_dir: str | Path, *,
-                force: bool = False) -> list[Path]:
-    """Write sweep.csv, the study figures and runs/<point>/summary.json into the output
-    folder ``out_dir`` (as :meth:`Summary.write`)."""
-    from .io.outdir import OutputFolder
-
-    cases = {"points": [s.case.to_dict() for _, s in results]}
-    return OutputFolder(out_dir, force=force).publish(
-        cases, lambda folder: _sweep_files(results, folder))
-
-
-def _sweep_files(results, out_dir: Path) -> list[Path]:
-    from .io.results import write_csv, write_json
-
-    written = [write_csv(out_dir / "sweep.csv", [sweep_row(p, s) for p, s in results])]
-    first = results[0][1] if results else None
-    if first is not None and first.case.output.plots and first.geometry.robots and \
-            first.oxygen is not None:
-        from .io.plots import relative_power_figure
-
-        written.append(relative_power_figure(results, out_dir / "relative_power.png"))
-    if first is not None and first.case.output.plots and first.oxygen is not None and \
-            first.flow is not None and "wall_profile" in first.geometry.vessel.figures:
-        from .io.plots import wall_profile_figure
-
-        others = [(point_name(p), s) for p, s in results[1:]]
-        written.append(wall_profile_figure(first, out_dir / "wall_profile.png", others))
-    for p, s in results:
-        d = out_dir / "runs" / point_name(p)
-        d.mkdir(parents=True, exist_ok=True)
-        written.append(write_json(d / "summary.json", s.to_dict()))
-    return written

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -37,6 +37,26 @@ class FlowField:
     divergence_max: float  # max |discrete div u| over pressure cells [1/s]
     branch_flows: dict
     info: SolveInfo | None
+    mean_speed: float = 0.0  # the flow.mean_speed it carries [m/s]
+    solved_at: float | None = None  # set when scaled: the mean speed Stokes was solved at
+
+    def scaled_to(self, mean_speed: float) -> "FlowField":
+        """This flow at another mean speed.  Steady Stokes flow with the end pressure 0 is
+        linear in the data that drive it (the end profile, or the flow rate), so velocity,
+        pressure, flow rates and pressure drops all scale by U' / U; the solver record is
+        the original solve's (MINRES is linear too: its iterates scale exactly)."""
+        if mean_speed == self.mean_speed:
+            return self
+        k = mean_speed / self.mean_speed
+        return replace(self, velocity_faces=tuple(k * u for u in self.velocity_faces),
+                       pressure=k * self.pressure, flow_rate=k * self.flow_rate,
+                       outflow_rate=k * self.outflow_rate,
+                       pressure_drop=k * self.pressure_drop,
+                       pressure_drop_empty=k * self.pressure_drop_empty,
+                       divergence_max=k * self.divergence_max,
+                       branch_flows={n: k * q for n, q in self.branch_flows.items()},
+                       mean_speed=mean_speed,
+                       solved_at=self.solved_at if self.solved_at else self.mean_speed)
 
     def cell_velocity(self) -> np.ndarray:
         """Cell-centred velocity, shape grid.shape + (3,): mean of each cell's two faces."""
@@ -61,6 +81,8 @@ class FlowField:
         if self.branch_flows:
             out["branch_flows"] = self.branch_flows
             out["branch_split"] = {k: v / self.flow_rate for k, v in self.branch_flows.items()}
+        if self.solved_at is not None:
+            out["scaled_from_mean_speed"] = self.solved_at  # one Stokes solve, scaled
         if self.info is not None:
             out["solver"] = {"method": self.info.method, "iterations": self.info.iterations,
                              "residual": self.info.residual, "rtol": self.info.rtol,
@@ -157,7 +179,7 @@ def solve_flow(geometry, flow_cfg, *, callback=None) -> FlowField:
     log.info("stokes: %d iterations, residual %.2e, Q = %.4e m^3/s, dp = %.4e Pa",
              info.iterations, info.residual, q_in, dp)
     return FlowField(tuple(faces), pressure, pcells, q_in, q_out, float(dp), float(dp0),
-                     float(np.abs(div).max()) if div.size else 0.0, branches, info)
+                     float(np.abs(div).max()) if div.size else 0.0, branches, info, U)
 
 
 def _poiseuille(geometry, flow_cfg) -> FlowField:
@@ -177,4 +199,4 @@ def _poiseuille(geometry, flow_cfg) -> FlowField:
     pressure = np.where(fluid, G * (geometry.length - zc), 0.0)
     q = math.pi * R * R * U
     dp = G * geometry.length
-    return FlowField(faces, pressure, fluid.copy(), q, q, dp, dp, 0.0, {}, None)
+    return FlowField(faces, pressure, fluid.copy(), q, q, dp, dp, 0.0, {}, None, U)

@@ -74,10 +74,38 @@ class OutputFolder:
                                 f"{sorted(foreign)[0]!r}); choose another folder, empty it, "
                                 "or pass --force to write beside them")
 
-    def publish(self, case_dict: dict, write: Callable[[Path], Iterable[Path]]) -> list[Path]:
+    def claim(self) -> None:
+        """Create the folder and mark it as fvsolver's before a long study writes into it
+        point by point (a manifest listing nothing new yet), so that a rerun after a kill
+        finds its own folder."""
+        self._check()
+        self.path.mkdir(parents=True, exist_ok=True)
+        if read_manifest(self.path) is None:
+            self._write_manifest({"written_by": "fvsolver", "case_hash": None, "files": []})
+
+    def write_file(self, rel: str, write: Callable[[Path], object]) -> Path:
+        """Write one file in place atomically: ``write(tmp)`` writes a temporary name beside
+        the target, which is then renamed to it."""
+        target = self.path / rel
+        target.parent.mkdir(parents=True, exist_ok=True)
+        tmp = target.with_name(f".{target.name}.tmp-{os.getpid()}")
+        try:
+            write(tmp)
+            os.replace(tmp, target)
+        finally:
+            tmp.unlink(missing_ok=True)
+        return target
+
+    def _write_manifest(self, manifest: dict) -> None:
+        self.write_file(MANIFEST, lambda tmp: tmp.write_text(json.dumps(manifest, indent=2)
+                                                              + "\n"))
+
+    def publish(self, case_dict: dict, write: Callable[[Path], Iterable[Path]],
+                keep: Iterable[str] = ()) -> list[Path]:
         """Run ``write(staging)`` (it writes its files under the staging folder and returns
-        their paths), then put them in place as the module docstring says.  Returns the
-        final paths (the manifest last)."""
+        their paths), then put them in place as the module docstring says; ``keep``: files
+        already in place (written with :meth:`write_file`) that belong to this run too.
+        Returns the final paths (the manifest last)."""
         self._check()
         self.path.mkdir(parents=True, exist_ok=True)
         for old in self.path.glob(STAGING_PREFIX + "*"):
@@ -91,19 +119,17 @@ class OutputFolder:
                 target = self.path / r
                 target.parent.mkdir(parents=True, exist_ok=True)
                 os.replace(staging / r, target)
+            files = [r.as_posix() for r in rel] + [k for k in keep
+                                                   if k not in {r.as_posix() for r in rel}]
             if previous is not None:
-                keep = {r.as_posix() for r in rel}
                 for name in previous["files"]:
-                    if name not in keep:
+                    if name not in files:
                         self._remove(name)
-            manifest = {"written_by": "fvsolver", "case_hash": case_hash(case_dict),
-                        "files": [r.as_posix() for r in rel]}
-            tmp = staging / MANIFEST
-            tmp.write_text(json.dumps(manifest, indent=2) + "\n")
-            os.replace(tmp, self.path / MANIFEST)
+            self._write_manifest({"written_by": "fvsolver", "case_hash": case_hash(case_dict),
+                                  "files": files})
         finally:
             shutil.rmtree(staging, ignore_errors=True)
-        return [self.path / r for r in rel] + [self.path / MANIFEST]
+        return [self.path / r for r in files] + [self.path / MANIFEST]
 
     def _remove(self, name: str) -> None:
         """Remove a file of the previous manifest (only inside the folder), and the folders

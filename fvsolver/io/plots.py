@@ -101,46 +101,48 @@ def concentration_figure(summary, path: str | Path) -> Path:
     return _save(plt, fig, path)
 
 
-def wall_profile_figure(summary, path: str | Path, others=()) -> Path:
+def wall_profile_figure(runs, path: str | Path, title: str = "") -> Path:
     """c along the wall line (solid) and the cup-mixed mean (dashed) along the vessel, for
-    ``summary`` and any further (label, summary) pairs in ``others``."""
+    each (label, summary dict) of ``runs`` (the content of summary.json)."""
     plt = _plt()
     fig, ax = plt.subplots(figsize=(7, 4))
-    runs = [(f"strategy {summary.case.population.strategy}", summary), *others]
-    for label, s in runs:
-        prof = s.to_dict()["oxygen"]["profiles"]
+    for label, d in runs:
+        prof = d["oxygen"]["profiles"]
         line, = ax.plot(np.asarray(prof["wall"]["s"]) * 1e3, prof["wall"]["c"],
                         label=f"wall, {label}")
         ax.plot(np.asarray(prof["cup_mixed"]["s"]) * 1e3, prof["cup_mixed"]["c"], "--",
                 color=line.get_color(), label=f"cup-mixed, {label}")
     ax.set_xlabel("distance along the vessel [mm]")
     ax.set_ylabel("plasma O2 [molecules/m^3]")
-    ax.set_title(f"{summary.case.name}: dx = {summary.geometry.grid.spacing[0] * 1e6:.3g} um")
+    ax.set_title(title)
     ax.legend(fontsize=7)
     ax.grid(alpha=0.3)
     return _save(plt, fig, path)
 
 
 def relative_power_curves(results) -> dict[str, tuple[list, list, list]]:
-    """{label: (theta, average, last robot)} of a sweep: per group of points that differ
-    only in theta, the robots' mean and last uptake against theta, each relative to the
-    uniform theta = 0 point at the same speed (or the group's first point)."""
+    """{label: (theta, average, last robot)} of a sweep, from (point, summary dict) pairs: per
+    group of points that differ only in theta, the robots' mean and last uptake against
+    theta, each relative to the uniform theta = 0 point at the same speed (or the group's
+    first point)."""
+    def uptake(d):
+        return np.array([r["uptake"] for r in d["oxygen"]["robots"]])
+
     groups: dict = {}
-    for point, s in results:
-        key = tuple((k, v) for k, v in point.items() if k != "robots.theta_deg")
-        groups.setdefault(key, []).append((s.case.robots.theta_deg, s))
     ref = {}
-    for point, s in results:
-        if s.case.robots.theta_deg == 0 and s.case.robots.layout == "uniform":
-            ref[s.case.flow.mean_speed] = s.oxygen.robot_uptake
+    for point, d in results:
+        key = tuple((k, v) for k, v in point.items() if k != "robots.theta_deg")
+        groups.setdefault(key, []).append((d["case"]["robots"]["theta_deg"], d))
+        if d["case"]["robots"]["theta_deg"] == 0 and d["case"]["robots"]["layout"] == "uniform":
+            ref[d["case"]["flow"]["mean_speed"]] = uptake(d)
     curves = {}
     for key, pts in groups.items():
         pts.sort(key=lambda t: t[0])
-        base = ref.get(pts[0][1].case.flow.mean_speed, pts[0][1].oxygen.robot_uptake)
+        base = ref.get(pts[0][1]["case"]["flow"]["mean_speed"], uptake(pts[0][1]))
         name = ", ".join(f"{k.split('.')[-1]}={v}" for k, v in key) or "sweep"
         curves[name] = ([t for t, _ in pts],
-                        [float(s.oxygen.robot_uptake.mean() / base.mean()) for _, s in pts],
-                        [float(s.oxygen.robot_uptake[-1] / base[-1]) for _, s in pts])
+                        [float(uptake(d).mean() / base.mean()) for _, d in pts],
+                        [float(uptake(d)[-1] / base[-1]) for _, d in pts])
     return curves
 
 

@@ -87,7 +87,7 @@ class BlockAMG:
             if msg != "ready":
                 self.close()
                 raise RuntimeError(f"multigrid helper for block {i} failed: {msg}")
-        self._scratch = np.empty(self.n_p)
+        self._scratch = {i: np.empty(self.n_p) for i, _ in self.local}
         self._p_view = (np.frombuffer(self._p_shared)[:self.n_p] if self._p_shared is not None
                         else None)
 
@@ -123,14 +123,19 @@ class BlockAMG:
         if self.helpers:
             self._p_view[:] = p
         self._start(x, b"k")
-        yp = y[n:]
-        yp[:] = 0.0
+        pieces = {}
         for i, blk in self.local:
-            blk.saddle(x[c[i]:c[i + 1]], p, y[c[i]:c[i + 1]], self._scratch)
-            yp += self._scratch
+            blk.saddle(x[c[i]:c[i + 1]], p, y[c[i]:c[i + 1]], self._scratch[i])
+            pieces[i] = self._scratch[i]
         for i, rout, pout in self._finished():
             y[c[i]:c[i + 1]] = rout
-            yp += pout
+            pieces[i] = pout
+        # B u = sum_i B_i u_i in block order, however the blocks are shared out: the product
+        # (and so the whole solve) is the same to the last bit with or without helpers
+        yp = y[n:]
+        np.copyto(yp, pieces[0])
+        for i in range(1, len(pieces)):
+            yp += pieces[i]
         return y
 
     def close(self):

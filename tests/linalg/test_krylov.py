@@ -88,3 +88,13 @@ def test_krylov_solve_reports_the_iterations_it_ran(method):
     assert short.residual == pytest.approx(np.linalg.norm(b - A @ short.x) / np.linalg.norm(b))
     full = krylov_solve(A, b, None, method=method, rtol=1e-10, maxiter=2000, restart=400)
     assert full.residual < 1e-9 and 7 < full.iterations <= 2000
+
+
+def test_helpers_change_nothing_to_the_last_bit():
+    """The saddle product sums its block pieces in block order, with or without helpers, so
+    a study's numbers do not depend on how a point was run."""
+    blocks, B, K, b = _saddle(n_u=(60, 50, 40), n_p=45, seed=3)
+    x1, i1 = solve_saddle(blocks, B, b, rtol=1e-10, workers=1)
+    x2, i2 = solve_saddle(blocks, B, b, rtol=1e-10, workers=2)
+    assert i1.iterations == i2.iterations
+    np.testing.assert_array_equal(x1, x2)

@@ -1,0 +1,262 @@
+"""Studies: the points of a sweep as tasks on dask.distributed, written as they finish.
+
+    plan        the sweep's points, each with its resolved case and that case's hash
+    groups      points with equal :func:`~fvsolver.pipeline.flow_key` share one geometry and
+                one Stokes solve, scaled to each point's mean speed (Stokes is linear in it)
+    tasks       per group a flow task; per point an oxygen task that depends on it, so Dask
+                ships a group's flow to a worker once, not once per point
+    writing     each finished point's summary.json (with its case hash) is written in place
+                atomically by the driver as it arrives; sweep.csv, the study figures and
+                study.json are rebuilt from the points on disk at the end
+    resuming    a point whose stored hash equals its case's is not solved again (``force``
+                recomputes); a failed point is recorded in sweep.csv with its error, the
+                others go on
+
+The engine is Dask: a ``LocalCluster`` of ``jobs`` worker processes with one thread each on
+this machine, or an existing cluster at ``scheduler``.  Points run with ``flow.workers = 1``
+when several run at once (the numbers do not depend on it: the saddle product sums its
+pieces in a fixed order).  The driver keeps only the rows of sweep.csv, never a point's
+fields.  Local workers are killed by the kernel if the driver dies (PR_SET_PDEATHSIG).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import logging
+import os
+import sys
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+from distributed import WorkerPlugin
+
+from .case import Case
+from .errors import CaseError
+from .io.outdir import OutputFolder, case_hash
+from .pipeline import flow_key, point_name, run_case, solve_geometry_and_flow, sweep_row
+from .resources import check_resources
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class Point:
+    name: str  # folder under runs/
+    values: dict  # swept dotted key -> value
+    case: Case
+    hash: str  # of the resolved case
+
+    @property
+    def file(self) -> str:
+        return f"runs/{self.name}/summary.json"
+
+
+@dataclass(frozen=True)
+class StudyResult:
+    rows: list  # sweep.csv rows, in sweep order
+    points: int
+    computed: int  # solved in this run
+    reused: int  # finished in an earlier run (stored hash matched)
+    failed: int
+    stokes_solves: int
+    seconds: float
+    written: list
+
+
+def plan(case: Case) -> list[Point]:
+    points = []
+    for values in case.sweep_points():
+        c = case.with_overrides(values)
+        points.append(Point(point_name(values), values, c, case_hash(c.to_dict())))
+    return points
+
+
+# ---- tasks (run on the workers) ----------------------------------------------------------
+
+def _flow_task(case: Case):
+    """A group's geometry and flow (None without flow), solved at this case's speed."""
+    geometry, flow, _ = solve_geometry_and_flow(case)
+    return geometry, flow
+
+
+def _point_task(shared, case: Case, digest: str) -> dict:
+    """One point's summary.json content, from its group's geometry and flow."""
+    d = run_case(case, given=shared).to_dict()
+    d["case_hash"] = digest
+    return d
+
+
+class _DieWithDriver(WorkerPlugin):
+    """Dask worker plugin: a local worker dies with the driver process however it ends."""
+
+    name = "fvsolver-die-with-driver"
+
+    def setup(self, worker):
+        from .linalg.blocks import die_with_parent
+
+        die_with_parent(os.getppid())
+
+
+@contextlib.contextmanager
+def _client(jobs: int, scheduler: str | None):
+    import dask
+    from distributed import Client, LocalCluster
+
+    if scheduler:
+        try:
+            client = Client(scheduler, timeout="20s")
+        except (OSError, TimeoutError) as err:
+            raise CaseError("--scheduler", f"cannot reach a Dask scheduler at {scheduler}: "
+                            f"{err}") from None
+        with client:
+            yield client
+        return
+    logging.getLogger("distributed").setLevel(logging.ERROR)  # its start/stop chatter
+    # worker processes may fork the Stokes multigrid helpers: they must not be daemons
+    with dask.config.set({"distributed.worker.daemon": False}):
+        cluster = LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True,
+                               dashboard_address=None, silence_logs=logging.ERROR)
+    with cluster, Client(cluster) as client:
+        client.register_plugin(_DieWithDriver())
+        yield client
+
+
+def _load(folder: Path, point: Point) -> dict | None:
+    try:
+        d = json.loads((folder / point.file).read_text())
+    except (OSError, ValueError):
+        return None
+    return d if d.get("case_hash") == point.hash else None
+
+
+class _Progress:
+    """Points done / total, failures, elapsed and ETA: a tqdm bar on a terminal, log lines
+    otherwise, nothing when quiet."""
+
+    def __init__(self, total: int, done: int, quiet: bool):
+        self.total, self.done, self.failed, self.t0 = total, done, 0, time.perf_counter()
+        self.bar = None
+        if not quiet and sys.stderr.isatty():
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=total, initial=done, unit="point", file=sys.stderr)
+        self.quiet = quiet
+
+    def __call__(self, name: str, ok: bool):
+        self.done += 1
+        self.failed += not ok
+        if self.bar is not None:
+            self.bar.set_postfix_str(f"{self.failed} failed")
+            self.bar.update()
+        elif not self.quiet:
+            log.info("study: %d/%d points (%s %s), %d failed, %.0f s", self.done, self.total,
+                     name, "done" if ok else "FAILED", self.failed,
+                     time.perf_counter() - self.t0)
+
+    def close(self):
+        if self.bar is not None:
+            self.bar.close()
+
+
+def run_study(case: Case, out_dir: str | Path, *, jobs: int | None = None,
+              scheduler: str | None = None, force: bool = False,
+              max_memory: int | None = None, quiet: bool = False) -> StudyResult:
+    """Solve and write every point of ``case``'s sweep into ``out_dir`` (module docstring).
+    Bad input (any point) is refused before anything is solved or written."""
+    t0 = time.perf_counter()
+    folder = OutputFolder(out_dir, force=force)
+    points = plan(case)
+    for p in points:  # refuse a bad point before any solve
+        check_resources(p.case, max_memory)
+        p.case.geometry.build(p.case)
+    if jobs is not None and jobs < 1:
+        raise CaseError("--jobs", f"must be >= 1 (got {jobs})")
+    jobs = jobs or os.cpu_count() or 1
+    stored = {} if force or not folder.path.is_dir() else {
+        p.name: d for p in points if (d := _load(folder.path, p))}
+    rows = {p.name: sweep_row(p.values, d) for p, d in
+            ((p, stored.get(p.name)) for p in points) if d is not None}
+    todo = [p for p in points if p.name not in stored]
+    groups: dict = {}
+    for p in todo:
+        groups.setdefault(flow_key(p.case), []).append(p)
+    parallel = bool(scheduler) or jobs > 1
+    log.info("study: %d points, %d finished before, %d to solve in %d flow groups on %s",
+             len(points), len(stored), len(todo), len(groups),
+             scheduler or f"{jobs} local worker{'s' * (jobs > 1)}")
+    progress = _Progress(len(points), len(stored), quiet)
+    stokes = 0
+    if todo:
+        from distributed import as_completed
+
+        with _client(jobs, scheduler) as client:
+            folder.claim()
+            futures = {}
+            for i, members in enumerate(groups.values()):
+                def run(c):
+                    return replace(c, flow=replace(c.flow, workers=1)) if parallel else c
+
+                shared = client.submit(_flow_task, run(members[0].case), key=f"flow-{i}")
+                stokes += members[0].case.flow.model == "stokes"
+                for p in members:
+                    futures[client.submit(_point_task, shared, run(p.case), p.hash,
+                                          key=f"point-{p.name}")] = p
+                del shared  # released once its points are done
+            for future in as_completed(futures):
+                p = futures.pop(future)
+                try:
+                    d = future.result()
+                except Exception as err:  # the point's own error, or its worker was lost
+                    rows[p.name] = sweep_row(p.values, None, f"{type(err).__name__}: {err}")
+                    log.warning("study: point %s failed: %s", p.name, err)
+                    progress(p.name, False)
+                else:
+                    folder.write_file(p.file, lambda tmp, d=d: _write_json(tmp, d))
+                    rows[p.name] = sweep_row(p.values, d)
+                    progress(p.name, True)
+                future.release()
+    progress.close()
+    ordered = [rows[p.name] for p in points]
+    finished = [p for p in points if "error" not in rows[p.name]]
+    failed = len(points) - len(finished)
+    result = dict(points=len(points), computed=len(todo) - failed, reused=len(stored),
+                  failed=failed, stokes_solves=stokes, seconds=time.perf_counter() - t0)
+    written = folder.publish({"study": case.to_dict()},
+                             lambda staging: _study_files(staging, case, points, finished,
+                                                          ordered, result, folder.path),
+                             keep=[p.file for p in finished])
+    return StudyResult(ordered, written=written, **result)
+
+
+def _write_json(path: Path, data: dict) -> Path:
+    from .io.results import write_json
+
+    return write_json(path, data)
+
+
+def _study_files(out: Path, case: Case, points, finished, rows, result, folder: Path):
+    """sweep.csv, study.json and the study figures, from the finished points on disk."""
+    from .io.results import write_csv
+
+    written = [write_csv(out / "sweep.csv", rows),
+               _write_json(out / "study.json", result)]
+    if not case.output.plots or not finished:
+        return written
+    runs = [(p.values, json.loads((folder / p.file).read_text())) for p in finished]
+    first = runs[0][1]
+    if first.get("oxygen") and first["oxygen"]["robots"]:
+        from .io.plots import relative_power_figure
+
+        written.append(relative_power_figure(runs, out / "relative_power.png"))
+    vessel = finished[0].case.geometry
+    if first.get("oxygen") and first.get("flow") and "wall_profile" in vessel.figures \
+            and "wall" in first["oxygen"].get("profiles", {}):
+        from .io.plots import wall_profile_figure
+
+        written.append(wall_profile_figure([(point_name(v), d) for v, d in runs],
+                                           out / "wall_profile.png",
+                                           title=f"{case.name}: dx = "
+                                           f"{first['grid']['spacing'][0] * 1e6:.3g} um"))
+    return written
