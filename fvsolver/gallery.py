@@ -141,7 +141,12 @@ def convection_diffusion_1d(n_cells: int, scheme: str, *, peclet: float = 50.0,
     exact = A * np.exp(l1 * (z - L)) * math.exp(l1 * L) + B * np.exp(l2 * z) \
         if l1 * L < 700 else B * np.exp(l2 * z) + A * np.exp(l1 * L + l1 * (z - L))
     err = float(np.abs(ox.c - exact).max())
-    return {"n": n_cells, "h": h, "scheme": scheme, "error": err,
+    # the O2 flux U c - D c' of the exact solution, at the cell centres
+    flux = U * exact - D * (A * l1 * np.exp(l1 * (z - L)) * math.exp(l1 * L) + B * l2
+                            * np.exp(l2 * z)) if l1 * L < 700 else \
+        U * exact - D * (B * l2 * np.exp(l2 * z) + A * l1 * np.exp(l1 * L + l1 * (z - L)))
+    flux_err = float(np.abs(ox.flux[:, 2] - flux).max() / np.abs(flux).max())
+    return {"n": n_cells, "h": h, "scheme": scheme, "error": err, "flux_error": flux_err,
             "balance": ox.balance_relative_error, "cell_peclet": U * h / D}
 
 

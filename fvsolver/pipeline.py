@@ -72,9 +72,9 @@ class Summary:
         return out
 
     def fields(self) -> dict[str, np.ndarray]:
-        """Cell arrays for fields.vti (INTERFACE.md names).  Velocity, pressure and
-        concentration are NaN in the cells that are not fluid (``fluid`` = 0), so a viewer
-        shows them only where they mean something."""
+        """Cell arrays for fields.vti (docs/interface.md names).  Velocity, pressure,
+        concentration and oxygen_flux are NaN in the cells that are not fluid (``fluid`` = 0),
+        so a viewer shows them only where they mean something."""
         g = self.geometry
         fluid = g.fluid_mask()
         arrays = {"fluid": fluid.astype(np.uint8), "robot": g.robot_labels()}
@@ -83,6 +83,7 @@ class Summary:
             arrays["pressure"] = np.where(fluid, self.flow.pressure, np.nan)
         if self.oxygen is not None:
             arrays["concentration"] = np.where(fluid, self.oxygen.concentration, np.nan)
+            arrays["oxygen_flux"] = self.oxygen.flux_grid()
         return arrays
 
     def write(self, out_dir: str | Path, *, force: bool = False) -> list[Path]:

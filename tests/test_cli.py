@@ -74,11 +74,11 @@ def test_run_writes_summary_and_fields(root, tmp_path):
     assert len(ox["profiles"]["wall"]["s"]) == len(ox["profiles"]["wall"]["c"]) == 24
     shape, arrays = read_vti(out / "fields.vti")
     assert shape == (32, 32, 24)
-    assert {"fluid", "robot", "velocity", "pressure", "concentration"} <= set(arrays)
+    assert {"fluid", "robot", "velocity", "pressure", "concentration", "oxygen_flux"} <= set(arrays)
     assert arrays["fluid"].sum() == s["grid"]["fluid_cells"]
     assert arrays["robot"].max() == 0 and arrays["robot"].min() == -1
     solid = arrays["fluid"] == 0
-    for name in ("velocity", "pressure", "concentration"):  # NaN exactly where not fluid
+    for name in ("velocity", "pressure", "concentration", "oxygen_flux"):  # NaN where not fluid
         a = arrays[name] if arrays[name].ndim == 3 else arrays[name][..., 0]
         np.testing.assert_array_equal(np.isnan(a), solid, err_msg=name)
     assert 0 <= np.nanmin(arrays["concentration"]) and np.nanmax(arrays["concentration"]) <= 1

@@ -63,7 +63,8 @@ def flow_figure(summary, path: str | Path) -> Path:
 
 def concentration_figure(summary, path: str | Path) -> Path:
     """Concentration on the plane y ~ 0 through the axis (and the robots at theta = 0), with
-    streamlines of the in-plane velocity (u_z, u_x)."""
+    streamlines of the in-plane O2 flux u F(c) - D_eff grad c (they end on the absorbing
+    robots, as the paper draws them)."""
     plt = _plt()
     g = summary.geometry
     grid = g.grid
@@ -76,15 +77,14 @@ def concentration_figure(summary, path: str | Path) -> Path:
     aspect = (z[-1] - z[0]) / max(x[-1] - x[0], 1e-30)
     fig, ax = plt.subplots(figsize=(10, max(2.5, min(8, 10 / aspect + 1.2))))
     im = ax.pcolormesh(z * scale, x * scale, c, shading="auto", cmap="magma")
-    if summary.flow is not None:
-        u = summary.flow.cell_velocity()[:, j, :, :]
-        uz = np.where(fluid, u[..., 2], 0.0)
-        ux = np.where(fluid, u[..., 0], 0.0)
-        try:
-            ax.streamplot(z * scale, x * scale, uz, ux, color="w", linewidth=0.5,
-                          density=1.0, arrowsize=0.6)
-        except ValueError:  # non-uniform axes from rounding: skip the streamlines
-            pass
+    flux = summary.oxygen.flux_grid()[:, j, :, :]
+    fz = np.where(fluid, flux[..., 2], 0.0)
+    fx = np.where(fluid, flux[..., 0], 0.0)
+    try:
+        ax.streamplot(z * scale, x * scale, fz, fx, color="w", linewidth=0.5, density=1.0,
+                      arrowsize=0.6)
+    except ValueError:  # non-uniform axes from rounding: skip the streamlines
+        pass
     for rb in g.robots:
         dy = rb.center[1] - grid.centers(1)[j]
         if abs(dy) < rb.radius:

@@ -42,6 +42,7 @@ class OxygenSystem:
     dead: np.ndarray  # bool (n,): cells in pockets with no boundary data (c held at 0)
     scheme: Scheme
     q_inlet: float | None  # q(c_in) on the inlet plane (the TVD ghost value), None: no inlet
+    D_eff: float  # (1 - h) D [m^2/s]
 
     def residual(self, mesh: OxygenMesh, blood, c: np.ndarray) -> np.ndarray:
         """R(c) of the module docstring (dead cells: R = c)."""
@@ -52,6 +53,17 @@ class OxygenSystem:
             r += np.bincount(mesh.P, corr, mesh.n) - np.bincount(mesh.N, corr, mesh.n)
         r[self.dead] = c[self.dead]
         return r
+
+    def face_fluxes(self, mesh: OxygenMesh, blood, c: np.ndarray) -> np.ndarray:
+        """J_f of every interior face, P -> N [c m^3/s]: the discrete flux of the module
+        docstring, the one the balance conserves."""
+        q = blood.F(c)
+        G = self.D_eff * mesh.g
+        a, b = self.scheme.weights(G, mesh.F)
+        J = G * (c[mesh.P] - c[mesh.N]) + a * q[mesh.P] - b * q[mesh.N]
+        if self.scheme.limiter is not None:
+            J += tvd_correction(q, mesh, mesh.F, self.scheme.limiter, self.q_inlet)
+        return J
 
     def jacobian(self, blood, c: np.ndarray | None = None) -> sp.csr_matrix:
         """dR/dc without the limited part: C diag(F'(c)) + L + K (c None: plasma, F' = 1);
@@ -100,4 +112,4 @@ def assemble(mesh: OxygenMesh, scheme: Scheme, D_eff: float, blood, c_bnd: float
     if dead.any():
         log.info("oxygen: %d cells in pockets without boundary data are held at c = 0",
                  int(dead.sum()))
-    return OxygenSystem(C, L, K, rhs, dead, scheme, q_bnd if open_ends else None)
+    return OxygenSystem(C, L, K, rhs, dead, scheme, q_bnd if open_ends else None, D_eff)

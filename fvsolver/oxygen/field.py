@@ -45,10 +45,46 @@ class OxygenField:
     newton_residuals: tuple  # ||R|| / ||b|| after each Newton step (first: initial guess)
     linear_iterations: tuple
     scheme: str
+    flux: np.ndarray  # (n, 3): cell-centred O2 flux density u F(c) - D_eff grad c [c m/s]
+
+    def flux_grid(self) -> np.ndarray:
+        """The O2 flux density on the grid, shape grid.shape + (3,), NaN off the fluid."""
+        out = np.full(self.concentration.shape + (3,), np.nan)
+        out.reshape(-1, 3)[self.mesh.cell_index] = self.flux
+        return out
 
     @property
     def total_uptake(self) -> float:
         return float(self.robot_uptake.sum() + self.sink_total)
+
+
+def cell_flux(mesh: OxygenMesh, system, blood, c: np.ndarray, c_in: float,
+              spacing) -> np.ndarray:
+    """Cell-centred O2 flux density, (n, 3) [c m/s]: each component the mean of the flux
+    densities J_f / A_b through the cell's two faces normal to it,
+
+        phi_b(i) = ( J_{i - 1/2} + J_{i + 1/2} ) / (2 A_b),
+
+    with the discrete face fluxes the balance conserves (interior faces, the robot faces'
+    D_eff g c, the inlet's D_eff g (c_in - c) + F q(c_in), the outlet's F q(c)) and 0 on walls:
+    the vector field u F(c) - D_eff grad c whose streamlines end on the absorbing robots."""
+    h = np.asarray(spacing, float)
+    area = np.prod(h) / h
+    out = np.zeros((mesh.n, 3))
+    J = system.face_fluxes(mesh, blood, c) / area[mesh.axis]
+    np.add.at(out, (mesh.P, mesh.axis), 0.5 * J)
+    np.add.at(out, (mesh.N, mesh.axis), 0.5 * J)
+    D = system.D_eff
+    ax, sign = np.abs(mesh.robot_dir) - 1, np.sign(mesh.robot_dir)
+    np.add.at(out, (mesh.robot_cell, ax), 0.5 * sign * D * mesh.robot_g * c[mesh.robot_cell]
+              / area[ax])
+    ax, sign = np.abs(mesh.dir_dir) - 1, np.sign(mesh.dir_dir)
+    J_in = (D * mesh.dir_g * (c_in - c[mesh.dir_cell])
+            + mesh.dir_F * float(blood.F(np.float64(c_in))))
+    np.add.at(out, (mesh.dir_cell, ax), -0.5 * sign * J_in / area[ax])
+    np.add.at(out, (mesh.out_cell, np.full(len(mesh.out_cell), 2)),
+              0.5 * mesh.out_F * blood.F(c[mesh.out_cell]) / area[2])
+    return out
 
 
 def make_field(geometry, mesh: OxygenMesh, system, blood, c, history, lin_its, D_eff, ox, h,
@@ -77,8 +113,10 @@ def make_field(geometry, mesh: OxygenMesh, system, blood, c, history, lin_its, D
     log.info("oxygen: %d cells, %d %s step%s, balance error %.2e, %.1f s", mesh.n, steps,
              "deferred-correction" if system.scheme.deferred else "Newton",
              "" if steps == 1 else "s", balance, seconds)
+    flux = cell_flux(mesh, system, blood, c, c_in, geometry.grid.spacing)
     return OxygenField(mesh, c, conc, relative, uptake, power, inflow, dif_in, outflow, sink,
-                       float(balance), h, tuple(history), tuple(lin_its), system.scheme.name)
+                       float(balance), h, tuple(history), tuple(lin_its), system.scheme.name,
+                       flux)
 
 
 def isolated_uptake(diffusivity: float, radius: float) -> float:

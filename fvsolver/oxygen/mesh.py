@@ -58,6 +58,8 @@ class OxygenMesh:
     dir_F: np.ndarray  # convective inflow through the face [m^3/s] (0 for box faces)
     out_cell: np.ndarray  # outlet faces: cell
     out_F: np.ndarray  # outflow [m^3/s]
+    robot_dir: np.ndarray  # robot faces: outward normal of the cell's face, s (b + 1)
+    dir_dir: np.ndarray  # Dirichlet faces: the same (outlet faces are all +z)
     UU_P: np.ndarray  # interior faces: the cell upstream of P along the axis (-1 if none)
     DD_N: np.ndarray  # interior faces: the cell downstream of N along the axis (-1 if none)
     inlet_face: np.ndarray  # interior faces along z whose low cell P touches the inlet plane
@@ -100,8 +102,8 @@ def build_mesh(geometry, flow=None) -> OxygenMesh:
     centers = np.column_stack([grid.centers(b)[idx[b]] for b in range(3)])
     box = geometry.dirichlet_box
     P, N, AX, G, F = [], [], [], [], []
-    r_cell, r_g, r_id = [], [], []
-    d_cell, d_g, d_F = [], [], []
+    r_cell, r_g, r_id, r_dir = [], [], [], []
+    d_cell, d_g, d_F, d_dir = [], [], [], []
     o_cell, o_F = [], []
     for b in range(3):
         uf = flow.velocity_faces[b] if flow is not None else None
@@ -127,6 +129,7 @@ def build_mesh(geometry, flow=None) -> OxygenMesh:
                 d_cell.append(np.flatnonzero(edge))
                 d_g.append(np.full(int(edge.sum()), 2 * area[b] / h[b]))
                 d_F.append(np.zeros(int(edge.sum())))
+                d_dir.append(np.full(int(edge.sum()), s * (b + 1)))
             elif b == 2 and edge.any() and geometry.open_ends:
                 e = np.flatnonzero(edge)
                 k_face = 0 if s == -1 else shape[2]
@@ -136,6 +139,7 @@ def build_mesh(geometry, flow=None) -> OxygenMesh:
                     d_cell.append(e)
                     d_g.append(np.full(len(e), 2 * area[2] / h[2]))
                     d_F.append(flux)
+                    d_dir.append(np.full(len(e), -3))
                 else:
                     o_cell.append(e)
                     o_F.append(flux)
@@ -151,6 +155,7 @@ def build_mesh(geometry, flow=None) -> OxygenMesh:
                 r_cell.append(c[on])
                 r_g.append(area[b] / (np.maximum(theta[on], THETA_MIN) * h[b]))
                 r_id.append(rid[on])
+                r_dir.append(np.full(int(on.sum()), s * (b + 1)))
     def cat(parts, dt=float):
         return np.concatenate(parts).astype(dt) if parts else np.zeros(0, dt)
 
@@ -158,7 +163,8 @@ def build_mesh(geometry, flow=None) -> OxygenMesh:
     G, F = cat(G), cat(F)
     mesh = dict(robot_cell=cat(r_cell, np.int64), robot_g=cat(r_g), robot_id=cat(r_id, np.int64),
                 dir_cell=cat(d_cell, np.int64), dir_g=cat(d_g), dir_F=cat(d_F),
-                out_cell=cat(o_cell, np.int64), out_F=cat(o_F))
+                out_cell=cat(o_cell, np.int64), out_F=cat(o_F),
+                robot_dir=cat(r_dir, np.int64), dir_dir=cat(d_dir, np.int64))
     n = len(cells)
     # connected components of the interior-face graph (used by the projection and the solver)
     _, component = connected_components(

@@ -162,3 +162,12 @@ def test_deferred_correction_with_red_cells_converges_to_the_tight_solution(monk
     assert sum(loose.linear_iterations) < sum(tight.linear_iterations)
     assert loose.total_uptake == pytest.approx(tight.total_uptake, rel=1e-8)
     np.testing.assert_allclose(loose.c, tight.c, rtol=1e-7, atol=1e-7 * 0.5e22)
+
+
+def test_cell_flux_is_the_exact_u_c_minus_D_grad_c_in_one_dimension():
+    """The oxygen_flux field (the flux streamlines' field) against U c - D c' of the exact
+    1-D solution: second order with the exponential scheme."""
+    rows = [gallery.convection_diffusion_1d(n, "exponential") for n in (25, 50, 100)]
+    errors = [r["flux_error"] for r in rows]
+    assert errors[-1] < 2e-3
+    assert gallery.observed_order([r["h"] for r in rows], errors) >= 1.7
