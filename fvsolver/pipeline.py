@@ -86,6 +86,19 @@ class Summary:
             arrays["oxygen_flux"] = self.oxygen.flux_grid()
         return arrays
 
+    def plane_slice(self) -> dict[str, np.ndarray]:
+        """The plane through the axis nearest y = 0 (the robots at theta = 0 and 180 lie in
+        it): cell-centre x and z, c and the in-plane O2 flux (z, x components) there, the
+        fluid mask and the robots; what the concentration figures draw."""
+        g, ox = self.geometry, self.oxygen
+        j = int(np.argmin(np.abs(g.grid.centers(1))))
+        flux = ox.flux_grid()[:, j, :, :]
+        return {"x": g.grid.centers(0), "z": g.grid.centers(2), "y": g.grid.centers(1)[j],
+                "c": ox.concentration[:, j, :], "flux_z": flux[..., 2],
+                "flux_x": flux[..., 0], "fluid": g.fluid_mask()[:, j, :],
+                "robot_centers": np.array([r.center for r in g.robots]).reshape(-1, 3),
+                "robot_radii": np.array([r.radius for r in g.robots])}
+
     def write(self, out_dir: str | Path, *, force: bool = False) -> list[Path]:
         """Write summary.json, fields.vti (output.vtk), surface.stl (output.stl) and figures
         (output.plots) into ``out_dir``, an output folder fvsolver owns

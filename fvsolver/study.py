@@ -52,6 +52,10 @@ class Point:
     def file(self) -> str:
         return f"runs/{self.name}/summary.json"
 
+    @property
+    def slice_file(self) -> str:
+        return f"runs/{self.name}/slice.npz"
+
 
 @dataclass(frozen=True)
 class StudyResult:
@@ -81,11 +85,21 @@ def _flow_task(case: Case):
     return geometry, flow
 
 
-def _point_task(shared, case: Case, digest: str) -> dict:
-    """One point's summary.json content, from its group's geometry and flow."""
-    d = run_case(case, given=shared).to_dict()
+def _point_task(shared, case: Case, digest: str) -> tuple[dict, dict | None]:
+    """One point's summary.json content, from its group's geometry and flow, and (for the
+    study's panel figures) its plane slice."""
+    summary = run_case(case, given=shared)
+    d = summary.to_dict()
     d["case_hash"] = digest
-    return d
+    sl = summary.plane_slice() if case.output.plots and summary.oxygen is not None else None
+    return d, sl
+
+
+def _write_npz(path: Path, arrays: dict) -> None:
+    import numpy as np
+
+    with open(path, "wb") as fh:
+        np.savez_compressed(fh, **arrays)
 
 
 class _DieWithDriver(WorkerPlugin):
@@ -207,12 +221,14 @@ def run_study(case: Case, out_dir: str | Path, *, jobs: int | None = None,
             for future in as_completed(futures):
                 p = futures.pop(future)
                 try:
-                    d = future.result()
+                    d, sl = future.result()
                 except Exception as err:  # the point's own error, or its worker was lost
                     rows[p.name] = sweep_row(p.values, None, f"{type(err).__name__}: {err}")
                     log.warning("study: point %s failed: %s", p.name, err)
                     progress(p.name, False)
                 else:
+                    if sl is not None:
+                        folder.write_file(p.slice_file, lambda tmp, a=sl: _write_npz(tmp, a))
                     folder.write_file(p.file, lambda tmp, d=d: _write_json(tmp, d))
                     rows[p.name] = sweep_row(p.values, d)
                     progress(p.name, True)
@@ -226,7 +242,8 @@ def run_study(case: Case, out_dir: str | Path, *, jobs: int | None = None,
     written = folder.publish({"study": case.to_dict()},
                              lambda staging: _study_files(staging, case, points, finished,
                                                           ordered, result, folder.path),
-                             keep=[p.file for p in finished])
+                             keep=[f for p in finished for f in (p.file, p.slice_file)
+                                   if (folder.path / f).exists()])
     return StudyResult(ordered, written=written, **result)
 
 
@@ -240,23 +257,54 @@ def _study_files(out: Path, case: Case, points, finished, rows, result, folder: 
     """sweep.csv, study.json and the study figures, from the finished points on disk."""
     from .io.results import write_csv
 
-    written = [write_csv(out / "sweep.csv", rows),
-               _write_json(out / "study.json", result)]
-    if not case.output.plots or not finished:
+    written = [write_csv(out / "sweep.csv", rows), _write_json(out / "study.json", result)]
+    if not finished:
         return written
     runs = [(p.values, json.loads((folder / p.file).read_text())) for p in finished]
     first = runs[0][1]
     if first.get("oxygen") and first["oxygen"]["robots"]:
-        from .io.plots import relative_power_figure
-
-        written.append(relative_power_figure(runs, out / "relative_power.png"))
+        written += _capillary_files(out, case, finished, runs, folder)
     vessel = finished[0].case.geometry
-    if first.get("oxygen") and first.get("flow") and "wall_profile" in vessel.figures \
-            and "wall" in first["oxygen"].get("profiles", {}):
+    if case.output.plots and first.get("oxygen") and first.get("flow") \
+            and "wall_profile" in vessel.figures and "wall" in first["oxygen"].get("profiles", {}):
         from .io.plots import wall_profile_figure
 
         written.append(wall_profile_figure([(point_name(v), d) for v, d in runs],
                                            out / "wall_profile.png",
                                            title=f"{case.name}: dx = "
                                            f"{first['grid']['spacing'][0] * 1e6:.3g} um"))
+    return written
+
+
+def _capillary_files(out: Path, case: Case, finished, runs, folder: Path) -> list[Path]:
+    """relative_power.csv, and with plots relative_power.png, relative_power_<layout>.png and
+    concentration_panels_<layout>.png (theta = 180 above 0, slow speed left of fast)."""
+    import numpy as np
+
+    from .io.plots import concentration_panels, relative_power_figure, relative_power_layout_figure
+    from .io.results import write_csv
+    from .post import relative_power_rows
+
+    table = relative_power_rows(runs)
+    written = [write_csv(out / "relative_power.csv", table)]
+    if not case.output.plots:
+        return written
+    written.append(relative_power_figure(runs, out / "relative_power.png"))
+    for layout in sorted({r["layout"] for r in table}):
+        written.append(relative_power_layout_figure(table, layout,
+                                                    out / f"relative_power_{layout}.png"))
+        panels = {}
+        speeds = sorted({p.case.flow.mean_speed for p in finished})
+        for p in finished:
+            r = p.case.robots
+            if r.layout == layout and r.theta_deg in (0, 180) and \
+                    p.case.flow.mean_speed in (speeds[0], speeds[-1]) and \
+                    (folder / p.slice_file).exists():
+                with np.load(folder / p.slice_file) as z:
+                    sl = dict(z)
+                panels[(r.theta_deg, p.case.flow.mean_speed)] = (
+                    sl, f"theta = {r.theta_deg:g} deg, {p.case.flow.mean_speed * 1e3:g} mm/s")
+        if panels:
+            written.append(concentration_panels(panels, out / f"concentration_panels_{layout}.png",
+                                                f"{case.name}: {layout} spacing"))
     return written

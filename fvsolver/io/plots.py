@@ -61,43 +61,95 @@ def flow_figure(summary, path: str | Path) -> Path:
     return _save(plt, fig, path)
 
 
-def concentration_figure(summary, path: str | Path) -> Path:
-    """Concentration on the plane y ~ 0 through the axis (and the robots at theta = 0), with
-    streamlines of the in-plane O2 flux u F(c) - D_eff grad c (they end on the absorbing
-    robots, as the paper draws them)."""
-    plt = _plt()
-    g = summary.geometry
-    grid = g.grid
-    j = int(np.argmin(np.abs(grid.centers(1))))
-    x, z = grid.centers(0), grid.centers(2)
-    fluid = g.fluid_mask()[:, j, :]
-    c = np.where(fluid, summary.oxygen.concentration[:, j, :], np.nan)
-    span = max(grid.upper - np.asarray(grid.origin))
+def _draw_slice(plt, ax, sl: dict, title: str):
+    """One concentration panel from a :meth:`~fvsolver.pipeline.Summary.plane_slice`: c on
+    the plane with the streamlines of the in-plane O2 flux and the robots it cuts."""
+    x, z, y = sl["x"], sl["z"], float(sl["y"])
+    span = max(z[-1] - z[0], x[-1] - x[0])
     scale, unit = (1e6, "um") if span < 1e-3 else (1e3, "mm")
-    aspect = (z[-1] - z[0]) / max(x[-1] - x[0], 1e-30)
-    fig, ax = plt.subplots(figsize=(10, max(2.5, min(8, 10 / aspect + 1.2))))
-    im = ax.pcolormesh(z * scale, x * scale, c, shading="auto", cmap="magma")
-    flux = summary.oxygen.flux_grid()[:, j, :, :]
-    fz = np.where(fluid, flux[..., 2], 0.0)
-    fx = np.where(fluid, flux[..., 0], 0.0)
+    im = ax.pcolormesh(z * scale, x * scale, np.where(sl["fluid"], sl["c"], np.nan),
+                       shading="auto", cmap="magma", vmin=0.0,
+                       vmax=float(sl["c_scale"]) if "c_scale" in sl else None)
+    fz = np.where(sl["fluid"], np.nan_to_num(sl["flux_z"]), 0.0)
+    fx = np.where(sl["fluid"], np.nan_to_num(sl["flux_x"]), 0.0)
     try:
         ax.streamplot(z * scale, x * scale, fz, fx, color="w", linewidth=0.5, density=1.0,
                       arrowsize=0.6)
     except ValueError:  # non-uniform axes from rounding: skip the streamlines
         pass
-    for rb in g.robots:
-        dy = rb.center[1] - grid.centers(1)[j]
-        if abs(dy) < rb.radius:
-            r = np.sqrt(rb.radius ** 2 - dy ** 2)
-            ax.add_patch(plt.Circle((rb.center[2] * scale, rb.center[0] * scale), r * scale,
-                                    fill=True, color="0.6", lw=0))
+    for (cx, cy, cz), r in zip(sl["robot_centers"], sl["robot_radii"]):
+        if abs(cy - y) < r:
+            ax.add_patch(plt.Circle((cz * scale, cx * scale), np.sqrt(r * r - (cy - y) ** 2)
+                                    * scale, fill=True, color="0.6", lw=0))
     ax.set_aspect("equal")
     ax.set_xlabel(f"z [{unit}]")
     ax.set_ylabel(f"x [{unit}]")
+    ax.set_title(title, fontsize=9)
+    return im
+
+
+def concentration_figure(summary, path: str | Path) -> Path:
+    """Concentration on the plane y ~ 0 through the axis (and the robots at theta = 0), with
+    streamlines of the in-plane O2 flux u F(c) - D_eff grad c (they end on the absorbing
+    robots, as the paper draws them)."""
+    plt = _plt()
+    sl = summary.plane_slice()
+    aspect = (sl["z"][-1] - sl["z"][0]) / max(sl["x"][-1] - sl["x"][0], 1e-30)
+    fig, ax = plt.subplots(figsize=(10, max(2.5, min(8, 10 / aspect + 1.2))))
+    scale, unit = (1e6, "um") if sl["z"][-1] - sl["z"][0] < 1e-3 else (1e3, "mm")
+    im = _draw_slice(plt, ax, sl, f"{summary.case.name}: O2 on the plane y = "
+                     f"{float(sl['y']) * scale:.3g} {unit}")
     label = "c / c_in" if summary.oxygen.relative else "c [molecules/m^3]"
     fig.colorbar(im, ax=ax, label=label, shrink=0.8)
-    ax.set_title(f"{summary.case.name}: O2 on the plane y = "
-                 f"{grid.centers(1)[j] * scale:.3g} {unit}")
+    return _save(plt, fig, path)
+
+
+def concentration_panels(panels: dict, path: str | Path, title: str) -> Path:
+    """The paper's panel figure (:func:`panels_figure`), written to ``path``."""
+    plt = _plt()
+    fig = panels_figure(panels, title)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return Path(path)
+
+
+def panels_figure(panels: dict, title: str):
+    """{(theta, speed): (slice, label)} as a grid of concentration panels: rows theta = 180
+    above theta = 0, columns the slow speed left of the fast one; one colour scale (c / c_in
+    from 0 to 1) for all."""
+    plt = _plt()
+    rows = sorted({r for r, _ in panels}, reverse=True)
+    cols = sorted({c for _, c in panels})
+    fig, axes = plt.subplots(len(rows), len(cols), figsize=(6 * len(cols), 2.6 * len(rows)),
+                             squeeze=False)
+    im = None
+    for (r, c), (sl, label) in panels.items():
+        im = _draw_slice(plt, axes[rows.index(r)][cols.index(c)], {**sl, "c_scale": 1.0},
+                         label)
+    fig.suptitle(title)
+    fig.colorbar(im, ax=axes, label="c / c_in", shrink=0.8)
+    return fig
+
+
+def relative_power_layout_figure(rows: list[dict], layout: str, path: str | Path) -> Path:
+    """One layout of the paper's relative-power figure: against theta, the average of the
+    robots (solid) and the last robot (dashed) per mean speed, each relative to the uniform
+    theta = 0 point at the same speed (rows of :func:`fvsolver.post.relative_power_rows`)."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    mine = [r for r in rows if r["layout"] == layout]
+    for speed in sorted({r["mean_speed"] for r in mine}, reverse=True):
+        pts = sorted((r for r in mine if r["mean_speed"] == speed), key=lambda r: r["theta_deg"])
+        th = [r["theta_deg"] for r in pts]
+        line, = ax.plot(th, [r["average"] for r in pts], "-", marker="o", ms=3,
+                        label=f"{speed * 1e3:g} mm/s, average")
+        ax.plot(th, [r["last"] for r in pts], "--", marker="s", ms=3, color=line.get_color(),
+                label=f"{speed * 1e3:g} mm/s, robot {pts[0]['robots']}")
+    ax.set_xlabel("offset angle theta [deg]")
+    ax.set_ylabel("power relative to uniform theta = 0")
+    ax.set_title(f"{layout} spacing")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
     return _save(plt, fig, path)
 
 
