@@ -105,6 +105,7 @@ def _run(args, progress) -> int:
     if case.sweep:
         from .study import run_study
 
+        args.study = True
         r = run_study(case, out, jobs=args.jobs, scheduler=args.scheduler, force=args.force,
                       max_memory=limit, quiet=args.quiet)
         if not args.quiet:
@@ -127,6 +128,12 @@ def _run(args, progress) -> int:
     for p in written:
         log.info("wrote %s", p)
     return 0
+
+
+def _kept(args) -> str:
+    if getattr(args, "study", False):
+        return "finished points are kept: rerun the command to go on"
+    return "no results written"
 
 
 class _Terminated(Exception):
@@ -189,11 +196,11 @@ def main(argv: list[str] | None = None) -> int:
         return 3
     except KeyboardInterrupt:
         progress.done()
-        sys.stderr.write("fvsolver: interrupted; no results written\n")
+        sys.stderr.write(f"fvsolver: interrupted; {_kept(args)}\n")
         return 130
     except _Terminated:
         progress.done()
-        sys.stderr.write("fvsolver: terminated (SIGTERM); no results written\n")
+        sys.stderr.write(f"fvsolver: terminated (SIGTERM); {_kept(args)}\n")
         return 143
     except MemoryError:
         progress.done()
