@@ -208,10 +208,11 @@ def run_study(case: Case, out_dir: str | Path, *, jobs: int | None = None,
         with _client(jobs, scheduler) as client:
             folder.claim()
             futures = {}
-            for i, members in enumerate(groups.values()):
-                def run(c):
-                    return replace(c, flow=replace(c.flow, workers=1)) if parallel else c
 
+            def run(c):  # several points at once: no multigrid helpers inside a point
+                return replace(c, flow=replace(c.flow, workers=1)) if parallel else c
+
+            for i, members in enumerate(groups.values()):
                 shared = client.submit(_flow_task, run(members[0].case), key=f"flow-{i}")
                 stokes += members[0].case.flow.model == "stokes"
                 for p in members:
