@@ -1,6 +1,14 @@
 """The shipped cases at coarse grids, pinned: a change to any of these numbers is a change in
 what fvsolver computes and must be deliberate (its commit says which number moved and why).
 
+Moved once, deliberately, by the oxygen stage's cut-cell vessel wall (face apertures and cell
+merging instead of a staircase of control volumes): capillary uptakes by -0.8 to +0.6 %
+(before, theta 0: 1.7101472e-14, 1.0168234e-14, 7.1106969e-15, 5.0490399e-15, 3.8160266e-15;
+theta 180: 1.7675450e-14, 1.2675107e-14, 7.8429576e-15, 4.9976534e-15, 3.2196482e-15), the
+vein profiles (straight vein cup-mixed 4.760590e21, 3.852535e21, 9.133286e20, wall 4.311182e21,
+8.447339e20; Y-vein cup-mixed 4.296751e21, 2.267642e21, 1.364208e21, sink 1.00071844e15 and
+straight vein sink 6.6675228e14 before); the flows and the sphere in a box did not move.
+
 Tolerance 1e-6 relative: far above the solver tolerances (Stokes 1e-9, oxygen 1e-10), far
 below any modelling or discretisation change.
 """
@@ -26,12 +34,12 @@ def _profile(summary, key, at):
 
 
 @pytest.mark.parametrize("theta, ratio, uptake", [
-    (0, 1.1833674700842332, [1.7101472442686082e-14, 1.016823435613965e-14,
-                             7.11069687124807e-15, 5.049039944361383e-15,
-                             3.816026566737187e-15]),
-    (180, 1.1984962870275762, [1.7675450081261823e-14, 1.2675106856718429e-14,
-                               7.842957603592186e-15, 4.997653444849046e-15,
-                               3.2196481880451468e-15]),
+    (0, 1.1833674700842332, [1.720380289285906e-14, 1.0226726062819213e-14,
+                             7.124558137198337e-15, 5.037984865817339e-15,
+                             3.784813215328677e-15]),
+    (180, 1.1984962870275762, [1.7761460121540267e-14, 1.2687424169506595e-14,
+                               7.835288576606018e-15, 4.97568793200551e-15,
+                               3.1949718911855554e-15]),
 ])
 def test_capillary(root, theta, ratio, uptake):
     s = _run(root, "capillary", **{"robots.theta_deg": theta})
@@ -43,12 +51,12 @@ def test_straight_vein(root):
     s = _run(root, "straight_vein", **{"grid.spacing": 0.2e-3})
     at = (1e-3, 5e-3, 20e-3)
     np.testing.assert_allclose(_profile(s, "cup_mixed", at),
-                               [4.760590085868992e+21, 3.8525347625665414e+21,
-                                9.133286051684604e+20], rtol=REL)
+                               [4.765818314469436e+21, 3.8130709173901334e+21,
+                                9.133237609079838e+20], rtol=REL)
     np.testing.assert_allclose(_profile(s, "wall", at),
-                               [4.311181826064087e+21, 8.447339043143784e+20, 0.0],
+                               [4.3484830081265104e+21, 1.174224287218892e+21, 0.0],
                                rtol=REL, atol=1e15)
-    assert s.oxygen.sink_total == pytest.approx(666752282935168.0, rel=REL)
+    assert s.oxygen.sink_total == pytest.approx(666750954247192.1, rel=REL)
 
 
 def test_y_vein(root):
@@ -65,9 +73,9 @@ def test_y_vein(root):
                                    "branch_1": 0.4533138501360125}, rel=REL)
     assert s.flow.pressure_drop == pytest.approx(0.2768128514170145, rel=REL)
     np.testing.assert_allclose(_profile(s, "cup_mixed", (2e-3, 8e-3, 12e-3)),
-                               [4.296751077872226e+21, 2.267642408753374e+21,
-                                1.3642081299938298e+21], rtol=REL)
-    assert s.oxygen.sink_total == pytest.approx(1000718441220791.5, rel=REL)
+                               [4.2713901783869366e+21, 2.2256768185518745e+21,
+                                1.34461997920705e+21], rtol=REL)
+    assert s.oxygen.sink_total == pytest.approx(1001960345335853.0, rel=REL)
 
 
 def test_sphere_in_box(root):

@@ -167,6 +167,84 @@ class Geometry:
         wall sits."""
         return crossing_fraction(self.phi, p, q)
 
+    def vessel_phi(self, x, y, z):
+        """Signed distance of the vessel alone (lumen inside the box sides, robots kept)."""
+        return np.maximum(self.lumen(x, y, z), self._sides(x, y, z))
+
+    @cached_property
+    def _node_phi(self) -> np.ndarray:
+        """vessel_phi at the grid nodes (the corners of every cell), shape grid.shape + 1."""
+        x, y, z = (self.grid.nodes(a) for a in range(3))
+        return np.broadcast_to(self.vessel_phi(x[:, None, None], y[None, :, None],
+                                               z[None, None, :]),
+                               tuple(n + 1 for n in self.grid.shape)).copy()
+
+    def face_apertures(self, axis: int) -> np.ndarray:
+        """Fraction of each face normal to ``axis`` that lies inside the vessel, shape
+        grid.face_shape(axis) (robots are not cut out: they are Dirichlet boundaries).
+
+        The face square's corners are grid nodes; where the vessel's surface cuts it, the
+        fluid part is the polygon of its inside corners and the surface's crossings of its
+        edges (found by bisection on phi, sub-voxel), taken in order round the square, and
+        its area is the shoelace sum.  For a smooth wall the polygon's straight chords are
+        O(h^2) from the surface, so the apertures sum to the true cross-section to O(h^2).
+        """
+        g = self.grid
+        t1, t2 = [a for a in range(3) if a != axis]
+        phi = self._node_phi
+        fshape = g.face_shape(axis)
+
+        def corner(d1, d2):
+            sl = [slice(None)] * 3
+            sl[t1] = slice(d1, d1 + fshape[t1])
+            sl[t2] = slice(d2, d2 + fshape[t2])
+            return phi[tuple(sl)]
+
+        corners = [corner(0, 0), corner(1, 0), corner(1, 1), corner(0, 1)]  # cyclic order
+        inside = np.stack([c <= 0 for c in corners])  # (4,) + fshape; on the box: inside
+        n_in = inside.sum(axis=0)
+        out = (n_in == 4).astype(float)
+        mixed = np.nonzero((n_in > 0) & (n_in < 4))
+        if not len(mixed[0]):
+            return out
+        ins = inside[(slice(None),) + mixed]  # (4, m)
+        uv = np.array([(0.0, 0.0), (1.0, 0.0), (1.0, 1.0), (0.0, 1.0)])
+        h = np.asarray(g.spacing)
+        base = np.stack([g.nodes(a)[mixed[a]] for a in range(3)], axis=1)  # corner (0, 0)
+        area2 = np.zeros(len(mixed[0]))  # twice the signed area
+        first = prev = None
+        for k in range(4):
+            a, b = k, (k + 1) % 4
+            for point, use in ((np.broadcast_to(uv[a], (len(area2), 2)), ins[a]),
+                               (None, ins[a] != ins[b])):
+                if point is None:  # the surface's crossing of edge a -> b
+                    sel = np.flatnonzero(use)
+                    pa = base[sel].copy()
+                    pb = base[sel].copy()
+                    for q, c in ((pa, uv[a]), (pb, uv[b])):
+                        q[:, t1] += c[0] * h[t1]
+                        q[:, t2] += c[1] * h[t2]
+                    a_in = ins[a][sel]
+                    p_in = np.where(a_in[:, None], pa, pb)
+                    p_out = np.where(a_in[:, None], pb, pa)
+                    t = crossing_fraction(self.vessel_phi, p_in, p_out)
+                    frac = np.where(a_in, t, 1.0 - t)
+                    point = np.zeros((len(area2), 2))
+                    point[sel] = uv[a] + frac[:, None] * (uv[b] - uv[a])
+                if first is None:
+                    first = np.where(use[:, None], point, np.nan)
+                    prev = first.copy()
+                    continue
+                has_prev = ~np.isnan(prev[:, 0])
+                step = use & has_prev
+                area2 += np.where(step, prev[:, 0] * point[:, 1] - point[:, 0] * prev[:, 1], 0)
+                first = np.where((use & np.isnan(first[:, 0]))[:, None], point, first)
+                prev = np.where(use[:, None], point, prev)
+        close = ~np.isnan(prev[:, 0]) & ~np.isnan(first[:, 0])
+        area2 += np.where(close, prev[:, 0] * first[:, 1] - first[:, 0] * prev[:, 1], 0.0)
+        out[mixed] = np.clip(0.5 * np.abs(area2), 0.0, 1.0)
+        return out
+
     def wall_step(self, p: np.ndarray, axis: int, step: float) -> np.ndarray:
         """theta of the steps p -> p + step e_axis that leave the fluid (p: (n, 3) points):
         the wall sits at p + theta step e_axis, theta in (0, 1]."""

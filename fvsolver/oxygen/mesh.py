@@ -1,25 +1,36 @@
 """The oxygen control volumes and their faces on the voxel grid.
 
-Control volumes are the fluid cells (cell centre in the fluid, phi < 0), numbered in C order.
-Every face of a fluid cell is one of
+Control volumes are the fluid cells (cell centre in the fluid, phi < 0), numbered in C order,
+each holding the fluid of its own cell and of the wall cells merged into it: a cell whose
+centre lies outside the vessel but whose faces are partly inside (a sliver of fluid at the
+curved wall) belongs to the fluid neighbour with which it shares the largest aperture (cell
+merging).  A face's aperture alpha is the fraction of its square inside the vessel
+(:meth:`~fvsolver.geometry.Geometry.face_apertures`: exact to O(h^2) from the sub-voxel wall),
+so the faces of a cross-section add up to its true area instead of the staircase's (which
+is off by -0.3 to +1 % on the capillary's grids, erratically: a first-order error of every
+transport along the vessel).  A control volume's volume is the sum of its cells' fluid
+fractions (the mean of their z-face apertures, exact for vessels that do not vary along z)
+times the cell volume.  Every face of a control volume is one of
 
-    interior   between two fluid cells P (low side) and N (high side) along axis b:
-               geometric conductance  g_f = A_b / h_b, convective flux F_f [m^3/s], + for P->N
-    robot      the segment P -> neighbour crosses robot j's surface at theta h_b:
-               Dirichlet c = 0 there, conductance g = A_b / (theta h_b)  (cut cell, as in the
-               Stokes stage); the diffusive flux D g c_P is robot j's uptake through that face
+    interior   between the control volumes P and N of two adjacent cells (P on the low side
+               along axis b): conductance g_f = alpha A_b / h_b, convective flux F_f [m^3/s],
+               + for P->N; faces between two cells of one control volume are internal
+    robot      the segment from a fluid cell's centre to a non-fluid neighbour crosses robot
+               j's surface at theta h_b: Dirichlet c = 0 there, g = A_b / (theta h_b) (cut
+               cell, as in the Stokes stage); D g c_P is robot j's uptake through that face
     box        sphere_in_box: the cube faces, Dirichlet c = c_box at h_b / 2: g = 2 A_b / h_b
-    inlet      z = z_min plane: Dirichlet c = c_in at h_z / 2 (g = 2 A_z / h_z) and the
+    inlet      z = z_min plane: Dirichlet c = c_in at h_z / 2 (g = 2 alpha A_z / h_z) and the
                convective inflow F c_in
     outlet     z = z_max plane: convective outflow F c_P, no diffusive flux (pure outflow)
-    wall       anything else (vessel wall, box sides): no flux
+    wall       anything else (the vessel wall between apertures, the box sides): no flux
 
 with A_b = prod(h) / h_b.  The convective fluxes come from the Stokes face velocities,
-F_f = u_f A_b, then are made exactly divergence-free on these control volumes by the discrete
-projection F <- F + g (phi_P - phi_N) with L phi = -div F, L the graph Laplacian of the
-interior faces (the Stokes flow is divergence-free on its own pressure cells, which differ
-from the fluid cells in a layer one voxel thick at the walls).  Without that step the O2
-balance still closes (the scheme is conservative) but c could leave [0, c_in].
+F_f = u_f A_b (the Stokes flow rate through a cross-section is exact), then are made exactly
+divergence-free on these control volumes by the discrete projection F <- F + g (phi_P -
+phi_N) with L phi = -div F, L the graph Laplacian of the interior faces (the Stokes flow is
+divergence-free on its own pressure cells, which differ from these control volumes in a
+layer one voxel thick at the walls).  Without that step the O2 balance still closes (the
+scheme is conservative) but c could leave [0, c_in].
 """
 
 from __future__ import annotations
@@ -44,7 +55,7 @@ PROJECTION_RTOL = 1e-10  # relative residual of the flux projection's Poisson so
 @dataclass(frozen=True)
 class OxygenMesh:
     cell_index: np.ndarray  # flat grid indices of the control volumes, shape (n,)
-    volume: float  # cell volume [m^3]
+    volume: np.ndarray  # fluid volume of each control volume [m^3], shape (n,)
     P: np.ndarray  # interior faces: low-side cell, shape (n_f,)
     N: np.ndarray  # interior faces: high-side cell
     axis: np.ndarray  # interior faces: axis b
@@ -85,6 +96,41 @@ def _robot_at(geometry, x: np.ndarray) -> np.ndarray:
     return np.where(on_robot, best, -1)
 
 
+def _owners(geometry, fluid: np.ndarray, num: np.ndarray, apert) -> np.ndarray:
+    """Per grid cell (flat), the control volume it belongs to, or -1.
+
+    Fluid cells are their own control volumes.  A cell whose centre lies outside the vessel
+    (and outside every robot) but some of whose faces are partly inside it holds a sliver of
+    fluid: it is merged into the fluid neighbour with which it shares the largest aperture.
+    """
+    grid = geometry.grid
+    shape = grid.shape
+    owner = np.full(grid.n_cells, -1, np.int64)
+    owner[fluid.ravel()] = num[fluid]
+    x, y, z = grid.points()
+    outside = geometry.vessel_phi(x, y, z) >= 0
+    if geometry.robots:
+        outside &= geometry.robot_phi(x, y, z) >= 0
+    outside = np.broadcast_to(outside, shape) & ~fluid
+    best_a = np.zeros(shape)
+    best = np.full(shape, -1, np.int64)
+    for b in range(3):
+        for s in (-1, 1):
+            here = [slice(None)] * 3
+            there = [slice(None)] * 3
+            face = [slice(None)] * 3
+            here[b], there[b] = (slice(1, None), slice(0, -1)) if s == -1 else \
+                (slice(0, -1), slice(1, None))
+            face[b] = slice(1, -1)
+            a = apert[b][tuple(face)]
+            take = outside[tuple(here)] & fluid[tuple(there)] & (a > best_a[tuple(here)])
+            best_a[tuple(here)] = np.where(take, a, best_a[tuple(here)])
+            best[tuple(here)] = np.where(take, num[tuple(there)], best[tuple(here)])
+    merged = outside & (best >= 0)
+    owner[merged.ravel()] = best[merged]
+    return owner
+
+
 def build_mesh(geometry, flow=None) -> OxygenMesh:
     """Control volumes, faces and (projected) fluxes of the module docstring."""
     grid = geometry.grid
@@ -92,14 +138,16 @@ def build_mesh(geometry, flow=None) -> OxygenMesh:
     h = np.asarray(grid.spacing)
     vol = grid.cell_volume
     area = vol / h
-    fluid = geometry.fluid_mask().copy()
+    fluid = geometry.fluid_mask()
     num = np.full(shape, -1, np.int64)
     num[fluid] = np.arange(int(fluid.sum()))
     cells = np.flatnonzero(fluid)
+    n = len(cells)
     idx = np.unravel_index(cells, shape)
-    strides = (shape[1] * shape[2], shape[2], 1)
-    num_flat = num.ravel()
-    centers = np.column_stack([grid.centers(b)[idx[b]] for b in range(3)])
+    apert = [geometry.face_apertures(b) for b in range(3)]
+    owner = _owners(geometry, fluid, num, apert)
+    cid = np.arange(grid.n_cells).reshape(shape)
+    fluid_flat = fluid.ravel()
     box = geometry.dirichlet_box
     P, N, AX, G, F = [], [], [], [], []
     r_cell, r_g, r_id, r_dir = [], [], [], []
@@ -107,55 +155,65 @@ def build_mesh(geometry, flow=None) -> OxygenMesh:
     o_cell, o_F = [], []
     for b in range(3):
         uf = flow.velocity_faces[b] if flow is not None else None
-        for s in (-1, 1):
-            nb = idx[b] + s
-            inside = (nb >= 0) & (nb < shape[b])
-            nflat = np.where(inside, cells + s * strides[b], 0)
-            nnum = np.where(inside, num_flat.take(nflat), -1)
-            if s == 1:  # interior faces once, from their low side
-                k = nnum >= 0
-                P.append(np.flatnonzero(k))
-                N.append(nnum[k])
-                AX.append(np.full(int(k.sum()), b))
-                G.append(np.full(int(k.sum()), area[b] / h[b]))
-                if uf is not None:
-                    fi = [idx[0][k], idx[1][k], idx[2][k]]
-                    fi[b] = fi[b] + 1  # face between cell i and i+1 has face index i+1
-                    F.append(uf[tuple(fi)] * area[b])
-                else:
-                    F.append(np.zeros(int(k.sum())))
-            edge = ~inside
-            if box and edge.any():
-                d_cell.append(np.flatnonzero(edge))
-                d_g.append(np.full(int(edge.sum()), 2 * area[b] / h[b]))
-                d_F.append(np.zeros(int(edge.sum())))
-                d_dir.append(np.full(int(edge.sum()), s * (b + 1)))
-            elif b == 2 and edge.any() and geometry.open_ends:
-                e = np.flatnonzero(edge)
-                k_face = 0 if s == -1 else shape[2]
-                flux = (flow.velocity_faces[2][idx[0][e], idx[1][e], k_face] * area[2]
-                        if flow is not None else np.zeros(len(e)))
-                if s == -1:
-                    d_cell.append(e)
-                    d_g.append(np.full(len(e), 2 * area[2] / h[2]))
-                    d_F.append(flux)
-                    d_dir.append(np.full(len(e), -3))
-                else:
-                    o_cell.append(e)
-                    o_F.append(flux)
-            cut = inside & (nnum < 0)
-            if geometry.robots and cut.any():
-                c = np.flatnonzero(cut)
-                p = centers[c]
+        lo, hi, inner = [slice(None)] * 3, [slice(None)] * 3, [slice(None)] * 3
+        lo[b], hi[b], inner[b] = slice(0, -1), slice(1, None), slice(1, -1)
+        low, high = cid[tuple(lo)].ravel(), cid[tuple(hi)].ravel()
+        a = apert[b][tuple(inner)].ravel()
+        # a fluid cell facing a non-fluid one: a robot surface between them is a Dirichlet
+        # face at the true surface (theta h_b away)
+        blocked = np.zeros(len(low), bool)
+        if geometry.robots:
+            for s, me, other in ((1, low, high), (-1, high, low)):
+                cand = np.flatnonzero(fluid_flat[me] & ~fluid_flat[other])
+                if not len(cand):
+                    continue
+                c = me[cand]
+                p = np.column_stack([grid.centers(q)[np.unravel_index(c, shape)[q]]
+                                     for q in range(3)])
                 theta = geometry.wall_step(p, b, s * h[b])
                 xc = p.copy()
                 xc[:, b] += theta * s * h[b]
                 rid = _robot_at(geometry, xc)
                 on = rid >= 0
-                r_cell.append(c[on])
+                blocked[cand[on]] = True
+                r_cell.append(num.ravel()[c[on]])
                 r_g.append(area[b] / (np.maximum(theta[on], THETA_MIN) * h[b]))
                 r_id.append(rid[on])
                 r_dir.append(np.full(int(on.sum()), s * (b + 1)))
+        oL, oH = owner[low], owner[high]
+        conn = (oL >= 0) & (oH >= 0) & (oL != oH) & (a > 0) & ~blocked
+        P.append(oL[conn])
+        N.append(oH[conn])
+        AX.append(np.full(int(conn.sum()), b))
+        G.append(a[conn] * area[b] / h[b])
+        F.append(uf[tuple(inner)].ravel()[conn] * area[b] if uf is not None
+                 else np.zeros(int(conn.sum())))
+        # the two end planes of the box along b
+        for s, k_cell, k_face in ((-1, 0, 0), (1, shape[b] - 1, shape[b])):
+            cs, fs = [slice(None)] * 3, [slice(None)] * 3
+            cs[b], fs[b] = k_cell, k_face
+            end = cid[tuple(cs)].ravel()
+            ae = apert[b][tuple(fs)].ravel()
+            oe = owner[end]
+            if box:
+                on = fluid_flat[end]
+                d_cell.append(oe[on])
+                d_g.append(2 * ae[on] * area[b] / h[b])
+                d_F.append(np.zeros(int(on.sum())))
+                d_dir.append(np.full(int(on.sum()), s * (b + 1)))
+            elif b == 2 and geometry.open_ends:
+                on = (oe >= 0) & (ae > 0)
+                flux = (flow.velocity_faces[2][tuple(fs)].ravel()[on] * area[2]
+                        if flow is not None else np.zeros(int(on.sum())))
+                if s == -1:
+                    d_cell.append(oe[on])
+                    d_g.append(2 * ae[on] * area[2] / h[2])
+                    d_F.append(flux)
+                    d_dir.append(np.full(int(on.sum()), -3))
+                else:
+                    o_cell.append(oe[on])
+                    o_F.append(flux)
+
     def cat(parts, dt=float):
         return np.concatenate(parts).astype(dt) if parts else np.zeros(0, dt)
 
@@ -165,7 +223,11 @@ def build_mesh(geometry, flow=None) -> OxygenMesh:
                 dir_cell=cat(d_cell, np.int64), dir_g=cat(d_g), dir_F=cat(d_F),
                 out_cell=cat(o_cell, np.int64), out_F=cat(o_F),
                 robot_dir=cat(r_dir, np.int64), dir_dir=cat(d_dir, np.int64))
-    n = len(cells)
+    # volumes: the fluid fraction of each cell (the mean of its z-face apertures, exact for a
+    # vessel that does not vary along z), summed over the cells a control volume holds
+    kappa = 0.5 * (apert[2][:, :, :-1] + apert[2][:, :, 1:]).ravel()
+    held = owner >= 0
+    volume = vol * np.bincount(owner[held], kappa[held], n)
     # connected components of the interior-face graph (used by the projection and the solver)
     _, component = connected_components(
         sp.coo_matrix((np.ones(len(P)), (P, N)), shape=(n, n)), directed=False)
@@ -176,7 +238,7 @@ def build_mesh(geometry, flow=None) -> OxygenMesh:
     if geometry.open_ends:
         on_inlet[idx[2] == 0] = True
     inlet_face = (AX == 2) & on_inlet[P] & (uu < 0)
-    return OxygenMesh(cells, vol, P, N, AX, G, F, UU_P=uu, DD_N=dd, inlet_face=inlet_face,
+    return OxygenMesh(cells, volume, P, N, AX, G, F, UU_P=uu, DD_N=dd, inlet_face=inlet_face,
                       component=component, shape=shape, **mesh)
 
 

@@ -171,3 +171,32 @@ def test_cell_flux_is_the_exact_u_c_minus_D_grad_c_in_one_dimension():
     errors = [r["flux_error"] for r in rows]
     assert errors[-1] < 2e-3
     assert gallery.observed_order([r["h"] for r in rows], errors) >= 1.7
+
+
+def test_apertures_give_the_true_cross_section_and_volume():
+    """The cut-cell wall: a capillary cross-section's face apertures sum to pi R^2 at second
+    order (the staircase of centre-inside cells was off by -0.3 to +1 %), and the control
+    volumes to the tube's volume."""
+    from fvsolver.oxygen.mesh import build_mesh
+
+    errors, hs = [], (0.5e-6, 0.25e-6, 0.125e-6)
+    for h in hs:
+        g = build_geometry(case_from_dict({"robots": {"count": 0}, "grid": {"spacing": h},
+                                           "geometry": {"length": 2e-6}}))
+        errors.append(g.face_apertures(2)[:, :, 1].sum() * h * h / (math.pi * 16e-12) - 1)
+    assert abs(errors[-1]) < 3e-4
+    assert gallery.observed_order(hs, errors) > 1.8
+    mesh = build_mesh(g)
+    assert mesh.volume.sum() == pytest.approx(math.pi * 16e-12 * 2e-6, rel=3e-4)
+
+
+def test_uptake_in_still_plasma_no_longer_follows_the_staircase():
+    """One robot on the capillary's axis, still plasma, supplied by diffusion from the inlet
+    plane: with the staircase wall its uptake changed by -0.29 %, -0.73 % between dx = 0.25,
+    0.2, 0.167 um, following the voxelized area; with the cut-cell wall it converges
+    smoothly (measured +0.043 %, +0.028 %)."""
+    ups = [gallery.capillary_oxygen(h, centers=[[0.0, 0.0, 17e-6]], flow_model="none")
+           ["uptake"][0] for h in (0.25e-6, 0.2e-6, 0.5e-6 / 3)]
+    changes = np.diff(ups) / ups[-1]
+    assert np.all(np.abs(changes) < 1e-3)
+    assert changes[0] * changes[1] > 0  # monotone
