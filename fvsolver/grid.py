@@ -61,6 +61,11 @@ class VoxelGrid:
         """1-D coordinates of the cell centres (axis None) or of the faces normal to ``axis``."""
         return [self.nodes(b) if b == axis else self.centers(b) for b in range(3)]
 
+    def nearest(self, axis: int, value: float = 0.0) -> int:
+        """Index of the cell row along ``axis`` whose centre is nearest ``value`` (the plane
+        through the vessel's axis, y = 0, for the slices and the wall line)."""
+        return int(np.argmin(np.abs(self.centers(axis) - value)))
+
     def points(self, axis: int | None = None) -> tuple[np.ndarray, ...]:
         """Broadcastable (x, y, z) of cell centres (axis None) or of faces normal to ``axis``."""
         cx, cy, cz = self.axes_coords(axis)

@@ -91,7 +91,7 @@ class Summary:
         it): cell-centre x and z, c and the in-plane O2 flux (z, x components) there, the
         fluid mask and the robots; what the concentration figures draw."""
         g, ox = self.geometry, self.oxygen
-        j = int(np.argmin(np.abs(g.grid.centers(1))))
+        j = g.grid.nearest(1)
         flux = ox.flux_grid()[:, j, :, :]
         return {"x": g.grid.centers(0), "z": g.grid.centers(2), "y": g.grid.centers(1)[j],
                 "c": ox.concentration[:, j, :], "flux_z": flux[..., 2],

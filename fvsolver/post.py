@@ -20,7 +20,7 @@ def wall_line(geometry, concentration) -> tuple[np.ndarray, np.ndarray]:
     """
     grid = geometry.grid
     side = geometry.wall_line.side
-    j = int(np.argmin(np.abs(grid.centers(1))))
+    j = grid.nearest(1)
     fluid = geometry.fluid_mask()[:, j, :]
     x, y, z = grid.centers(0), grid.centers(1)[j], grid.centers(2)
     ks = np.flatnonzero(fluid.any(axis=0))

@@ -24,6 +24,19 @@ def _save(plt, fig, path) -> Path:
     return path
 
 
+def _length_unit(span: float) -> tuple[float, str]:
+    """(scale, unit) for lengths on a figure whose extent is ``span`` [m]."""
+    return (1e6, "um") if span < 1e-3 else (1e3, "mm")
+
+
+def _draw_robots(plt, ax, centers, radii, y: float, scale: float, **style):
+    """The circles the robots cut out of the plane y (axes z horizontal, x vertical)."""
+    for (cx, cy, cz), r in zip(centers, radii):
+        if abs(cy - y) < r:
+            ax.add_patch(plt.Circle((cz * scale, cx * scale), np.sqrt(r * r - (cy - y) ** 2)
+                                    * scale, **style))
+
+
 def flow_figure(summary, path: str | Path) -> Path:
     """Speed on the mid plane y = 0 (x-z) with robot outlines, and the mean pressure along z."""
     plt = _plt()
@@ -31,19 +44,15 @@ def flow_figure(summary, path: str | Path) -> Path:
     grid = g.grid
     u = summary.flow.cell_velocity()
     speed = np.linalg.norm(u, axis=-1)
-    j = int(np.argmin(np.abs(grid.centers(1))))
+    j = grid.nearest(1)
     x, z = grid.centers(0), grid.centers(2)
     fluid = g.fluid_mask()[:, j, :]
     fig, (ax, bx) = plt.subplots(2, 1, figsize=(9, 6), gridspec_kw={"height_ratios": [2, 1]})
-    scale = 1e6 if grid.upper[2] - grid.origin[2] < 1e-3 else 1e3
-    unit = "um" if scale == 1e6 else "mm"
+    scale, unit = _length_unit(grid.upper[2] - grid.origin[2])
     im = ax.pcolormesh(z * scale, x * scale, np.where(fluid, speed[:, j, :], np.nan) * 1e3,
                        shading="auto", cmap="viridis")
-    for rb in g.robots:
-        if abs(rb.center[1] - grid.centers(1)[j]) < rb.radius:
-            r = np.sqrt(rb.radius ** 2 - (rb.center[1] - grid.centers(1)[j]) ** 2)
-            ax.add_patch(plt.Circle((rb.center[2] * scale, rb.center[0] * scale), r * scale,
-                                    fill=False, color="w", lw=1))
+    _draw_robots(plt, ax, [r.center for r in g.robots], [r.radius for r in g.robots],
+                 grid.centers(1)[j], scale, fill=False, color="w", lw=1)
     ax.set_aspect("equal")
     ax.set_xlabel(f"z [{unit}]")
     ax.set_ylabel(f"x [{unit}]")
@@ -65,8 +74,7 @@ def _draw_slice(plt, ax, sl: dict, title: str):
     """One concentration panel from a :meth:`~fvsolver.pipeline.Summary.plane_slice`: c on
     the plane with the streamlines of the in-plane O2 flux and the robots it cuts."""
     x, z, y = sl["x"], sl["z"], float(sl["y"])
-    span = max(z[-1] - z[0], x[-1] - x[0])
-    scale, unit = (1e6, "um") if span < 1e-3 else (1e3, "mm")
+    scale, unit = _length_unit(max(z[-1] - z[0], x[-1] - x[0]))
     im = ax.pcolormesh(z * scale, x * scale, np.where(sl["fluid"], sl["c"], np.nan),
                        shading="auto", cmap="magma", vmin=0.0,
                        vmax=float(sl["c_scale"]) if "c_scale" in sl else None)
@@ -77,10 +85,8 @@ def _draw_slice(plt, ax, sl: dict, title: str):
                       arrowsize=0.6)
     except ValueError:  # non-uniform axes from rounding: skip the streamlines
         pass
-    for (cx, cy, cz), r in zip(sl["robot_centers"], sl["robot_radii"]):
-        if abs(cy - y) < r:
-            ax.add_patch(plt.Circle((cz * scale, cx * scale), np.sqrt(r * r - (cy - y) ** 2)
-                                    * scale, fill=True, color="0.6", lw=0))
+    _draw_robots(plt, ax, sl["robot_centers"], sl["robot_radii"], y, scale, fill=True,
+                 color="0.6", lw=0)
     ax.set_aspect("equal")
     ax.set_xlabel(f"z [{unit}]")
     ax.set_ylabel(f"x [{unit}]")
@@ -96,7 +102,7 @@ def concentration_figure(summary, path: str | Path) -> Path:
     sl = summary.plane_slice()
     aspect = (sl["z"][-1] - sl["z"][0]) / max(sl["x"][-1] - sl["x"][0], 1e-30)
     fig, ax = plt.subplots(figsize=(10, max(2.5, min(8, 10 / aspect + 1.2))))
-    scale, unit = (1e6, "um") if sl["z"][-1] - sl["z"][0] < 1e-3 else (1e3, "mm")
+    scale, unit = _length_unit(max(sl["z"][-1] - sl["z"][0], sl["x"][-1] - sl["x"][0]))
     im = _draw_slice(plt, ax, sl, f"{summary.case.name}: O2 on the plane y = "
                      f"{float(sl['y']) * scale:.3g} {unit}")
     label = "c / c_in" if summary.oxygen.relative else "c [molecules/m^3]"
