@@ -135,12 +135,14 @@ class Summary:
                 if "wall_profile" in self.geometry.vessel.figures and self.flow is not None:
                     written.append(plots.wall_profile_figure(
                         [(f"strategy {self.case.population.strategy}", self.to_dict())],
-                        out_dir / "wall_profile.png", title=_profile_title(self.to_dict())))
+                        out_dir / "wall_profile.png", title=profile_title(self.to_dict())))
         return written
 
 
-def _profile_title(d: dict) -> str:
-    return f"{d['case']['name']}: dx = {d['grid']['spacing'][0] * 1e6:.3g} um"
+def profile_title(d: dict, name: str | None = None) -> str:
+    """The wall-profile figure's title from a summary.json content: case (or study) name
+    and the radial spacing."""
+    return f"{name or d['case']['name']}: dx = {d['grid']['spacing'][0] * 1e6:.3g} um"
 
 
 def flow_key(case: Case) -> tuple:

@@ -35,7 +35,14 @@ from distributed import WorkerPlugin
 from .case import Case
 from .errors import CaseError
 from .io.outdir import OutputFolder, case_hash
-from .pipeline import flow_key, point_name, run_case, solve_geometry_and_flow, sweep_row
+from .pipeline import (
+    flow_key,
+    point_name,
+    profile_title,
+    run_case,
+    solve_geometry_and_flow,
+    sweep_row,
+)
 from .resources import check_resources
 
 log = logging.getLogger(__name__)
@@ -272,8 +279,7 @@ def _study_files(out: Path, case: Case, points, finished, rows, result, folder: 
 
         written.append(wall_profile_figure([(point_name(v), d) for v, d in runs],
                                            out / "wall_profile.png",
-                                           title=f"{case.name}: dx = "
-                                           f"{first['grid']['spacing'][0] * 1e6:.3g} um"))
+                                           title=profile_title(first, case.name)))
     return written
 
 
@@ -290,7 +296,7 @@ def _capillary_files(out: Path, case: Case, finished, runs, folder: Path) -> lis
     written = [write_csv(out / "relative_power.csv", table)]
     if not case.output.plots:
         return written
-    written.append(relative_power_figure(runs, out / "relative_power.png"))
+    written.append(relative_power_figure(table, out / "relative_power.png"))
     for layout in sorted({r["layout"] for r in table}):
         written.append(relative_power_layout_figure(table, layout,
                                                     out / f"relative_power_{layout}.png"))

@@ -178,40 +178,19 @@ def wall_profile_figure(runs, path: str | Path, title: str = "") -> Path:
     return _save(plt, fig, path)
 
 
-def relative_power_curves(results) -> dict[str, tuple[list, list, list]]:
-    """{label: (theta, average, last robot)} of a sweep, from (point, summary dict) pairs: per
-    group of points that differ only in theta, the robots' mean and last uptake against
-    theta, each relative to the uniform theta = 0 point at the same speed (or the group's
-    first point)."""
-    def uptake(d):
-        return np.array([r["uptake"] for r in d["oxygen"]["robots"]])
-
-    groups: dict = {}
-    ref = {}
-    for point, d in results:
-        key = tuple((k, v) for k, v in point.items() if k != "robots.theta_deg")
-        groups.setdefault(key, []).append((d["case"]["robots"]["theta_deg"], d))
-        if d["case"]["robots"]["theta_deg"] == 0 and d["case"]["robots"]["layout"] == "uniform":
-            ref[d["case"]["flow"]["mean_speed"]] = uptake(d)
-    curves = {}
-    for key, pts in groups.items():
-        pts.sort(key=lambda t: t[0])
-        base = ref.get(pts[0][1]["case"]["flow"]["mean_speed"], uptake(pts[0][1]))
-        name = ", ".join(f"{k.split('.')[-1]}={v}" for k, v in key) or "sweep"
-        curves[name] = ([t for t, _ in pts],
-                        [float(uptake(d).mean() / base.mean()) for _, d in pts],
-                        [float(uptake(d)[-1] / base[-1]) for _, d in pts])
-    return curves
-
-
-def relative_power_figure(results, path: str | Path) -> Path:
-    """Average (solid) and last-robot (dashed) power against theta
-    (:func:`relative_power_curves`)."""
+def relative_power_figure(rows: list[dict], path: str | Path) -> Path:
+    """Every layout and speed of a capillary study in one figure: average (solid) and last
+    robot (dashed) against theta (rows of :func:`fvsolver.post.relative_power_rows`)."""
     plt = _plt()
     fig, ax = plt.subplots(figsize=(10, 4.5))
-    for name, (th, avg, last) in relative_power_curves(results).items():
-        line, = ax.plot(th, avg, "o-", label=f"average ({name})")
-        ax.plot(th, last, "s--", color=line.get_color(), label=f"last robot ({name})")
+    for layout, speed in sorted({(r["layout"], r["mean_speed"]) for r in rows}):
+        pts = sorted((r for r in rows if (r["layout"], r["mean_speed"]) == (layout, speed)),
+                     key=lambda r: r["theta_deg"])
+        name = f"{layout}, {speed * 1e3:g} mm/s"
+        th = [r["theta_deg"] for r in pts]
+        line, = ax.plot(th, [r["average"] for r in pts], "o-", label=f"average ({name})")
+        ax.plot(th, [r["last"] for r in pts], "s--", color=line.get_color(),
+                label=f"last robot ({name})")
     ax.set_xlabel("offset angle theta [deg]")
     ax.set_ylabel("power relative to uniform theta = 0")
     ax.grid(alpha=0.3)

@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 
 from fvsolver import load_case, run_case, run_sweep
-from fvsolver.io.plots import relative_power_curves, relative_power_figure
+from fvsolver.io.plots import relative_power_figure
+from fvsolver.post import relative_power_rows
 
 pytestmark = pytest.mark.slow
 
@@ -52,17 +53,17 @@ def test_still_fluid_has_no_flow_figure(root, tmp_path):
     _picture(tmp_path / "concentration_slice.png")
 
 
-def test_relative_power_curves_and_figure(root, tmp_path):
+def test_relative_power_table_and_figure(root, tmp_path):
     case = load_case(root / "cases" / "capillary.toml",
                      {**SMALL_CAPILLARY, "sweep.robots.theta_deg": [0, 180]})
     results = [(p, s.to_dict()) for p, s in run_sweep(case)]
-    curves = relative_power_curves(results)
-    (th, avg, last), = curves.values()
+    rows = relative_power_rows(results)
+    th, avg, last = ([r[k] for r in rows] for k in ("theta_deg", "average", "last"))
     assert th == [0.0, 180.0]
     assert avg[0] == 1.0 and last[0] == 1.0  # normalised by uniform theta = 0
     up = [np.array([r["uptake"] for r in d["oxygen"]["robots"]]) for _, d in results]
     assert avg[1] == pytest.approx(up[1].mean() / up[0].mean(), rel=1e-12)
     assert last[1] == pytest.approx(up[1][-1] / up[0][-1], rel=1e-12)
     assert last[1] > 1  # alternating sides: the second robot is less shadowed
-    _picture(relative_power_figure(results, tmp_path / "relative_power.png"))
+    _picture(relative_power_figure(rows, tmp_path / "relative_power.png"))
     assert np.isfinite(avg).all()
