@@ -70,20 +70,21 @@ def cell_flux(mesh: OxygenMesh, system, blood, c: np.ndarray, c_in: float,
     the vector field u F(c) - D_eff grad c whose streamlines end on the absorbing robots."""
     h = np.asarray(spacing, float)
     area = np.prod(h) / h
-    out = np.zeros((mesh.n, 3))
-    J = system.face_fluxes(mesh, blood, c) / area[mesh.axis]
-    np.add.at(out, (mesh.P, mesh.axis), 0.5 * J)
-    np.add.at(out, (mesh.N, mesh.axis), 0.5 * J)
     D = system.D_eff
-    ax, sign = np.abs(mesh.robot_dir) - 1, np.sign(mesh.robot_dir)
-    np.add.at(out, (mesh.robot_cell, ax), 0.5 * sign * D * mesh.robot_g * c[mesh.robot_cell]
-              / area[ax])
-    ax, sign = np.abs(mesh.dir_dir) - 1, np.sign(mesh.dir_dir)
-    J_in = (D * mesh.dir_g * (c_in - c[mesh.dir_cell])
-            + mesh.dir_F * float(blood.F(np.float64(c_in))))
-    np.add.at(out, (mesh.dir_cell, ax), -0.5 * sign * J_in / area[ax])
-    np.add.at(out, (mesh.out_cell, np.full(len(mesh.out_cell), 2)),
-              0.5 * mesh.out_F * blood.F(c[mesh.out_cell]) / area[2])
+    J = system.face_fluxes(mesh, blood, c)
+    r_ax, r_sign = np.abs(mesh.robot_dir) - 1, np.sign(mesh.robot_dir)
+    J_r = r_sign * D * mesh.robot_g * c[mesh.robot_cell]
+    d_ax, d_sign = np.abs(mesh.dir_dir) - 1, np.sign(mesh.dir_dir)
+    J_d = -d_sign * (D * mesh.dir_g * (c_in - c[mesh.dir_cell])
+                     + mesh.dir_F * float(blood.F(np.float64(c_in))))
+    # every face once, with its cell(s), its axis and its flux along +e_axis
+    cell = np.concatenate([mesh.P, mesh.N, mesh.robot_cell, mesh.dir_cell, mesh.out_cell])
+    axis = np.concatenate([mesh.axis, mesh.axis, r_ax, d_ax, np.full(len(mesh.out_cell), 2)])
+    flux = np.concatenate([J, J, J_r, J_d, mesh.out_F * blood.F(c[mesh.out_cell])])
+    out = np.empty((mesh.n, 3))
+    for b in range(3):
+        sel = axis == b
+        out[:, b] = np.bincount(cell[sel], flux[sel], mesh.n) / (2 * area[b])
     return out
 
 

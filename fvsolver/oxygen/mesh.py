@@ -107,11 +107,7 @@ def _owners(geometry, fluid: np.ndarray, num: np.ndarray, apert) -> np.ndarray:
     shape = grid.shape
     owner = np.full(grid.n_cells, -1, np.int64)
     owner[fluid.ravel()] = num[fluid]
-    x, y, z = grid.points()
-    outside = geometry.vessel_phi(x, y, z) >= 0
-    if geometry.robots:
-        outside &= geometry.robot_phi(x, y, z) >= 0
-    outside = np.broadcast_to(outside, shape) & ~fluid
+    outside = ~fluid  # narrowed below to cells whose centre is outside the vessel
     best_a = np.zeros(shape)
     best = np.full(shape, -1, np.int64)
     for b in range(3):
@@ -126,8 +122,12 @@ def _owners(geometry, fluid: np.ndarray, num: np.ndarray, apert) -> np.ndarray:
             take = outside[tuple(here)] & fluid[tuple(there)] & (a > best_a[tuple(here)])
             best_a[tuple(here)] = np.where(take, a, best_a[tuple(here)])
             best[tuple(here)] = np.where(take, num[tuple(there)], best[tuple(here)])
-    merged = outside & (best >= 0)
-    owner[merged.ravel()] = best[merged]
+    # of the non-fluid cells next to fluid, keep those outside the vessel (not robot cells,
+    # which lie inside it): phi is evaluated at these few centres only
+    cand = np.flatnonzero((outside & (best >= 0)).ravel())
+    i, j, k = np.unravel_index(cand, shape)
+    out = geometry.vessel_phi(grid.centers(0)[i], grid.centers(1)[j], grid.centers(2)[k]) >= 0
+    owner[cand[out]] = best.ravel()[cand[out]]
     return owner
 
 
