@@ -35,6 +35,7 @@ from distributed import WorkerPlugin
 from .case import Case
 from .errors import CaseError
 from .io.outdir import OutputFolder, case_hash
+from .io.results import write_csv, write_json, write_npz
 from .pipeline import (
     flow_key,
     point_name,
@@ -100,13 +101,6 @@ def _point_task(shared, case: Case, digest: str) -> tuple[dict, dict | None]:
     d["case_hash"] = digest
     sl = summary.plane_slice() if case.output.plots and summary.oxygen is not None else None
     return d, sl
-
-
-def _write_npz(path: Path, arrays: dict) -> None:
-    import numpy as np
-
-    with open(path, "wb") as fh:
-        np.savez_compressed(fh, **arrays)
 
 
 class _DieWithDriver(WorkerPlugin):
@@ -236,8 +230,8 @@ def run_study(case: Case, out_dir: str | Path, *, jobs: int | None = None,
                     progress(p.name, False)
                 else:
                     if sl is not None:
-                        folder.write_file(p.slice_file, lambda tmp, a=sl: _write_npz(tmp, a))
-                    folder.write_file(p.file, lambda tmp, d=d: _write_json(tmp, d))
+                        folder.write_file(p.slice_file, lambda tmp, a=sl: write_npz(tmp, a))
+                    folder.write_file(p.file, lambda tmp, d=d: write_json(tmp, d))
                     rows[p.name] = sweep_row(p.values, d)
                     progress(p.name, True)
                 future.release()
@@ -255,17 +249,9 @@ def run_study(case: Case, out_dir: str | Path, *, jobs: int | None = None,
     return StudyResult(ordered, written=written, **result)
 
 
-def _write_json(path: Path, data: dict) -> Path:
-    from .io.results import write_json
-
-    return write_json(path, data)
-
-
 def _study_files(out: Path, case: Case, points, finished, rows, result, folder: Path):
     """sweep.csv, study.json and the study figures, from the finished points on disk."""
-    from .io.results import write_csv
-
-    written = [write_csv(out / "sweep.csv", rows), _write_json(out / "study.json", result)]
+    written = [write_csv(out / "sweep.csv", rows), write_json(out / "study.json", result)]
     if not finished:
         return written
     runs = [(p.values, json.loads((folder / p.file).read_text())) for p in finished]
@@ -289,7 +275,6 @@ def _capillary_files(out: Path, case: Case, finished, runs, folder: Path) -> lis
     import numpy as np
 
     from .io.plots import concentration_panels, relative_power_figure, relative_power_layout_figure
-    from .io.results import write_csv
     from .post import relative_power_rows
 
     table = relative_power_rows(runs)

@@ -1,4 +1,4 @@
-"""JSON and CSV results."""
+"""JSON, CSV and NPZ results."""
 
 from __future__ import annotations
 
@@ -43,4 +43,12 @@ def write_csv(path: str | Path, rows: list[dict]) -> Path:
         w.writeheader()
         for r in rows:
             w.writerow({k: _clean(v) for k, v in r.items()})
+    return path
+
+
+def write_npz(path: str | Path, arrays: dict) -> Path:
+    """Write numpy arrays to a compressed .npz (to ``path`` exactly, any suffix)."""
+    path = Path(path)
+    with open(path, "wb") as fh:
+        np.savez_compressed(fh, **arrays)
     return path

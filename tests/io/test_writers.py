@@ -27,3 +27,14 @@ def test_json_and_csv_writers(tmp_path):
     assert json.loads(p.read_text()) == {"a": 1.5, "b": [0, 1, 2], "c": None}
     p = write_csv(tmp_path / "s.csv", [{"x": 1, "y": 2.0}, {"x": 2, "y": 3.5}])
     assert p.read_text().splitlines() == ["x,y", "1,2.0", "2,3.5"]
+
+
+def test_npz_writer_round_trip_under_any_name(tmp_path):
+    from fvsolver.io.results import write_npz
+
+    a = {"c": np.arange(6.0).reshape(2, 3), "fluid": np.array([True, False])}
+    p = write_npz(tmp_path / ".slice.npz.tmp-1", a)
+    assert p.name == ".slice.npz.tmp-1"
+    with np.load(p) as z:
+        assert set(z) == {"c", "fluid"}
+        np.testing.assert_array_equal(z["c"], a["c"])
