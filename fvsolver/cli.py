@@ -101,33 +101,30 @@ def _run(args, progress) -> int:
     limit = parse_size("--max-memory", args.max_memory) if args.max_memory else None
     case = load_case(args.case, overrides)
     out = Path(args.out) if args.out else Path("output") / case.name
-    OutputFolder(out, force=args.force)  # a folder we may not write is refused before solving
     if case.sweep:
         from .study import run_study
 
         args.study = True
         r = run_study(case, out, jobs=args.jobs, scheduler=args.scheduler, force=args.force,
                       max_memory=limit, quiet=args.quiet)
+        written, code = r.written, 3 if r.failed else 0
         if not args.quiet:
             print(f"{case.name}: {r.points} points ({r.computed} solved, {r.reused} finished "
                   f"before, {r.failed} failed), {r.stokes_solves} Stokes solves, "
                   f"{r.seconds:.1f} s")
-        for p in r.written:
-            log.info("wrote %s", p)
         if r.failed:
             sys.stderr.write(f"fvsolver: {r.failed} of {r.points} points failed (their "
                              f"errors are in {out / 'sweep.csv'})\n")
-            return 3
-        return 0
     else:
+        OutputFolder(out, force=args.force)  # a folder we may not write: refused before solving
         summary = run_case(case, progress=progress, max_memory=limit)
         progress.done()
-        written = summary.write(out, force=args.force)
+        written, code = summary.write(out, force=args.force), 0
         if not args.quiet:
             _print_summary(case.name, summary)
     for p in written:
         log.info("wrote %s", p)
-    return 0
+    return code
 
 
 def _kept(args) -> str:
