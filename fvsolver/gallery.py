@@ -137,14 +137,13 @@ def convection_diffusion_1d(n_cells: int, scheme: str, *, peclet: float = 50.0,
     z = grid.centers(2)
     ratio = -(l2 / l1) * math.exp((l2 - l1) * L)  # A / B
     B = 1.0 / (1.0 + ratio)
-    A = ratio * B
-    exact = A * np.exp(l1 * (z - L)) * math.exp(l1 * L) + B * np.exp(l2 * z) \
-        if l1 * L < 700 else B * np.exp(l2 * z) + A * np.exp(l1 * L + l1 * (z - L))
+    # the two modes at the cell centres; A e^{l1 z} = B (-l2 / l1) e^{l2 L + l1 (z - L)}
+    # never overflows (l1 (z - L) <= 0)
+    mode_a = B * (-l2 / l1) * np.exp(l2 * L + l1 * (z - L))
+    mode_b = B * np.exp(l2 * z)
+    exact = mode_a + mode_b
     err = float(np.abs(ox.c - exact).max())
-    # the O2 flux U c - D c' of the exact solution, at the cell centres
-    flux = U * exact - D * (A * l1 * np.exp(l1 * (z - L)) * math.exp(l1 * L) + B * l2
-                            * np.exp(l2 * z)) if l1 * L < 700 else \
-        U * exact - D * (B * l2 * np.exp(l2 * z) + A * l1 * np.exp(l1 * L + l1 * (z - L)))
+    flux = U * exact - D * (l1 * mode_a + l2 * mode_b)  # U c - D c', the exact O2 flux
     flux_err = float(np.abs(ox.flux[:, 2] - flux).max() / np.abs(flux).max())
     return {"n": n_cells, "h": h, "scheme": scheme, "error": err, "flux_error": flux_err,
             "balance": ox.balance_relative_error, "cell_peclet": U * h / D}
