@@ -172,14 +172,21 @@ class Geometry:
         return np.maximum(self.lumen(x, y, z), self._sides(x, y, z))
 
     @cached_property
-    def _node_phi(self) -> np.ndarray:
-        """vessel_phi at the grid nodes (the corners of every cell), shape grid.shape + 1."""
+    def _apertures(self) -> tuple:
+        """The face apertures of the three axes, computed once per geometry (a study's points
+        share it) from vessel_phi at the grid nodes, the corners of every face."""
         x, y, z = (self.grid.nodes(a) for a in range(3))
-        return np.broadcast_to(self.vessel_phi(x[:, None, None], y[None, :, None],
-                                               z[None, None, :]),
-                               tuple(n + 1 for n in self.grid.shape)).copy()
+        phi = np.broadcast_to(self.vessel_phi(x[:, None, None], y[None, :, None],
+                                              z[None, None, :]),
+                              tuple(n + 1 for n in self.grid.shape))
+        return tuple(self._face_apertures(a, phi) for a in range(3))
 
     def face_apertures(self, axis: int) -> np.ndarray:
+        """Fraction of each face normal to ``axis`` inside the vessel (see
+        :meth:`_face_apertures`), shape grid.face_shape(axis), read-only."""
+        return self._apertures[axis]
+
+    def _face_apertures(self, axis: int, phi: np.ndarray) -> np.ndarray:
         """Fraction of each face normal to ``axis`` that lies inside the vessel, shape
         grid.face_shape(axis) (robots are not cut out: they are Dirichlet boundaries).
 
@@ -191,7 +198,6 @@ class Geometry:
         """
         g = self.grid
         t1, t2 = [a for a in range(3) if a != axis]
-        phi = self._node_phi
         fshape = g.face_shape(axis)
 
         def corner(d1, d2):
@@ -206,6 +212,7 @@ class Geometry:
         out = (n_in == 4).astype(float)
         mixed = np.nonzero((n_in > 0) & (n_in < 4))
         if not len(mixed[0]):
+            out.flags.writeable = False
             return out
         ins = inside[(slice(None),) + mixed]  # (4, m)
         uv = np.array([(0.0, 0.0), (1.0, 0.0), (1.0, 1.0), (0.0, 1.0)])
@@ -243,6 +250,7 @@ class Geometry:
         close = ~np.isnan(prev[:, 0]) & ~np.isnan(first[:, 0])
         area2 += np.where(close, prev[:, 0] * first[:, 1] - first[:, 0] * prev[:, 1], 0.0)
         out[mixed] = np.clip(0.5 * np.abs(area2), 0.0, 1.0)
+        out.flags.writeable = False
         return out
 
     def wall_step(self, p: np.ndarray, axis: int, step: float) -> np.ndarray:
