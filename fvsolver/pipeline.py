@@ -212,9 +212,12 @@ def run_sweep(case: Case, *, progress: Progress | None = None,
     writes as it goes).  All points are checked (resources, geometry) before any solve."""
     points = case.sweep_points()
     cases = [case.with_overrides(p) for p in points]
-    for c in cases:  # refuse a bad point before any solve
-        check_resources(c, max_memory)
-        build_geometry(c)
+    checked = set()
+    for c in cases:  # refuse a bad point before any solve (once per geometry and flow)
+        if (key := flow_key(c)) not in checked:
+            check_resources(c, max_memory)
+            build_geometry(c)
+            checked.add(key)
     shared: dict = {}
     out = []
     for i, (p, c) in enumerate(zip(points, cases)):

@@ -183,9 +183,12 @@ def run_study(case: Case, out_dir: str | Path, *, jobs: int | None = None,
     t0 = time.perf_counter()
     folder = OutputFolder(out_dir, force=force)
     points = plan(case)
-    for p in points:  # refuse a bad point before any solve
-        check_resources(p.case, max_memory)
-        p.case.geometry.build(p.case)
+    checked = set()
+    for p in points:  # refuse a bad point before any solve (once per geometry and flow)
+        if (key := flow_key(p.case)) not in checked:
+            check_resources(p.case, max_memory)
+            p.case.geometry.build(p.case)
+            checked.add(key)
     if jobs is not None and jobs < 1:
         raise CaseError("--jobs", f"must be >= 1 (got {jobs})")
     jobs = jobs or os.cpu_count() or 1
