@@ -205,6 +205,18 @@ def point_name(point: dict) -> str:
     return "_".join(parts).replace("/", "-")
 
 
+def check_points(cases, max_memory: int | None = None) -> None:
+    """Refuse a study whose point cannot run (CaseError / GeometryError: too large for the
+    memory, a geometry that cannot be built) before anything is solved; each geometry and
+    flow is checked once."""
+    checked = set()
+    for c in cases:
+        if (key := flow_key(c)) not in checked:
+            check_resources(c, max_memory)
+            build_geometry(c)
+            checked.add(key)
+
+
 def run_sweep(case: Case, *, progress: Progress | None = None,
               max_memory: int | None = None) -> list[tuple[dict, Summary]]:
     """Solve every point of the case's sweep in this process, one Stokes solve per
@@ -212,12 +224,7 @@ def run_sweep(case: Case, *, progress: Progress | None = None,
     writes as it goes).  All points are checked (resources, geometry) before any solve."""
     points = case.sweep_points()
     cases = [case.with_overrides(p) for p in points]
-    checked = set()
-    for c in cases:  # refuse a bad point before any solve (once per geometry and flow)
-        if (key := flow_key(c)) not in checked:
-            check_resources(c, max_memory)
-            build_geometry(c)
-            checked.add(key)
+    check_points(cases, max_memory)
     shared: dict = {}
     out = []
     for i, (p, c) in enumerate(zip(points, cases)):

@@ -37,6 +37,7 @@ from .errors import CaseError
 from .io.outdir import OutputFolder, case_hash
 from .io.results import write_csv, write_json, write_npz
 from .pipeline import (
+    check_points,
     flow_key,
     point_name,
     profile_title,
@@ -44,7 +45,6 @@ from .pipeline import (
     solve_geometry_and_flow,
     sweep_row,
 )
-from .resources import check_resources
 
 log = logging.getLogger(__name__)
 
@@ -183,12 +183,7 @@ def run_study(case: Case, out_dir: str | Path, *, jobs: int | None = None,
     t0 = time.perf_counter()
     folder = OutputFolder(out_dir, force=force)
     points = plan(case)
-    checked = set()
-    for p in points:  # refuse a bad point before any solve (once per geometry and flow)
-        if (key := flow_key(p.case)) not in checked:
-            check_resources(p.case, max_memory)
-            p.case.geometry.build(p.case)
-            checked.add(key)
+    check_points([p.case for p in points], max_memory)
     if jobs is not None and jobs < 1:
         raise CaseError("--jobs", f"must be >= 1 (got {jobs})")
     jobs = jobs or os.cpu_count() or 1
