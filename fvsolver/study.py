@@ -192,9 +192,12 @@ def run_study(case: Case, out_dir: str | Path, *, jobs: int | None = None,
     rows = {p.name: sweep_row(p.values, d) for p, d in
             ((p, stored.get(p.name)) for p in points) if d is not None}
     todo = [p for p in points if p.name not in stored]
+    # groups over all the points, so a group's flow is always solved at its first point's
+    # speed, whatever is left to do: a resumed study gives the same numbers to the last bit
     groups: dict = {}
-    for p in todo:
+    for p in points:
         groups.setdefault(flow_key(p.case), []).append(p)
+    groups = {k: m for k, m in groups.items() if any(p.name not in stored for p in m)}
     parallel = bool(scheduler) or jobs > 1
     log.info("study: %d points, %d finished before, %d to solve in %d flow groups on %s",
              len(points), len(stored), len(todo), len(groups),
@@ -215,8 +218,9 @@ def run_study(case: Case, out_dir: str | Path, *, jobs: int | None = None,
                 shared = client.submit(_flow_task, run(members[0].case), key=f"flow-{i}")
                 stokes += members[0].case.flow.model == "stokes"
                 for p in members:
-                    futures[client.submit(_point_task, shared, run(p.case), p.hash,
-                                          key=f"point-{p.name}")] = p
+                    if p.name not in stored:
+                        futures[client.submit(_point_task, shared, run(p.case), p.hash,
+                                              key=f"point-{p.name}")] = p
                 del shared  # released once its points are done
             for future in as_completed(futures):
                 p = futures.pop(future)

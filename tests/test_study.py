@@ -150,3 +150,18 @@ def test_a_failing_point_is_recorded_and_the_others_finish(root, tmp_path):
     failed = [r for r in rows[1:] if "ConvergenceError" in r]
     assert len(failed) == 1 and failed[0].startswith("2,")
     assert sorted(p.parent.name for p in out.glob("runs/*/summary.json")) == ["maxiter=2000"]
+
+
+def test_a_partly_finished_group_gives_the_same_numbers(root, serial, tmp_path):
+    """A rerun that has only the faster point of a speed group left still solves the group's
+    flow at its first point's speed and scales it, as the full run did: identical CSV."""
+    import shutil
+
+    out = tmp_path / "p"
+    shutil.copytree(serial, out)
+    (out / "runs/theta_deg=0_mean_speed=0.001/summary.json").unlink()
+    proc = _fvsolver(root, *TINY, "--jobs", "1", "--out", str(out), "--quiet")
+    assert proc.returncode == 0, proc.stderr
+    study = json.loads((out / "study.json").read_text())
+    assert (study["computed"], study["reused"], study["stokes_solves"]) == (1, 3, 1)
+    assert (out / "sweep.csv").read_text() == (serial / "sweep.csv").read_text()
