@@ -24,118 +24,20 @@ from typing import Any
 from .errors import CaseError
 from .geometry import VESSELS, Vessel, vessel_class
 from .oxygen.schemes import SCHEMES
-from .params import fraction, nonnegative, number_list, one_of, param, positive, rows, section
+from .params import rows, section
+from .sections import (  # noqa: F401  (the section classes are part of this module's API)
+    SECTIONS,
+    FlowConfig,
+    GridConfig,
+    OptimizeConfig,
+    OutputConfig,
+    OxygenConfig,
+    PopulationConfig,
+    RobotsConfig,
+)
 
 log = logging.getLogger(__name__)
 
-LAYOUTS = ("uniform", "quadratic", "explicit")
-STRATEGIES = ("full", "wall_avoid", "fraction")
-FLOW_MODELS = ("stokes", "poiseuille", "none")
-FLOW_BCS = ("profile", "pressure")
-
-
-def _spacing(key, value):
-    v = number_list(key, value)
-    if len(v) == 1:
-        v = v * 3
-    if len(v) != 3:
-        raise CaseError(key, f"must be one number or [dx, dy, dz] (got {len(v)} entries)")
-    if min(v) <= 0:
-        raise CaseError(key, "must be > 0")
-    return v
-
-
-def _centers(key, value):
-    if not isinstance(value, (list, tuple)):
-        raise CaseError(key, "must be a list of [x, y, z]")
-    return tuple(number_list(key, c, 3) for c in value)
-
-
-def _hematocrit(key, v):
-    if isinstance(v, str):
-        if v != "pries":
-            raise CaseError(key, f'must be "pries" or a number in [0, 1) (got {v!r})')
-        return v
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 <= v < 1:
-        raise CaseError(key, f'must be "pries" or a number in [0, 1) (got {v!r})')
-    return float(v)
-
-
-@dataclass(frozen=True)
-class RobotsConfig:
-    count: int = param(5, nonnegative, "number of resolved (absorbing) robots")
-    radius: float = param(1e-6, positive, "robot radius a [m]")
-    layout: str = param("uniform", one_of(LAYOUTS), "axial placement rule")
-    spacing: float = param(5.5e-6, positive, "uniform: centre-to-centre distance along z [m]")
-    first_gap: float = param(2.5e-6, positive, "quadratic: first centre gap [m]")
-    theta_deg: float = param(0.0, None, "azimuth step between successive robots [deg]")
-    standoff: float = param(0.0, nonnegative, "gap between robot surface and wall [m]")
-    centers: tuple = param((), None, "explicit: robot centres [[x, y, z], ...] [m]",
-                           parse=_centers)
-
-
-@dataclass(frozen=True)
-class PopulationConfig:
-    count: float = param(0.0, nonnegative, "distributed robots in the body")
-    blood_volume: float = param(5.4e-3, positive, "V_blood [m^3]")
-    strategy: str = param("full", one_of(STRATEGIES), "consumption rule q(x)")
-    wall_distance: float = param(0.3e-3, nonnegative, "wall_avoid: no uptake within w [m]")
-    fraction: float = param(0.5, fraction, "fraction: constant q")
-
-
-@dataclass(frozen=True)
-class FlowConfig:
-    model: str = param("stokes", one_of(FLOW_MODELS),
-                       "stokes, poiseuille (exact, straight tubes) or none")
-    mean_speed: float = param(1e-3, positive, "mean speed over the inlet (outlet: y_vein) [m/s]")
-    viscosity: float = param(1.2e-3, positive, "mu [Pa s]")
-    inlet: str = param("profile", one_of(FLOW_BCS), "inlet condition")
-    outlet: str = param("pressure", one_of(FLOW_BCS), "outlet condition")
-    rtol: float = param(1e-9, positive, "relative residual tolerance of the Stokes solve")
-    maxiter: int = param(2000, positive, "MINRES iteration limit")
-    workers: int = param(2, positive, "processes applying the AMG blocks (2 = both cores)")
-
-
-@dataclass(frozen=True)
-class OxygenConfig:
-    enabled: bool = param(True, None, "solve the oxygen field")
-    diffusivity: float = param(2e-9, positive, "D [m^2/s]")
-    inlet: float = param(1.0, positive, "inlet concentration (relative or molecules/m^3)")
-    red_cells: bool = param(False, None, "red-cell equilibrium model")
-    hematocrit: Any = param("pries", None, '"pries" or a number in [0, 1)', parse=_hematocrit)
-    scheme: str = param("auto", one_of(["auto", *SCHEMES]), "convection scheme: "
-                        + ", ".join(SCHEMES) + "; auto: see fvsolver.oxygen.auto_scheme")
-    c_max: float = param(1e25, nonnegative, "O2 in a saturated red cell [molecules/m^3]")
-    c_half: float = param(2.1875e22, positive, "P50 / H [molecules/m^3]")
-    hill_n: float = param(2.7, positive, "Hill exponent n")
-    hematocrit_systemic: float = param(0.45, fraction, "h_full")
-    energy_per_glucose: float = param(4e-18, positive, "e [J]")
-    efficiency: float = param(0.5, fraction, "fuel-cell efficiency f")
-    rtol: float = param(1e-10, positive, "Newton / linear tolerance ||R|| <= rtol ||b||")
-    max_newton: int = param(400, positive, "Newton (or deferred-correction) step limit")
-
-
-@dataclass(frozen=True)
-class GridConfig:
-    spacing: tuple = param((0.25e-6,) * 3, None, "voxel edge [m], one number or [dx, dy, dz]",
-                           parse=_spacing)
-
-
-@dataclass(frozen=True)
-class OutputConfig:
-    vtk: bool = param(True, None, "write fields.vti")
-    plots: bool = param(True, None, "write PNG figures")
-    stl: bool = param(False, None, "write the fluid-domain surface as surface.stl")
-
-
-SECTIONS = {
-    "robots": RobotsConfig,
-    "population": PopulationConfig,
-    "flow": FlowConfig,
-    "oxygen": OxygenConfig,
-    "grid": GridConfig,
-    "output": OutputConfig,
-}
 DEFAULT_KIND = "capillary"
 
 
@@ -153,18 +55,23 @@ class Case:
     grid: GridConfig = GridConfig()
     output: OutputConfig = OutputConfig()
     sweep: tuple = ()  # ((dotted_key, (values...)), ...)
+    optimize: OptimizeConfig | None = None  # the [optimize] table, if any
 
     def to_dict(self) -> dict:
         d = {"name": self.name, "geometry": {"kind": self.geometry.kind,
                                              **asdict(self.geometry)}}
         d.update({s: asdict(getattr(self, s)) for s in SECTIONS})
         d["sweep"] = {k: list(v) for k, v in self.sweep}
+        if self.optimize is not None:  # only when set: other cases' hashes stay as they were
+            d["optimize"] = asdict(self.optimize)
+            d["optimize"]["variables"] = {k: [lo, hi] for k, lo, hi in self.optimize.variables}
         return d
 
     def with_overrides(self, overrides: dict[str, Any]) -> "Case":
         """A new case with dotted-key overrides applied (re-validated, kind defaults kept)."""
         raw = self.to_dict()
         raw.pop("sweep")
+        raw.pop("optimize", None)
         for key, value in overrides.items():
             _set_dotted(raw, key, value)
         return _build(raw, explicit=raw)
@@ -200,9 +107,10 @@ def _has_dotted(raw: dict, key: str) -> bool:
 def _build(raw: dict, explicit: dict) -> Case:
     raw = copy.deepcopy(raw)
     for key in raw:
-        if key not in SECTIONS and key not in ("name", "sweep", "include", "geometry"):
-            raise CaseError(key, "unknown key (known: name, include, sweep, geometry, "
-                            f"{', '.join(SECTIONS)})")
+        if key not in SECTIONS and key not in ("name", "sweep", "optimize", "include",
+                                               "geometry"):
+            raise CaseError(key, "unknown key (known: name, include, sweep, optimize, "
+                            f"geometry, {', '.join(SECTIONS)})")
     geo = raw.get("geometry", {})
     if not isinstance(geo, dict):
         raise CaseError("geometry", "must be a table")
@@ -237,7 +145,46 @@ def _build(raw: dict, explicit: dict) -> Case:
             except CaseError as err:
                 raise CaseError(f"sweep.{key}", f"value {v!r}: {err.problem}") from None
         sweep.append((key, tuple(values)))
-    return replace(case, sweep=tuple(sweep))
+    optimize = _optimize(raw, case) if "optimize" in raw else None
+    return replace(case, sweep=tuple(sweep), optimize=optimize)
+
+
+def _optimize(raw: dict, case: Case) -> OptimizeConfig:
+    """The [optimize] table, each variable's bounds tried on the case."""
+    opt = section("optimize", OptimizeConfig, raw["optimize"])
+    r = case.robots
+    for key, lo, hi in opt.variables:
+        name = f"optimize.variables.{key}"
+        if key == "robots.gaps":
+            n = r.count - 1
+            span = sum(r.gaps) if r.layout == "gaps" else n * r.spacing
+            if n < 1:
+                raise CaseError(name, "needs at least 2 robots")
+            if lo < 2 * r.radius:
+                raise CaseError(name, f"low bound {lo:g} m lets robots overlap (2 x radius "
+                                f"= {2 * r.radius:g} m)")
+            if not n * lo <= span <= n * hi:
+                raise CaseError(name, f"{n} gaps in [{lo:g}, {hi:g}] m cannot add up to the "
+                                f"case's span {span:g} m")
+            continue
+        section_name = key.split(".")[0]
+        cls = SECTIONS.get(section_name)
+        known = {f.name: f for f in fields(cls)} if cls else {}
+        fname = key.split(".", 1)[-1]
+        if fname not in known or not isinstance(known[fname].default, float) \
+                or isinstance(known[fname].default, bool):
+            raise CaseError(name, "must name a numeric case key such as robots.theta_deg, "
+                            "or robots.gaps")
+        for v in (lo, hi):
+            trial = copy.deepcopy(raw)
+            for drop in ("sweep", "optimize"):
+                trial.pop(drop, None)
+            _set_dotted(trial, key, v)
+            try:
+                _build(trial, explicit=trial)
+            except CaseError as err:
+                raise CaseError(name, f"bound {v!r}: {err.problem}") from None
+    return opt
 
 
 def _own_geometry_keys(vessel, geo: dict) -> dict:
@@ -258,6 +205,9 @@ def _check_consistency(case: Case) -> None:
     if r.layout == "explicit" and r.count and len(r.centers) != r.count:
         raise CaseError("robots.centers", f"has {len(r.centers)} centres but robots.count = "
                         f"{r.count}")
+    if r.layout == "gaps" and r.count and len(r.gaps) != r.count - 1:
+        raise CaseError("robots.gaps", f"has {len(r.gaps)} gaps but robots.count = {r.count} "
+                        f"needs {r.count - 1}")
     case.geometry.check(case)
     if case.flow.model == "poiseuille" and not case.geometry.straight_tube:
         raise CaseError("flow.model", "'poiseuille' is exact only for straight tubes")
@@ -379,6 +329,8 @@ def parameter_table() -> str:
         lines.append(f"| `{key}` | {default} | {entries[0][2]} ({', '.join(kinds)}) |")
     for name, cls in SECTIONS.items():
         lines += [f"| `{key}` | {_cell(d)} | {doc} |" for key, d, doc in rows(name, cls)]
+    lines += [f"| `{key}` | {_cell(d)} | {doc} (`fvsolver optimize`) |"
+              for key, d, doc in rows("optimize", OptimizeConfig)]
     lines += ["", "Kind-specific defaults (applied under the keys a case sets):", ""]
     for kind, cls in VESSELS.items():
         items = ", ".join(f"`{k}` = {v!r}" for k, v in cls.case_defaults.items())

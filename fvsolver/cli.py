@@ -1,4 +1,4 @@
-"""Command line: ``fvsolver run | validate | bench``.  A thin layer over the Python API.
+"""Command line: ``fvsolver run | optimize | validate | bench``.  A thin layer over the Python API.
 
 Exit codes: 0 success, 2 invalid input (one line naming the key, nothing written),
 3 a solver did not converge (nothing written as if valid), 130 interrupted (Ctrl-C),
@@ -63,20 +63,22 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--version", action="version", version=f"fvsolver {__version__}")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_ArgumentParser)
     run = sub.add_parser("run", help="solve a case (or every point of its sweep)")
-    run.add_argument("case", help="case file (TOML)")
-    run.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                     help="override a dotted key with a TOML literal (repeatable)")
-    run.add_argument("--out", help="output folder (default output/<case name>)")
-    run.add_argument("--force", action="store_true",
-                     help="write into an output folder fvsolver did not create; recompute "
-                          "a study's finished points")
-    run.add_argument("--jobs", type=int, metavar="N",
-                     help="studies: local worker processes (default: the cores)")
-    run.add_argument("--scheduler", metavar="ADDRESS",
-                     help="studies: run on the Dask cluster at ADDRESS (tcp://host:8786)")
-    run.add_argument("--max-memory", metavar="SIZE",
-                     help="refuse runs estimated to need more (e.g. 8G; default 80%% of "
-                          "this machine's memory)")
+    opt = sub.add_parser("optimize", help="optimise a case's robot placement ([optimize])")
+    for sp in (run, opt):
+        sp.add_argument("case", help="case file (TOML)")
+        sp.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                        help="override a dotted key with a TOML literal (repeatable)")
+        sp.add_argument("--out", help="output folder (default output/<case name>)")
+        sp.add_argument("--force", action="store_true",
+                        help="write into an output folder fvsolver did not create; recompute "
+                             "a study's finished points")
+        sp.add_argument("--jobs", type=int, metavar="N",
+                        help="studies: local worker processes (default: the cores)")
+        sp.add_argument("--scheduler", metavar="ADDRESS",
+                        help="studies: run on the Dask cluster at ADDRESS (tcp://host:8786)")
+        sp.add_argument("--max-memory", metavar="SIZE",
+                        help="refuse runs estimated to need more (e.g. 8G; default 80%% of "
+                             "this machine's memory)")
     for name, helptext in (("validate", "verification cases: measured vs expected"),
                            ("bench", "time the standard workloads")):
         sp = sub.add_parser(name, help=helptext)
@@ -127,6 +129,53 @@ def _run(args, progress) -> int:
     return code
 
 
+def _optimize(args) -> int:
+    from .case import load_case, parse_override
+    from .optimize import run_optimize
+    from .resources import parse_size
+
+    args.study = True
+    overrides = dict(parse_override(s) for s in args.set)
+    limit = parse_size("--max-memory", args.max_memory) if args.max_memory else None
+    case = load_case(args.case, overrides)
+    out = Path(args.out) if args.out else Path("output") / case.name
+    r = run_optimize(case, out, jobs=args.jobs, scheduler=args.scheduler, force=args.force,
+                     max_memory=limit, quiet=args.quiet)
+    if not args.quiet:
+        print(f"{case.name}: {r['evaluations']} evaluations ({r['computed']} solved, "
+              f"{r['reused']} finished before, {r['failed']} failed), {r['seconds']:.1f} s")
+        for run in r["runs"]:
+            if run["objective"] is None:
+                continue
+            best = max((v["objective"] or 0.0) for v in run["references"].values())
+            print(f"  {run['label']}: {case.optimize.objective} {run['objective'] * 1e12:.3f} "
+                  f"pW ({100 * run['gain_over_best_reference']:+.1f} % over the best paper "
+                  f"layout, {best * 1e12:.3f} pW) at {_placement(run['optimum'])}")
+    for p in r["written"]:
+        log.info("wrote %s", p)
+    missing = [run["label"] for run in r["runs"] if run["objective"] is None]
+    if missing:
+        sys.stderr.write(f"fvsolver: no valid optimum for {', '.join(missing)} (every "
+                         f"evaluation failed; errors in {out / 'history.csv'})\n")
+        return 3
+    return 0
+
+
+def _placement(values: dict) -> str:
+    out = []
+    for k, v in values.items():
+        if k == "robots.layout":
+            continue
+        name = k.split(".")[-1]
+        if isinstance(v, list):
+            out.append(f"{name} = [" + ", ".join(f"{x * 1e6:.2f}" for x in v) + "] um")
+        elif name == "standoff":
+            out.append(f"{name} = {v * 1e6:.3f} um")
+        else:
+            out.append(f"{name} = {v:.4g}")
+    return ", ".join(out)
+
+
 def _kept(args) -> str:
     if getattr(args, "study", False):
         return "finished points are kept: rerun the command to go on"
@@ -174,6 +223,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.command == "run":
             return _run(args, progress)
+        if args.command == "optimize":
+            return _optimize(args)
         if args.command == "validate":
             from .validate import main as validate_main
 

@@ -115,7 +115,7 @@ class _DieWithDriver(WorkerPlugin):
 
 
 @contextlib.contextmanager
-def _client(jobs: int, scheduler: str | None):
+def client(jobs: int, scheduler: str | None):
     import dask
     from distributed import Client, LocalCluster
 
@@ -146,17 +146,18 @@ def _load(folder: Path, point: Point) -> dict | None:
     return d if d.get("case_hash") == point.hash else None
 
 
-class _Progress:
+class Progress:
     """Points done / total, failures, elapsed and ETA: a tqdm bar on a terminal, log lines
     otherwise, nothing when quiet."""
 
-    def __init__(self, total: int, done: int, quiet: bool):
+    def __init__(self, total: int, done: int, quiet: bool, unit: str = "point"):
         self.total, self.done, self.failed, self.t0 = total, done, 0, time.perf_counter()
+        self.unit = unit
         self.bar = None
         if not quiet and sys.stderr.isatty():
             from tqdm import tqdm
 
-            self.bar = tqdm(total=total, initial=done, unit="point", file=sys.stderr)
+            self.bar = tqdm(total=total, initial=done, unit=unit, file=sys.stderr)
         self.quiet = quiet
 
     def __call__(self, name: str, ok: bool):
@@ -166,8 +167,8 @@ class _Progress:
             self.bar.set_postfix_str(f"{self.failed} failed")
             self.bar.update()
         elif not self.quiet:
-            log.info("study: %d/%d points (%s %s), %d failed, %.0f s", self.done, self.total,
-                     name, "done" if ok else "FAILED", self.failed,
+            log.info("%d/%d %ss (%s %s), %d failed, %.0f s", self.done, self.total,
+                     self.unit, name, "done" if ok else "FAILED", self.failed,
                      time.perf_counter() - self.t0)
 
     def close(self):
@@ -202,12 +203,12 @@ def run_study(case: Case, out_dir: str | Path, *, jobs: int | None = None,
     log.info("study: %d points, %d finished before, %d to solve in %d flow groups on %s",
              len(points), len(stored), len(todo), len(groups),
              scheduler or f"{jobs} local worker{'s' * (jobs > 1)}")
-    progress = _Progress(len(points), len(stored), quiet)
+    progress = Progress(len(points), len(stored), quiet)
     stokes = 0
     if todo:
         from distributed import as_completed
 
-        with _client(jobs, scheduler) as client:
+        with client(jobs, scheduler) as dask:
             folder.claim()
             futures = {}
 
@@ -215,11 +216,11 @@ def run_study(case: Case, out_dir: str | Path, *, jobs: int | None = None,
                 return replace(c, flow=replace(c.flow, workers=1)) if parallel else c
 
             for i, members in enumerate(groups.values()):
-                shared = client.submit(_flow_task, run(members[0].case), key=f"flow-{i}")
+                shared = dask.submit(_flow_task, run(members[0].case), key=f"flow-{i}")
                 stokes += members[0].case.flow.model == "stokes"
                 for p in members:
                     if p.name not in stored:
-                        futures[client.submit(_point_task, shared, run(p.case), p.hash,
+                        futures[dask.submit(_point_task, shared, run(p.case), p.hash,
                                               key=f"point-{p.name}")] = p
                 del shared  # released once its points are done
             for future in as_completed(futures):

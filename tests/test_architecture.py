@@ -10,9 +10,9 @@ from fvsolver.geometry import VESSELS
 # case.py assembles the case schema from the registries of the stages (vessel kinds,
 # convection schemes), so it follows them; the stages read a case duck-typed and never
 # import case.py.
-STAGES = ["errors", "params", "grid", "geometry", "linalg", "flow", "oxygen", "case",
-          "resources", "post", "io", "pipeline", "study", "gallery", "validate", "bench",
-          "cli"]
+STAGES = ["errors", "params", "grid", "geometry", "linalg", "flow", "oxygen", "sections",
+          "case", "resources", "post", "io", "pipeline", "study", "optimize", "gallery",
+          "validate", "bench", "cli"]
 PKG = pathlib.Path(fvsolver.__file__).parent
 
 

@@ -20,16 +20,20 @@ class Robot:
 
 
 def axial_positions(count: int, length: float, layout: str, spacing: float,
-                    first_gap: float) -> np.ndarray:
+                    first_gap: float, gaps: tuple = ()) -> np.ndarray:
     """Axial centres z_k of the robot group, centred in a tube of ``length``.
 
     uniform:   z_k = L/2 + (k - (n-1)/2) s
     quadratic: gaps g_m = g_0 + m delta (m = 0..n-2) growing linearly with the same span
                (n-1) s as uniform, so delta = 2 ((n-1) s - (n-1) g_0) / ((n-1)(n-2)).
                For the paper's 5 robots (s = 5.5 um, g_0 = 2.5 um): gaps 2.5, 4.5, 6.5, 8.5 um.
+    gaps:      the given centre-to-centre gaps g_0..g_{n-2} (span sum g), centred the same way.
     """
     if count == 0:
         return np.zeros(0)
+    if layout == "gaps":
+        offsets = np.concatenate([[0.0], np.cumsum(gaps)])
+        return 0.5 * length - 0.5 * offsets[-1] + offsets
     span = (count - 1) * spacing
     if layout == "uniform" or count == 1:
         offsets = np.arange(count) * spacing
@@ -69,7 +73,7 @@ def tube_robots(robots_cfg, tube_radius: float, length: float) -> tuple[Robot, .
         raise GeometryError("robots.radius", f"a robot of radius {r.radius:g} m with standoff "
                             f"{r.standoff:g} m does not fit in a vessel of radius "
                             f"{tube_radius:g} m")
-    zs = axial_positions(r.count, length, r.layout, r.spacing, r.first_gap)
+    zs = axial_positions(r.count, length, r.layout, r.spacing, r.first_gap, r.gaps)
     phis = np.deg2rad(r.theta_deg) * np.arange(r.count)
     return tuple(Robot(k, (float(rc * np.cos(p)), float(rc * np.sin(p)), float(z)), r.radius)
                  for k, (p, z) in enumerate(zip(phis, zs)))

@@ -196,3 +196,44 @@ def relative_power_figure(rows: list[dict], path: str | Path) -> Path:
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, bbox_to_anchor=(1.02, 1.0), loc="upper left")
     return _save(plt, fig, path)
+
+
+def optimize_convergence_figure(history: list[dict], path: str | Path) -> Path:
+    """Each optimisation's objective per evaluation (dots) and the best so far (line), in
+    the order the optimiser asked (rows of history.csv, :mod:`fvsolver.optimize`)."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for run in dict.fromkeys(r["run"] for r in history):
+        rows = [r for r in history if r["run"] == run]
+        f = np.array([r.get("objective", -np.inf) for r in rows], float) * 1e12
+        i = np.arange(len(f))
+        line, = ax.plot(i, np.maximum.accumulate(np.where(np.isfinite(f), f, -np.inf)), "-",
+                        label=f"{run}: best so far")
+        ax.plot(i, np.where(np.isfinite(f), f, np.nan), ".", ms=3, color=line.get_color())
+        polish = [k for k, r in enumerate(rows) if r["phase"] == "polish"]
+        if polish:
+            ax.axvline(polish[0], color=line.get_color(), ls=":", lw=0.8)
+    ax.set_xlabel("evaluation (dotted line: local polish starts)")
+    ax.set_ylabel("objective [pW]")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    return _save(plt, fig, path)
+
+
+def optimum_powers_figure(runs: list[dict], path: str | Path) -> Path:
+    """Per-robot power of each optimum beside the paper's layouts (optimum.json's runs)."""
+    plt = _plt()
+    fig, axes = plt.subplots(1, len(runs), figsize=(5 * len(runs), 4), squeeze=False)
+    for ax, run in zip(axes[0], runs):
+        bars = {"optimum": run["power"], **{f"{k}, theta = 0": v["power"]
+                                             for k, v in run["references"].items()}}
+        width = 0.8 / len(bars)
+        for j, (name, p) in enumerate(bars.items()):
+            ax.bar(np.arange(len(p)) + (j - (len(bars) - 1) / 2) * width,
+                   np.asarray(p) * 1e12, width, label=name)
+        ax.set_xlabel("robot (upstream first)")
+        ax.set_ylabel("power [pW]")
+        ax.set_title(run["label"])
+        ax.legend(fontsize=8)
+        ax.grid(alpha=0.3, axis="y")
+    return _save(plt, fig, path)

@@ -1,0 +1,168 @@
+"""The sections of a case file: one frozen dataclass per table, each key declared with
+:func:`~fvsolver.params.param` (default = the paper's value, check, meaning).
+
+:mod:`fvsolver.case` assembles them, with the vessel kind's ``[geometry]`` keys, into a
+:class:`~fvsolver.case.Case`.  ``[sweep]`` and ``[optimize]`` are not sections of the
+resolved case a point is solved with: they say which cases to solve.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+from .errors import CaseError
+from .oxygen.schemes import SCHEMES
+from .params import fraction, nonnegative, number_list, one_of, param, positive
+
+LAYOUTS = ("uniform", "quadratic", "gaps", "explicit")
+STRATEGIES = ("full", "wall_avoid", "fraction")
+FLOW_MODELS = ("stokes", "poiseuille", "none")
+FLOW_BCS = ("profile", "pressure")
+
+
+def _spacing(key, value):
+    v = number_list(key, value)
+    if len(v) == 1:
+        v = v * 3
+    if len(v) != 3:
+        raise CaseError(key, f"must be one number or [dx, dy, dz] (got {len(v)} entries)")
+    if min(v) <= 0:
+        raise CaseError(key, "must be > 0")
+    return v
+
+
+def _centers(key, value):
+    if not isinstance(value, (list, tuple)):
+        raise CaseError(key, "must be a list of [x, y, z]")
+    return tuple(number_list(key, c, 3) for c in value)
+
+
+def _gaps(key, value):
+    v = number_list(key, value)
+    if min(v, default=1.0) <= 0:
+        raise CaseError(key, f"every gap must be > 0 (got {list(v)})")
+    return v
+
+
+def _hematocrit(key, v):
+    if isinstance(v, str):
+        if v != "pries":
+            raise CaseError(key, f'must be "pries" or a number in [0, 1) (got {v!r})')
+        return v
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 <= v < 1:
+        raise CaseError(key, f'must be "pries" or a number in [0, 1) (got {v!r})')
+    return float(v)
+
+
+@dataclass(frozen=True)
+class RobotsConfig:
+    count: int = param(5, nonnegative, "number of resolved (absorbing) robots")
+    radius: float = param(1e-6, positive, "robot radius a [m]")
+    layout: str = param("uniform", one_of(LAYOUTS), "axial placement rule")
+    spacing: float = param(5.5e-6, positive, "uniform: centre-to-centre distance along z [m]")
+    first_gap: float = param(2.5e-6, positive, "quadratic: first centre gap [m]")
+    theta_deg: float = param(0.0, None, "azimuth step between successive robots [deg]")
+    standoff: float = param(0.0, nonnegative, "gap between robot surface and wall [m]")
+    gaps: tuple = param((), None, "gaps: the count - 1 axial centre-to-centre gaps [m]",
+                        parse=_gaps)
+    centers: tuple = param((), None, "explicit: robot centres [[x, y, z], ...] [m]",
+                           parse=_centers)
+
+
+@dataclass(frozen=True)
+class PopulationConfig:
+    count: float = param(0.0, nonnegative, "distributed robots in the body")
+    blood_volume: float = param(5.4e-3, positive, "V_blood [m^3]")
+    strategy: str = param("full", one_of(STRATEGIES), "consumption rule q(x)")
+    wall_distance: float = param(0.3e-3, nonnegative, "wall_avoid: no uptake within w [m]")
+    fraction: float = param(0.5, fraction, "fraction: constant q")
+
+
+@dataclass(frozen=True)
+class FlowConfig:
+    model: str = param("stokes", one_of(FLOW_MODELS),
+                       "stokes, poiseuille (exact, straight tubes) or none")
+    mean_speed: float = param(1e-3, positive, "mean speed over the inlet (outlet: y_vein) [m/s]")
+    viscosity: float = param(1.2e-3, positive, "mu [Pa s]")
+    inlet: str = param("profile", one_of(FLOW_BCS), "inlet condition")
+    outlet: str = param("pressure", one_of(FLOW_BCS), "outlet condition")
+    rtol: float = param(1e-9, positive, "relative residual tolerance of the Stokes solve")
+    maxiter: int = param(2000, positive, "MINRES iteration limit")
+    workers: int = param(2, positive, "processes applying the AMG blocks (2 = both cores)")
+
+
+@dataclass(frozen=True)
+class OxygenConfig:
+    enabled: bool = param(True, None, "solve the oxygen field")
+    diffusivity: float = param(2e-9, positive, "D [m^2/s]")
+    inlet: float = param(1.0, positive, "inlet concentration (relative or molecules/m^3)")
+    red_cells: bool = param(False, None, "red-cell equilibrium model")
+    hematocrit: Any = param("pries", None, '"pries" or a number in [0, 1)', parse=_hematocrit)
+    scheme: str = param("auto", one_of(["auto", *SCHEMES]), "convection scheme: "
+                        + ", ".join(SCHEMES) + "; auto: see fvsolver.oxygen.auto_scheme")
+    c_max: float = param(1e25, nonnegative, "O2 in a saturated red cell [molecules/m^3]")
+    c_half: float = param(2.1875e22, positive, "P50 / H [molecules/m^3]")
+    hill_n: float = param(2.7, positive, "Hill exponent n")
+    hematocrit_systemic: float = param(0.45, fraction, "h_full")
+    energy_per_glucose: float = param(4e-18, positive, "e [J]")
+    efficiency: float = param(0.5, fraction, "fuel-cell efficiency f")
+    rtol: float = param(1e-10, positive, "Newton / linear tolerance ||R|| <= rtol ||b||")
+    max_newton: int = param(400, positive, "Newton (or deferred-correction) step limit")
+
+
+@dataclass(frozen=True)
+class GridConfig:
+    spacing: tuple = param((0.25e-6,) * 3, None, "voxel edge [m], one number or [dx, dy, dz]",
+                           parse=_spacing)
+
+
+@dataclass(frozen=True)
+class OutputConfig:
+    vtk: bool = param(True, None, "write fields.vti")
+    plots: bool = param(True, None, "write PNG figures")
+    stl: bool = param(False, None, "write the fluid-domain surface as surface.stl")
+
+
+OBJECTIVES = ("min_power", "mean_power", "mix")
+OPTIMIZERS = ("differential_evolution",)
+
+
+def _variables(key, value):
+    """{dotted key: [low, high]} -> ((key, low, high), ...), in the table's order."""
+    if not isinstance(value, dict) or not value:
+        raise CaseError(key, "must be a table of dotted keys -> [low, high]")
+    out = []
+    for k, b in value.items():
+        lo, hi = number_list(f"{key}.{k}", b, 2)
+        if not lo < hi:
+            raise CaseError(f"{key}.{k}", f"needs low < high (got [{lo:g}, {hi:g}])")
+        out.append((k, lo, hi))
+    return tuple(out)
+
+
+@dataclass(frozen=True)
+class OptimizeConfig:
+    """``fvsolver optimize`` (:mod:`fvsolver.optimize`): what is maximised, over what, how."""
+
+    objective: str = param("min_power", one_of(OBJECTIVES), "maximised: min_power (the worst "
+                           "robot's), mean_power, or mix = weight min + (1 - weight) mean")
+    weight: float = param(0.5, fraction, "mix: the weight of the worst robot's power")
+    method: str = param("differential_evolution", one_of(OPTIMIZERS),
+                        "scipy.optimize global method")
+    popsize: int = param(3, positive, "population = popsize x number of variables")
+    generations: int = param(4, nonnegative, "generations after the initial population")
+    seed: int = param(1, nonnegative, "random seed: a rerun asks for the same candidates")
+    polish: int = param(16, nonnegative, "evaluations of the Nelder-Mead polish (0: none)")
+    variables: tuple = param((), None, "{dotted key = [low, high]}; robots.gaps bounds each "
+                             "axial gap, their total fixed", parse=_variables)
+
+
+SECTIONS = {
+    "robots": RobotsConfig,
+    "population": PopulationConfig,
+    "flow": FlowConfig,
+    "oxygen": OxygenConfig,
+    "grid": GridConfig,
+    "output": OutputConfig,
+}
