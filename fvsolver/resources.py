@@ -68,3 +68,29 @@ def check_resources(case, limit: int | None = None) -> tuple[int, int]:
                         f"cells over the {box} m box, an estimated {gb(need)} of memory, more "
                         f"than the limit {gb(limit)} (--max-memory to change)")
     return need, limit
+
+
+#: glibc mallopt parameters (malloc.h)
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3
+
+
+def reuse_freed_memory() -> bool:
+    """Let this process's allocator reuse freed blocks instead of returning them to the
+    kernel at once (glibc only; False where it cannot be set).
+
+    Dask's nanny starts workers with ``MALLOC_TRIM_THRESHOLD_=65536``, which also freezes
+    glibc's mmap threshold at 128 KiB: every temporary array the solvers make (0.1-10 MB)
+    is then a fresh mmap whose pages fault in on first touch.  Measured on C1 at
+    dx = 0.25 um in one process: 1.1e6 minor page faults and 9.5 s of Stokes against 8e4
+    and 6.2 s without it (oxygen 2.9 s against 1.4 s).  Here blocks up to 32 MiB (glibc's
+    largest mmap threshold) come from the heap and up to 128 MiB of free heap is kept.
+    """
+    import ctypes
+    import ctypes.util
+
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+        return bool(libc.mallopt(_M_MMAP_THRESHOLD, 32 << 20)) and \
+            bool(libc.mallopt(_M_TRIM_THRESHOLD, 128 << 20))
+    except (OSError, AttributeError):
+        return False

@@ -114,8 +114,22 @@ class _DieWithDriver(WorkerPlugin):
         die_with_parent(os.getppid())
 
 
+class _SolverMemory(WorkerPlugin):
+    """Dask worker plugin: the allocator settings the solvers need
+    (:func:`fvsolver.resources.reuse_freed_memory`), on any cluster's workers."""
+
+    name = "fvsolver-solver-memory"
+
+    def setup(self, worker):
+        from .resources import reuse_freed_memory
+
+        reuse_freed_memory()
+
+
 @contextlib.contextmanager
 def client(jobs: int, scheduler: str | None):
+    """A Dask client: to the scheduler at ``scheduler``, or to a LocalCluster of ``jobs``
+    one-thread worker processes that it starts and stops; the workers get the plugins above."""
     import dask
     from distributed import Client, LocalCluster
 
@@ -126,6 +140,7 @@ def client(jobs: int, scheduler: str | None):
             raise CaseError("--scheduler", f"cannot reach a Dask scheduler at {scheduler}: "
                             f"{err}") from None
         with client:
+            client.register_plugin(_SolverMemory())
             yield client
         return
     logging.getLogger("distributed").setLevel(logging.ERROR)  # its start/stop chatter
@@ -135,6 +150,7 @@ def client(jobs: int, scheduler: str | None):
                                dashboard_address=None, silence_logs=logging.ERROR)
     with cluster, Client(cluster) as client:
         client.register_plugin(_DieWithDriver())
+        client.register_plugin(_SolverMemory())
         yield client
 
 
@@ -178,11 +194,15 @@ class Progress:
 
 def run_study(case: Case, out_dir: str | Path, *, jobs: int | None = None,
               scheduler: str | None = None, force: bool = False,
-              max_memory: int | None = None, quiet: bool = False) -> StudyResult:
+              max_memory: int | None = None, quiet: bool = False,
+              compare: str | Path | None = None) -> StudyResult:
     """Solve and write every point of ``case``'s sweep into ``out_dir`` (module docstring).
-    Bad input (any point) is refused before anything is solved or written."""
+    Bad input (any point) is refused before anything is solved or written.  ``compare``:
+    the folder of another capillary study, whose relative_power.csv is drawn beside this
+    one's in ``power_vs_<its name>_<layout>.png``."""
     t0 = time.perf_counter()
     folder = OutputFolder(out_dir, force=force)
+    other = _compared(compare)
     points = plan(case)
     check_points([p.case for p in points], max_memory)
     if jobs is not None and jobs < 1:
@@ -246,13 +266,28 @@ def run_study(case: Case, out_dir: str | Path, *, jobs: int | None = None,
                   failed=failed, stokes_solves=stokes, seconds=time.perf_counter() - t0)
     written = folder.publish({"study": case.to_dict()},
                              lambda staging: _study_files(staging, case, points, finished,
-                                                          ordered, result, folder.path),
+                                                          ordered, result, folder.path, other),
                              keep=[f for p in finished for f in (p.file, p.slice_file)
                                    if (folder.path / f).exists()])
     return StudyResult(ordered, written=written, **result)
 
 
-def _study_files(out: Path, case: Case, points, finished, rows, result, folder: Path):
+def _compared(compare) -> tuple[str, list] | None:
+    """(name, relative_power.csv rows) of the study folder ``compare``, or None."""
+    if compare is None:
+        return None
+    from .io.results import read_csv
+
+    path = Path(compare) / "relative_power.csv"
+    try:
+        return Path(compare).resolve().name, read_csv(path)
+    except (OSError, ValueError) as err:
+        raise CaseError("--compare", f"cannot read {path} (a capillary study's folder is "
+                        f"needed): {err}") from None
+
+
+def _study_files(out: Path, case: Case, points, finished, rows, result, folder: Path,
+                 other=None):
     """sweep.csv, study.json and the study figures, from the finished points on disk."""
     written = [write_csv(out / "sweep.csv", rows), write_json(out / "study.json", result)]
     if not finished:
@@ -260,7 +295,7 @@ def _study_files(out: Path, case: Case, points, finished, rows, result, folder: 
     runs = [(p.values, json.loads((folder / p.file).read_text())) for p in finished]
     first = runs[0][1]
     if first.get("oxygen") and first["oxygen"]["robots"]:
-        written += _capillary_files(out, case, finished, runs, folder)
+        written += _capillary_files(out, case, finished, runs, folder, other)
     vessel = finished[0].case.geometry
     if case.output.plots and first.get("oxygen") and first.get("flow") \
             and "wall_profile" in vessel.figures and "wall" in first["oxygen"].get("profiles", {}):
@@ -272,12 +307,19 @@ def _study_files(out: Path, case: Case, points, finished, rows, result, folder: 
     return written
 
 
-def _capillary_files(out: Path, case: Case, finished, runs, folder: Path) -> list[Path]:
-    """relative_power.csv, and with plots relative_power.png, relative_power_<layout>.png and
-    concentration_panels_<layout>.png (theta = 180 above 0, slow speed left of fast)."""
+def _capillary_files(out: Path, case: Case, finished, runs, folder: Path,
+                     other=None) -> list[Path]:
+    """relative_power.csv, and with plots relative_power.png, relative_power_<layout>.png,
+    concentration_panels_<layout>.png (theta = 180 above 0, slow speed left of fast) and,
+    given another study ``other`` = (name, rows), power_vs_<name>_<layout>.png."""
     import numpy as np
 
-    from .io.plots import concentration_panels, relative_power_figure, relative_power_layout_figure
+    from .io.plots import (
+        concentration_panels,
+        power_comparison_figure,
+        relative_power_figure,
+        relative_power_layout_figure,
+    )
     from .post import relative_power_rows
 
     table = relative_power_rows(runs)
@@ -288,6 +330,10 @@ def _capillary_files(out: Path, case: Case, finished, runs, folder: Path) -> lis
     for layout in sorted({r["layout"] for r in table}):
         written.append(relative_power_layout_figure(table, layout,
                                                     out / f"relative_power_{layout}.png"))
+        if other is not None:
+            written.append(power_comparison_figure(
+                {case.name: table, other[0]: other[1]}, layout,
+                out / f"power_vs_{other[0]}_{layout}.png"))
         panels = {}
         speeds = sorted({p.case.flow.mean_speed for p in finished})
         for p in finished:

@@ -165,3 +165,28 @@ def test_a_partly_finished_group_gives_the_same_numbers(root, serial, tmp_path):
     study = json.loads((out / "study.json").read_text())
     assert (study["computed"], study["reused"], study["stokes_solves"]) == (1, 3, 1)
     assert (out / "sweep.csv").read_text() == (serial / "sweep.csv").read_text()
+
+
+def _faults_per_array():
+    """Minor page faults per 4 MB temporary array, in this process."""
+    import resource
+
+    import numpy as np
+
+    x = np.ones(1 << 19)
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+    for _ in range(50):
+        x = (x + 1.0) * 0.5  # fresh temporaries of 4 MB
+    return (resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before) / 50
+
+
+def test_workers_reuse_freed_memory():
+    """Dask starts workers with MALLOC_TRIM_THRESHOLD_=65536, under which every temporary
+    array is a fresh mmap (1024 page faults per 4 MB); the worker plugin undoes that."""
+    from fvsolver.study import client
+
+    with client(1, None) as c:
+        faults = list(c.run(_faults_per_array).values())[0]
+        env = list(c.run(lambda: os.environ.get("MALLOC_TRIM_THRESHOLD_")).values())[0]
+    assert env is not None  # the condition the plugin is there for is present
+    assert faults < 50, f"{faults:.0f} page faults per temporary array"
