@@ -63,6 +63,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--version", action="version", version=f"fvsolver {__version__}")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_ArgumentParser)
     run = sub.add_parser("run", help="solve a case (or every point of its sweep)")
+    run.add_argument("--compare", metavar="DIR",
+                     help="capillary studies: draw the study in DIR beside this one "
+                          "(power_vs_<name>_<layout>.png)")
     opt = sub.add_parser("optimize", help="optimise a case's robot placement ([optimize])")
     for sp in (run, opt):
         sp.add_argument("case", help="case file (TOML)")
@@ -103,12 +106,14 @@ def _run(args, progress) -> int:
     limit = parse_size("--max-memory", args.max_memory) if args.max_memory else None
     case = load_case(args.case, overrides)
     out = Path(args.out) if args.out else Path("output") / case.name
+    if args.compare and not case.sweep:
+        raise CaseError("--compare", "is for studies (a case with a [sweep] table)")
     if case.sweep:
         from .study import run_study
 
         args.study = True
         r = run_study(case, out, jobs=args.jobs, scheduler=args.scheduler, force=args.force,
-                      max_memory=limit, quiet=args.quiet)
+                      max_memory=limit, quiet=args.quiet, compare=args.compare)
         written, code = r.written, 3 if r.failed else 0
         if not args.quiet:
             print(f"{case.name}: {r.points} points ({r.computed} solved, {r.reused} finished "

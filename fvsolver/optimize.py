@@ -15,8 +15,9 @@ cached, resumable study point solved on the study engine's Dask workers.
                  that fails (no convergence, a placement that cannot be built) scores
                  -inf and is recorded with its error.
     method       ``scipy.optimize.differential_evolution`` (bounded, derivative-free,
-                 global): population popsize x (number of variables), ``generations``
-                 generations, ``updating="deferred"`` with ``workers`` = a map that solves
+                 global): population popsize x (number of variables) (at least 5), seeded
+                 with the better of the two paper layouts when it lies inside the bounds
+                 (so the optimum is never worse than it), ``generations`` generations, ``updating="deferred"`` with ``workers`` = a map that solves
                  a whole generation at once on Dask; then, when ``polish`` > 0,
                  ``scipy.optimize.minimize(method="Nelder-Mead", bounds=...)`` from the
                  best candidate for at most ``polish`` evaluations (the objective is a
@@ -50,6 +51,7 @@ import numpy as np
 
 from .case import Case
 from .errors import CaseError, GeometryError
+from .geometry import axial_positions
 from .io.outdir import OutputFolder, case_hash
 from .io.results import write_csv, write_json
 from .pipeline import check_points, point_name, run_case
@@ -111,6 +113,26 @@ class Space:
         for k, b in zip(self.keys, self.bounds):
             out += [(0.0, 1.0)] * self.n_gaps if k == GAPS else [b]
         return out
+
+    def point(self, case: Case) -> np.ndarray | None:
+        """The candidate x that gives ``case``'s placement, or None when it lies outside the
+        bounds (gap weights w = (g - low) / (high - low) reproduce the gaps g)."""
+        x = []
+        for k, (lo, hi) in zip(self.keys, self.bounds):
+            if k == GAPS:
+                r = case.robots
+                zs = axial_positions(r.count, 0.0, r.layout, r.spacing, r.first_gap, r.gaps)
+                g = np.diff(zs)
+                tol = 1e-9 * self.span  # rounding of the layouts' own arithmetic
+                if abs(g.sum() - self.span) > tol or g.min() < lo - tol or g.max() > hi + tol:
+                    return None
+                x += list(np.clip((g - lo) / (hi - lo), 0.0, 1.0))
+            else:
+                v = case.to_dict()[k.split(".")[0]][k.split(".", 1)[1]]
+                if not lo <= v <= hi:
+                    return None
+                x.append(float(v))
+        return np.array(x)
 
     def overrides(self, x) -> dict:
         """Dotted key -> value of the candidate x (plain floats, so the case hash is exact)."""
@@ -297,11 +319,17 @@ def run_optimize(case: Case, out_dir: str | Path, *, jobs: int | None = None,
             log.info("optimize %s: %d variables, population %d, %d generations, polish %d",
                      label, dim, popsize, opt.generations, opt.polish)
             run = _Run(base, space, opt, ev)
-            ref = dict(zip(refs, run.references([base.with_overrides(r)
-                                                 for r in refs.values()])))
+            ref_cases = [base.with_overrides(r) for r in refs.values()]
+            ref = dict(zip(refs, run.references(ref_cases)))
+            # the best paper layout inside the bounds is a member of the first population
+            # (DE keeps a member until a better one replaces it)
+            seeds = sorted(((objective(d, opt), i) for i, d in enumerate(ref.values())
+                            if space.point(ref_cases[i]) is not None), reverse=True)
+            x0 = space.point(ref_cases[seeds[0][1]]) if seeds and \
+                math.isfinite(seeds[0][0]) else None
             de = differential_evolution(run, space.de_bounds, popsize=opt.popsize,
                                         maxiter=opt.generations, rng=opt.seed, polish=False,
-                                        updating="deferred", workers=run.map, tol=0.0)
+                                        updating="deferred", workers=run.map, tol=0.0, x0=x0)
             best_x, best_f = de.x, de.fun
             if opt.polish and math.isfinite(best_f):
                 run.phase = "polish"

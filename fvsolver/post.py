@@ -84,9 +84,13 @@ def relative_power_rows(runs) -> list[dict]:
     """Rows of relative_power.csv from (point values, summary.json content) pairs of a
     capillary study: per point its layout, mean speed and theta, and the average and
     last-robot uptake relative to those of the uniform theta = 0 point at the same speed
-    (power is proportional to uptake; None where the sweep has no such point)."""
+    (power is proportional to uptake; None where the sweep has no such point), and the
+    average and last-robot power [W] themselves."""
     def uptake(d):
         return np.array([r["uptake"] for r in d["oxygen"]["robots"]])
+
+    def power(d):
+        return np.array([r["power"] for r in d["oxygen"]["robots"]])
 
     ref = {d["case"]["flow"]["mean_speed"]: uptake(d) for _, d in runs
            if d["case"]["robots"]["theta_deg"] == 0
@@ -98,5 +102,6 @@ def relative_power_rows(runs) -> list[dict]:
         rows.append({"layout": d["case"]["robots"]["layout"], "mean_speed": speed,
                      "theta_deg": d["case"]["robots"]["theta_deg"], "robots": len(u),
                      "average": float(u.mean() / base.mean()) if base is not None else None,
-                     "last": float(u[-1] / base[-1]) if base is not None else None})
+                     "last": float(u[-1] / base[-1]) if base is not None else None,
+                     "average_power": float(power(d).mean()), "last_power": float(power(d)[-1])})
     return sorted(rows, key=lambda r: (r["layout"], r["mean_speed"], r["theta_deg"]))

@@ -150,10 +150,10 @@ class OptimizeConfig:
     weight: float = param(0.5, fraction, "mix: the weight of the worst robot's power")
     method: str = param("differential_evolution", one_of(OPTIMIZERS),
                         "scipy.optimize global method")
-    popsize: int = param(3, positive, "population = popsize x number of variables")
+    popsize: int = param(2, positive, "population = popsize x number of variables")
     generations: int = param(4, nonnegative, "generations after the initial population")
     seed: int = param(1, nonnegative, "random seed: a rerun asks for the same candidates")
-    polish: int = param(16, nonnegative, "evaluations of the Nelder-Mead polish (0: none)")
+    polish: int = param(12, nonnegative, "evaluations of the Nelder-Mead polish (0: none)")
     variables: tuple = param((), None, "{dotted key = [low, high]}; robots.gaps bounds each "
                              "axial gap, their total fixed", parse=_variables)
 

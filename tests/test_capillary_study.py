@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from fvsolver import load_case, run_case
+from fvsolver.errors import CaseError
 from fvsolver.study import run_study
 
 pytestmark = pytest.mark.slow
@@ -38,6 +39,14 @@ def test_relative_power_table_and_panels(root, tmp_path):
     for name in ("relative_power.png", "relative_power_uniform.png",
                  "concentration_panels_uniform.png"):
         assert (tmp_path / name).stat().st_size > 10_000
+    assert all(float(row["average_power"]) > float(row["last_power"]) > 0 for row in rows)
+    # a rerun reuses every point; drawn beside another study (here: itself)
+    again = run_study(case, tmp_path, jobs=1, quiet=True, compare=tmp_path)
+    assert again.reused == 4 and again.computed == 0
+    assert (tmp_path / f"power_vs_{tmp_path.name}_uniform.png").stat().st_size > 10_000
+    with pytest.raises(CaseError) as err:
+        run_study(case, tmp_path, jobs=1, quiet=True, compare=tmp_path / "nothing")
+    assert err.value.key == "--compare"
     panels = {}
     for theta in (0, 180):
         for speed in (2e-4, 1e-3):

@@ -24,6 +24,7 @@ SMALL = ["optimize", "cases/capillary_optimize.toml", "--set", "geometry.length=
          "--set", 'optimize.variables={"robots.theta_deg"=[0,180], '
                   '"robots.standoff"=[0, 0.5e-6]}']
 EVALUATIONS = 7  # 2 references + scipy's smallest population, 5
+SOLVED = 6  # the population's seed is the uniform reference itself: read, not solved again
 
 
 def _env(root):
@@ -61,6 +62,13 @@ def test_the_space_maps_candidates_to_case_keys():
     assert sum(over["robots.gaps"]) == pytest.approx(22e-6)
     point = c.with_overrides(over)  # a valid case, without the [optimize] table
     assert point.optimize is None and point.robots.gaps == tuple(over["robots.gaps"])
+    # the paper's quadratic layout is a candidate: its weights give back its gaps
+    quad = c.with_overrides({"robots.layout": "quadratic", "robots.theta_deg": 90.0})
+    x = space.point(quad)
+    assert x[0] == 90.0
+    np.testing.assert_allclose(space.overrides(x)["robots.gaps"], [2.5e-6, 4.5e-6, 6.5e-6,
+                                                                   8.5e-6], rtol=1e-12)
+    assert space.point(c.with_overrides({"robots.spacing": 8e-6})) is None  # span 32 um
 
 
 @pytest.mark.parametrize("table, key", [
@@ -101,7 +109,7 @@ def test_a_killed_optimisation_resumes_to_the_same_optimum(root, tmp_path):
                           cwd=root, env=_env(root), capture_output=True, text=True,
                           timeout=600)
     assert proc.returncode == 0, proc.stderr
-    assert f"{EVALUATIONS} evaluations ({EVALUATIONS} solved, 0 finished before" in proc.stdout
+    assert f"{EVALUATIONS} evaluations ({SOLVED} solved, 0 finished before" in proc.stdout
     best = json.loads((full / "optimum.json").read_text())["runs"][0]
     history = (full / "history.csv").read_text().splitlines()
     assert len(history) == 1 + EVALUATIONS
@@ -123,13 +131,12 @@ def test_a_killed_optimisation_resumes_to_the_same_optimum(root, tmp_path):
     p.kill()
     p.wait()
     done = len(list(out.glob("runs/*/summary.json")))
-    assert 3 <= done < EVALUATIONS
+    assert 3 <= done < SOLVED
     again = subprocess.run([sys.executable, "-m", "fvsolver", *SMALL, "--out", str(out)],
                            cwd=root, env=_env(root), capture_output=True, text=True,
                            timeout=600)
     assert again.returncode == 0, again.stderr
-    assert (f"{EVALUATIONS} evaluations ({EVALUATIONS - done} solved, {done} finished "
-            "before") in again.stdout
+    assert f"({SOLVED - done} solved, " in again.stdout
     resumed = json.loads((out / "optimum.json").read_text())["runs"][0]
     assert resumed == best
     assert (out / "history.csv").read_text().splitlines() == history

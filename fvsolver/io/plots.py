@@ -237,3 +237,32 @@ def optimum_powers_figure(runs: list[dict], path: str | Path) -> Path:
         ax.legend(fontsize=8)
         ax.grid(alpha=0.3, axis="y")
     return _save(plt, fig, path)
+
+
+def power_comparison_figure(studies: dict, layout: str, path: str | Path) -> Path:
+    """Absolute power against theta of several capillary studies, one layout: per study and
+    speed the robots' average (solid) and the last robot (dashed); ``studies`` maps a name
+    to its relative_power.csv rows (one line style per study)."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    colours = {}
+    for s_idx, (name, rows) in enumerate(studies.items()):
+        mine = [r for r in rows if r["layout"] == layout]
+        for speed in sorted({r["mean_speed"] for r in mine}, reverse=True):
+            pts = sorted((r for r in mine if r["mean_speed"] == speed),
+                         key=lambda r: r["theta_deg"])
+            th = [r["theta_deg"] for r in pts]
+            colour = colours.setdefault(speed, f"C{len(colours)}")
+            marker = "os^v"[s_idx % 4]
+            ax.plot(th, [r["average_power"] * 1e12 for r in pts], "-", marker=marker, ms=3,
+                    color=colour, alpha=1.0 if s_idx == 0 else 0.55,
+                    label=f"{name}, {speed * 1e3:g} mm/s, average")
+            ax.plot(th, [r["last_power"] * 1e12 for r in pts], "--", marker=marker, ms=3,
+                    color=colour, alpha=1.0 if s_idx == 0 else 0.55,
+                    label=f"{name}, {speed * 1e3:g} mm/s, robot {pts[0]['robots']}")
+    ax.set_xlabel("offset angle theta [deg]")
+    ax.set_ylabel("power [pW]")
+    ax.set_title(f"{layout} spacing")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, bbox_to_anchor=(1.02, 1.0), loc="upper left")
+    return _save(plt, fig, path)

@@ -46,6 +46,20 @@ def write_csv(path: str | Path, rows: list[dict]) -> Path:
     return path
 
 
+def read_csv(path: str | Path) -> list[dict]:
+    """Rows of a CSV written by :func:`write_csv`: numbers as floats, empty cells as None."""
+    def value(v: str):
+        if v == "":
+            return None
+        try:
+            return float(v)
+        except ValueError:
+            return v
+
+    with open(path, newline="") as fh:
+        return [{k: value(v) for k, v in row.items()} for row in csv.DictReader(fh)]
+
+
 def write_npz(path: str | Path, arrays: dict) -> Path:
     """Write numpy arrays to a compressed .npz (to ``path`` exactly, any suffix)."""
     path = Path(path)
