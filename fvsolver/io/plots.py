@@ -200,12 +200,17 @@ def relative_power_figure(rows: list[dict], path: str | Path) -> Path:
 
 def optimize_convergence_figure(history: list[dict], path: str | Path) -> Path:
     """Each optimisation's objective per evaluation (dots) and the best so far (line), in
-    the order the optimiser asked (rows of history.csv, :mod:`fvsolver.optimize`)."""
+    the order the optimiser asked (rows of history.csv, :mod:`fvsolver.optimize`), relative
+    to the run's best reference (the paper's layouts) so that runs at different speeds share
+    one axis."""
     plt = _plt()
     fig, ax = plt.subplots(figsize=(7, 4))
     for run in dict.fromkeys(r["run"] for r in history):
         rows = [r for r in history if r["run"] == run]
-        f = np.array([r.get("objective", -np.inf) for r in rows], float) * 1e12
+        f = np.array([r.get("objective") if r.get("objective") is not None else -np.inf
+                      for r in rows], float)
+        ref = max((v for r, v in zip(rows, f) if r["phase"] == "reference"), default=1.0)
+        f = f / (ref if np.isfinite(ref) and ref > 0 else 1.0)
         i = np.arange(len(f))
         line, = ax.plot(i, np.maximum.accumulate(np.where(np.isfinite(f), f, -np.inf)), "-",
                         label=f"{run}: best so far")
@@ -214,7 +219,7 @@ def optimize_convergence_figure(history: list[dict], path: str | Path) -> Path:
         if polish:
             ax.axvline(polish[0], color=line.get_color(), ls=":", lw=0.8)
     ax.set_xlabel("evaluation (dotted line: local polish starts)")
-    ax.set_ylabel("objective [pW]")
+    ax.set_ylabel("objective / best paper layout")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     return _save(plt, fig, path)
