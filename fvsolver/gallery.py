@@ -44,6 +44,34 @@ def observed_order(h, err) -> float:
     return float(np.polyfit(np.log(h), np.log(np.abs(err)), 1)[0])
 
 
+def richardson(h, u) -> tuple[float, float]:
+    """(observed order p, extrapolated value u_0) from three grids h_1 > h_2 > h_3 of any
+    ratios, assuming u(h) = u_0 + C h^p: p solves
+
+        (u_1 - u_2) / (u_2 - u_3) = (h_1^p - h_2^p) / (h_2^p - h_3^p)
+
+    (the right side increases with p: bisection on [0.05, 12]); (nan, nan) when the changes
+    are not monotone (no such p)."""
+    h1, h2, h3 = h
+    u1, u2, u3 = u
+    if u2 == u3 or (u1 - u2) / (u2 - u3) <= 0:
+        return math.nan, math.nan
+    target = (u1 - u2) / (u2 - u3)
+
+    def ratio(p):
+        return (h1 ** p - h2 ** p) / (h2 ** p - h3 ** p)
+
+    lo, hi = 0.05, 12.0
+    if not ratio(lo) <= target <= ratio(hi):
+        return math.nan, math.nan
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if ratio(mid) < target else (lo, mid)
+    p = 0.5 * (lo + hi)
+    C = (u2 - u3) / (h2 ** p - h3 ** p)
+    return p, u3 - C * h3 ** p
+
+
 def poiseuille_convergence(radii=(5, 8, 10, 16, 20)) -> dict:
     rows = [poiseuille_resistance(r) for r in radii]
     h = [r["dx"] for r in rows]

@@ -17,8 +17,9 @@ cached, resumable study point solved on the study engine's Dask workers.
     method       ``scipy.optimize.differential_evolution`` (bounded, derivative-free,
                  global): population popsize x (number of variables) (at least 5), seeded
                  with the better of the two paper layouts when it lies inside the bounds
-                 (so the optimum is never worse than it), ``generations`` generations, ``updating="deferred"`` with ``workers`` = a map that solves
-                 a whole generation at once on Dask; then, when ``polish`` > 0,
+                 (so the optimum is never worse than it), ``generations`` generations,
+                 ``updating="deferred"`` with ``workers`` = a map that solves a whole
+                 generation at once on Dask; then, when ``polish`` > 0,
                  ``scipy.optimize.minimize(method="Nelder-Mead", bounds=...)`` from the
                  best candidate for at most ``polish`` evaluations (the objective is a
                  discretised field: finite-difference gradients would see the grid, not
