@@ -231,6 +231,40 @@ def capillary_oxygen(dx: float, *, centers=None, mean_speed: float = 1e-3,
             "geometry": geom, "case": case}
 
 
+def capillary_grid_study(spacings=(0.25e-6, 0.2e-6, 1e-6 / 6, 0.125e-6), *,
+                         speeds=(2e-4, 1e-3), theta_deg: float = 0.0) -> dict:
+    """C1's per-robot uptake on several grids and speeds (one Stokes solve per grid, scaled
+    to each speed), and per speed the error estimate of the coarsest grid from the
+    least-squares fit u(h) = u_0 + C h^2 over all grids (the fit used when the changes are
+    not monotone, so three-grid Richardson has no solution; ``residual`` is the fit's worst
+    misfit, the scatter the fit cannot explain).  Uptakes in units of 4 pi D a."""
+    from .oxygen import solve_oxygen
+
+    uptake = {U: [] for U in speeds}
+    for dx in spacings:
+        case = capillary_case(dx, theta_deg=theta_deg)
+        geom = build_geometry(case)
+        flow = solve_flow(geom, case.flow)
+        for U in speeds:
+            c = case.with_overrides({"flow.mean_speed": U})
+            ox = solve_oxygen(geom, flow.scaled_to(U), c)
+            uptake[U].append(ox.robot_uptake / (4 * math.pi * c.oxygen.diffusivity
+                                                * c.robots.radius))
+    h = np.asarray(spacings)
+    A = np.column_stack([np.ones_like(h), h ** 2])
+    out = {"spacings": list(spacings), "uptake": {}, "error": {}, "residual": {},
+           "order": {}}
+    for U, rows in uptake.items():
+        u = np.array(rows)  # (grids, robots)
+        coef = np.linalg.lstsq(A, u, rcond=None)[0]
+        out["uptake"][U] = u
+        out["error"][U] = u[0] / coef[0] - 1
+        out["residual"][U] = np.abs(A @ coef - u).max(axis=0) / np.abs(coef[0])
+        out["order"][U] = [richardson((h[0], h[-2], h[-1]), (u[0, k], u[-2, k], u[-1, k]))[0]
+                           for k in range(u.shape[1])]
+    return out
+
+
 def vein_wall_convergence(radial_spacings=(0.1e-3, 0.05e-3, 0.025e-3), *, dz: float = 0.5e-3,
                           strategy: str = "full", at=(1e-3, 2e-3, 5e-3)) -> list[dict]:
     """C2 wall concentration at distances ``at`` from the inlet under radial refinement.

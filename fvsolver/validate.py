@@ -120,13 +120,16 @@ def oxygen_checks(quick: bool) -> list[Check]:
     checks.append(Check("C1: c within [0, c_in] (min of c_min, 1 - c_max)", bounds, ">= 0",
                         None, bounds >= 0))
     if not quick:
-        ups = [group["uptake"]] + [gallery.capillary_oxygen(dx)["uptake"]
-                                   for dx in (0.2e-6, 0.5e-6 / 3)]
-        change = float(np.max(np.abs(ups[2] / ups[1] - 1)))
-        checks.append(Check("C1 U=1mm/s per-robot uptake change, dx 0.2 -> 0.167 um",
-                            change, "< 1 %", None, change < 0.01,
-                            "uptake/(4 pi D a): " + " | ".join(
-                                ", ".join(f"{u / 2.5133e-14:.4f}" for u in up) for up in ups)))
+        study = gallery.capillary_grid_study()
+        grids = ", ".join(f"{dx * 1e6:.3g}" for dx in study["spacings"])
+        for U in study["error"]:
+            err = float(np.max(np.abs(study["error"][U])))
+            checks.append(Check(
+                f"C1 U={U * 1e3:g}mm/s: per-robot uptake error at dx 0.25 um (fit u0 + C h^2, "
+                f"dx {grids} um)", err, "< 1 %", None, err < 0.01,
+                "robots: " + ", ".join(f"{100 * e:+.2f}%" for e in study["error"][U])
+                + "; fit scatter up to " + f"{100 * float(np.max(study['residual'][U])):.2f}%"
+                + "; 3-grid orders " + ", ".join(f"{p:.2f}" for p in study["order"][U])))
     worst_bal = max(balances, key=lambda t: abs(t[1]))
     checks.append(Check("O2 balance, worst of all oxygen cases", abs(worst_bal[1]), "< 1e-8",
                         None, abs(worst_bal[1]) < 1e-8, f"worst: {worst_bal[0]}"))

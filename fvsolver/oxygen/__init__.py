@@ -60,7 +60,12 @@ def solve_oxygen(geometry, flow, case, *, callback=None) -> OxygenField:
     fluid = np.zeros(grid.shape, bool)
     fluid.flat[mesh.cell_index] = True
     G = D_eff * mesh.g
-    peclet = float(np.max(np.abs(mesh.F) / G)) if len(G) else 0.0
+    # the Jacobian convects dq = F'(c) dc: with red cells the cell Peclet number is that of
+    # the plasma times max F'(c) over [0, c_in] (~100 at the capillary's hematocrit, where
+    # the geometric hierarchy, built for diffusion, was measured to make GMRES diverge)
+    carriage = float(np.max(blood.dF(np.linspace(0.0, ox.inlet, 513)))) if ox.red_cells \
+        else 1.0
+    peclet = float(np.max(np.abs(mesh.F) / G)) * carriage if len(G) else 0.0
     solver = LinearSolver(fluid, ox.rtol, geometric=peclet <= 2.0)
     c0 = np.full(mesh.n, ox.inlet)
     c0[system.dead] = 0.0

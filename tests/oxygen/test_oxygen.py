@@ -200,3 +200,20 @@ def test_uptake_in_still_plasma_no_longer_follows_the_staircase():
     changes = np.diff(ups) / ups[-1]
     assert np.all(np.abs(changes) < 1e-3)
     assert changes[0] * changes[1] > 0  # monotone
+
+
+@pytest.mark.slow
+def test_red_cells_in_the_capillary_at_1mm_s_converge(root):
+    """C1 with red cells (Pries hematocrit, inlet c_lung), theta = 30 deg, 1 mm/s: the
+    Jacobian convects F'(c) dc with F' up to ~100, so its cell Peclet number is ~12 although
+    the plasma's is 0.13; the geometric hierarchy chosen from the plasma's made GMRES diverge
+    (relative residual 17 after 982 iterations).  The solver now sees F'."""
+    from fvsolver import load_case, run_case
+
+    case = load_case(root / "cases" / "capillary_theta_redcells.toml",
+                     {"sweep": {}, "robots.theta_deg": 30.0, "flow.mean_speed": 1e-3,
+                      "output.plots": False})
+    s = run_case(case)
+    assert abs(s.oxygen.balance_relative_error) < 1e-8
+    assert len(s.oxygen.newton_residuals) <= 10 and max(s.oxygen.linear_iterations) < 100
+    assert np.all(s.oxygen.robot_power > 0)
