@@ -264,7 +264,7 @@ def power_comparison_figure(studies: dict, layout: str, path: str | Path) -> Pat
                     label=f"{name}, {speed * 1e3:g} mm/s, average")
             ax.plot(th, [r["last_power"] * 1e12 for r in pts], "--", marker=marker, ms=3,
                     color=colour, alpha=1.0 if s_idx == 0 else 0.55,
-                    label=f"{name}, {speed * 1e3:g} mm/s, robot {pts[0]['robots']}")
+                    label=f"{name}, {speed * 1e3:g} mm/s, robot {int(pts[0]['robots'])}")
     ax.set_xlabel("offset angle theta [deg]")
     ax.set_ylabel("power [pW]")
     ax.set_title(f"{layout} spacing")
