@@ -1,15 +1,9 @@
 """Placement optimisation: scipy.optimize over a case's robot placement, every evaluation a
 cached, resumable study point solved on the study engine's Dask workers.
 
-    variables    ``[optimize.variables]``: dotted key = [low, high].  ``robots.gaps`` is
-                 special: [low, high] bounds each of the count - 1 axial centre gaps while
-                 their total stays the base case's span S.  The optimiser sees count - 1
-                 weights w in [0, 1] and the gaps are
-
-                     g_i = clip(low + t w_i, low, high),   t >= 0 such that sum g_i = S
-
-                 (sum g is continuous and non-decreasing in t: bisection to the last bit of t;
-                 equal weights give equal gaps).  Other keys are set to the value itself.
+    variables    ``[optimize.variables]``: dotted key = [low, high]; ``robots.gaps`` bounds
+                 each axial gap with their total fixed (the map from the optimiser's vector
+                 to case keys is :mod:`fvsolver.placement`).
     objective    maximised [W]: ``min_power`` the worst robot's power, ``mean_power`` the
                  robots' mean, ``mix`` weight * worst + (1 - weight) * mean.  A candidate
                  that fails (no convergence, a placement that cannot be built) scores
@@ -44,117 +38,30 @@ from __future__ import annotations
 import json
 import logging
 import math
+import os
 import time
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
 from .case import Case
 from .errors import CaseError, GeometryError
-from .geometry import axial_positions
 from .io.outdir import OutputFolder, case_hash
 from .io.results import write_csv, write_json
 from .pipeline import check_points, point_name, run_case
+from .placement import GAPS, Space, gaps_from_weights  # noqa: F401  (part of this API)
 from .study import Progress, client
 
 log = logging.getLogger(__name__)
 
-GAPS = "robots.gaps"
-
-
-def gaps_from_weights(w: np.ndarray, low: float, high: float, span: float) -> np.ndarray:
-    """The gaps g = clip(low + t w, low, high) with sum g = span (module docstring)."""
-    w = np.asarray(w, float)
-    n = len(w)
-    if np.ptp(w) == 0.0:
-        return np.full(n, span / n)
-
-    def total(t):
-        return np.clip(low + t * w, low, high).sum()
-
-    lo, hi = 0.0, (high - low) / max(w[w > 0].min(), 1e-300)
-    while total(hi) < span:  # only when some w = 0 and the others saturate: widen
-        w = np.maximum(w, 1e-12)
-        hi = (high - low) / w.min()
-    for _ in range(2000):  # to the last bit of t
-        mid = 0.5 * (lo + hi)
-        if mid in (lo, hi):
-            break
-        lo, hi = (mid, hi) if total(mid) < span else (lo, mid)
-    g = np.clip(low + hi * w, low, high)
-    free = (g > low) & (g < high)  # the last rounding goes to the gaps off their bounds
-    if free.any():
-        g[free] += (span - g.sum()) / free.sum()
-    return g
-
-
-@dataclass(frozen=True)
-class Space:
-    """The optimisation variables of a case: names, DE bounds, and the map to overrides."""
-
-    keys: tuple  # dotted keys; GAPS stands for count - 1 weights
-    bounds: tuple  # per key (low, high) [the key's unit]
-    n_gaps: int
-    span: float
-
-    @classmethod
-    def of(cls, opt, base: Case) -> "Space":
-        """The variables of the [optimize] table ``opt`` around the case ``base``."""
-        keys = tuple(k for k, _, _ in opt.variables)
-        bounds = tuple((lo, hi) for _, lo, hi in opt.variables)
-        r = base.robots
-        n_gaps = max(r.count - 1, 0) if GAPS in keys else 0
-        span = sum(r.gaps) if r.layout == "gaps" else (r.count - 1) * r.spacing
-        return cls(keys, bounds, n_gaps, span)
-
-    @property
-    def de_bounds(self) -> list[tuple[float, float]]:
-        out = []
-        for k, b in zip(self.keys, self.bounds):
-            out += [(0.0, 1.0)] * self.n_gaps if k == GAPS else [b]
-        return out
-
-    def point(self, case: Case) -> np.ndarray | None:
-        """The candidate x that gives ``case``'s placement, or None when it lies outside the
-        bounds (gap weights w = (g - low) / (high - low) reproduce the gaps g)."""
-        x = []
-        for k, (lo, hi) in zip(self.keys, self.bounds):
-            if k == GAPS:
-                r = case.robots
-                zs = axial_positions(r.count, 0.0, r.layout, r.spacing, r.first_gap, r.gaps)
-                g = np.diff(zs)
-                tol = 1e-9 * self.span  # rounding of the layouts' own arithmetic
-                if abs(g.sum() - self.span) > tol or g.min() < lo - tol or g.max() > hi + tol:
-                    return None
-                x += list(np.clip((g - lo) / (hi - lo), 0.0, 1.0))
-            else:
-                v = case.to_dict()[k.split(".")[0]][k.split(".", 1)[1]]
-                if not lo <= v <= hi:
-                    return None
-                x.append(float(v))
-        return np.array(x)
-
-    def overrides(self, x) -> dict:
-        """Dotted key -> value of the candidate x (plain floats, so the case hash is exact)."""
-        out, i = {}, 0
-        for k, (lo, hi) in zip(self.keys, self.bounds):
-            if k == GAPS:
-                g = gaps_from_weights(x[i:i + self.n_gaps], lo, hi, self.span)
-                out["robots.layout"] = "gaps"
-                out[GAPS] = [float(v) for v in g]
-                i += self.n_gaps
-            else:
-                out[k] = float(np.clip(x[i], lo, hi))
-                i += 1
-        return out
 
 
 def objective(d: dict | None, opt) -> float:
     """The maximised objective [W] of a summary.json content (-inf for a failed point)."""
-    if d is None or not d.get("oxygen") or not d["oxygen"]["robots"]:
+    p = np.array(_robot_powers(d))
+    if not p.size:
         return -math.inf
-    p = np.array([r["power"] for r in d["oxygen"]["robots"]])
     if opt.objective == "min_power":
         return float(p.min())
     if opt.objective == "mean_power":
@@ -280,8 +187,6 @@ def run_optimize(case: Case, out_dir: str | Path, *, jobs: int | None = None,
                  max_memory: int | None = None, quiet: bool = False) -> dict:
     """Optimise ``case``'s placement (module docstring) into ``out_dir``; returns the content
     of optimum.json.  Bad input is refused before anything is solved or written."""
-    import os
-
     from scipy.optimize import differential_evolution, minimize
 
     if case.optimize is None or not case.optimize.variables:
@@ -356,6 +261,7 @@ def run_optimize(case: Case, out_dir: str | Path, *, jobs: int | None = None,
 
 
 def _robot_powers(d: dict | None) -> list[float]:
+    """Per-robot power [W] of a summary.json content (none for a failed point)."""
     return [] if d is None or not d.get("oxygen") else [r["power"] for r in d["oxygen"]["robots"]]
 
 
