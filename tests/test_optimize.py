@@ -31,6 +31,15 @@ def _env(root):
     return {**os.environ, "PYTHONPATH": str(root)}
 
 
+def _optimize(root, out):
+    """The small optimisation into ``out``, to its end (asserts success)."""
+    proc = subprocess.run([sys.executable, "-m", "fvsolver", *SMALL, "--out", str(out)],
+                          cwd=root, env=_env(root), capture_output=True, text=True,
+                          timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    return proc
+
+
 @pytest.mark.parametrize("w", [[0.2, 0.9, 0.0, 0.5], [1, 1, 1, 1], [1, 0, 0, 0],
                                [0.01, 0.02, 0.03, 1.0]])
 def test_gaps_keep_their_bounds_and_the_span(w):
@@ -105,10 +114,7 @@ def test_the_gaps_layout_needs_count_minus_one_gaps():
 @pytest.mark.slow
 def test_a_killed_optimisation_resumes_to_the_same_optimum(root, tmp_path):
     full = tmp_path / "full"
-    proc = subprocess.run([sys.executable, "-m", "fvsolver", *SMALL, "--out", str(full)],
-                          cwd=root, env=_env(root), capture_output=True, text=True,
-                          timeout=600)
-    assert proc.returncode == 0, proc.stderr
+    proc = _optimize(root, full)
     assert f"{EVALUATIONS} evaluations ({SOLVED} solved, 0 finished before" in proc.stdout
     best = json.loads((full / "optimum.json").read_text())["runs"][0]
     history = (full / "history.csv").read_text().splitlines()
@@ -132,10 +138,7 @@ def test_a_killed_optimisation_resumes_to_the_same_optimum(root, tmp_path):
     p.wait()
     done = len(list(out.glob("runs/*/summary.json")))
     assert 3 <= done < SOLVED
-    again = subprocess.run([sys.executable, "-m", "fvsolver", *SMALL, "--out", str(out)],
-                           cwd=root, env=_env(root), capture_output=True, text=True,
-                           timeout=600)
-    assert again.returncode == 0, again.stderr
+    again = _optimize(root, out)
     assert f"({SOLVED - done} solved, " in again.stdout
     resumed = json.loads((out / "optimum.json").read_text())["runs"][0]
     assert resumed == best
