@@ -96,16 +96,23 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
-def _run(args, progress) -> int:
+def _load(args):
+    """(case, output folder, memory limit or None) from the options ``run`` and ``optimize``
+    share."""
     from .case import load_case, parse_override
-    from .io.outdir import OutputFolder
-    from .pipeline import run_case
     from .resources import parse_size
 
     overrides = dict(parse_override(s) for s in args.set)
     limit = parse_size("--max-memory", args.max_memory) if args.max_memory else None
     case = load_case(args.case, overrides)
-    out = Path(args.out) if args.out else Path("output") / case.name
+    return case, Path(args.out) if args.out else Path("output") / case.name, limit
+
+
+def _run(args, progress) -> int:
+    from .io.outdir import OutputFolder
+    from .pipeline import run_case
+
+    case, out, limit = _load(args)
     if args.compare and not case.sweep:
         raise CaseError("--compare", "is for studies (a case with a [sweep] table)")
     if case.sweep:
@@ -135,15 +142,10 @@ def _run(args, progress) -> int:
 
 
 def _optimize(args) -> int:
-    from .case import load_case, parse_override
     from .optimize import run_optimize
-    from .resources import parse_size
 
     args.study = True
-    overrides = dict(parse_override(s) for s in args.set)
-    limit = parse_size("--max-memory", args.max_memory) if args.max_memory else None
-    case = load_case(args.case, overrides)
-    out = Path(args.out) if args.out else Path("output") / case.name
+    case, out, limit = _load(args)
     r = run_optimize(case, out, jobs=args.jobs, scheduler=args.scheduler, force=args.force,
                      max_memory=limit, quiet=args.quiet)
     if not args.quiet:

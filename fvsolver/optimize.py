@@ -35,12 +35,10 @@ references, the gain), ``history.csv`` (every evaluation in the order asked),
 
 from __future__ import annotations
 
-import json
 import logging
 import math
 import os
 import time
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -51,7 +49,7 @@ from .io.outdir import OutputFolder, case_hash
 from .io.results import write_csv, write_json
 from .pipeline import check_points, point_name, run_case
 from .placement import GAPS, Space, gaps_from_weights  # noqa: F401  (part of this API)
-from .study import Progress, client
+from .study import Progress, client, single_process, stored_summary
 
 log = logging.getLogger(__name__)
 
@@ -93,13 +91,7 @@ class Evaluator:
         return f"runs/{digest[:16]}/summary.json"
 
     def _stored(self, digest: str) -> dict | None:
-        if self.force:
-            return None
-        try:
-            d = json.loads((self.folder.path / self.file(digest)).read_text())
-        except (OSError, ValueError):
-            return None
-        return d if d.get("case_hash") == digest else None
+        return None if self.force else stored_summary(self.folder.path / self.file(digest), digest)
 
     def batch(self, cases: list[Case]) -> list[tuple[str, dict | None]]:
         """(hash, summary or None) per case, solving the new ones in parallel."""
@@ -115,7 +107,7 @@ class Evaluator:
                 self.reused += 1
                 self.progress(h[:16], True)
                 continue
-            run = replace(c, flow=replace(c.flow, workers=1)) if self.parallel else c
+            run = single_process(c, self.parallel)
             futures[self.client.submit(_evaluate, run, h, key=f"eval-{h[:16]}", pure=False)] = h
         for future in as_completed(list(futures)):
             h = futures.pop(future)

@@ -154,12 +154,20 @@ def client(jobs: int, scheduler: str | None):
         yield client
 
 
-def _load(folder: Path, point: Point) -> dict | None:
+def stored_summary(path: Path, digest: str) -> dict | None:
+    """The summary.json at ``path`` if it holds the case hash ``digest`` (a finished point
+    of this very case), else None."""
     try:
-        d = json.loads((folder / point.file).read_text())
+        d = json.loads(path.read_text())
     except (OSError, ValueError):
         return None
-    return d if d.get("case_hash") == point.hash else None
+    return d if d.get("case_hash") == digest else None
+
+
+def single_process(case: Case, parallel: bool) -> Case:
+    """The case as a task runs it: without multigrid helper processes when several tasks
+    run at once (the numbers do not depend on it)."""
+    return replace(case, flow=replace(case.flow, workers=1)) if parallel else case
 
 
 class Progress:
@@ -209,7 +217,7 @@ def run_study(case: Case, out_dir: str | Path, *, jobs: int | None = None,
         raise CaseError("--jobs", f"must be >= 1 (got {jobs})")
     jobs = jobs or os.cpu_count() or 1
     stored = {} if force or not folder.path.is_dir() else {
-        p.name: d for p in points if (d := _load(folder.path, p))}
+        p.name: d for p in points if (d := stored_summary(folder.path / p.file, p.hash))}
     rows = {p.name: sweep_row(p.values, d) for p, d in
             ((p, stored.get(p.name)) for p in points) if d is not None}
     todo = [p for p in points if p.name not in stored]
@@ -232,8 +240,8 @@ def run_study(case: Case, out_dir: str | Path, *, jobs: int | None = None,
             folder.claim()
             futures = {}
 
-            def run(c):  # several points at once: no multigrid helpers inside a point
-                return replace(c, flow=replace(c.flow, workers=1)) if parallel else c
+            def run(c):
+                return single_process(c, parallel)
 
             for i, members in enumerate(groups.values()):
                 shared = dask.submit(_flow_task, run(members[0].case), key=f"flow-{i}")
