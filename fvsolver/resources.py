@@ -6,7 +6,8 @@ before any mask or matrix exists):
     peak ~ BASE + n_cells * per_cell,   per_cell = STOKES (Stokes flow) or OXYGEN (otherwise)
 
 calibrated on the measured peaks of ``fvsolver bench`` (summed PSS of the process tree): C1
-Stokes 0.35 GB at 1.4e5 cells and 1.9-2.0 GB at 1.1e6 (1640 B per cell over 0.12 GB), the C1
+Stokes 0.39 GB at 1.4e5 cells and 2.17 GB at 1.1e6 (1840 B per cell between them; the GMRES
+basis of 16 saddle-point vectors is 0.34 GB of it at 1.1e6), the C1
 plasma oxygen stage 0.97 GB and C2 red cells 1.1 GB at 1.1-1.3e6 cells (860-870 B per cell);
 the constants round these up by about 10 %.  A run whose estimate exceeds the limit (default
 80 % of this machine's memory) is refused as bad input, naming ``grid.spacing``.
@@ -19,7 +20,7 @@ import re
 from .errors import CaseError
 
 BASE = 0.2e9  # interpreter, numpy, scipy, VTK [bytes]
-STOKES = 1800.0  # bytes per box cell with Stokes flow (matrices, multigrid, MINRES vectors)
+STOKES = 2000.0  # bytes per box cell with Stokes flow (matrices, multigrid, GMRES basis)
 OXYGEN = 1000.0  # bytes per box cell otherwise (mesh, Jacobian, AMG levels, GMRES basis)
 DEFAULT_FRACTION = 0.8
 

@@ -93,7 +93,7 @@ class FlowConfig:
     inlet: str = param("profile", one_of(FLOW_BCS), "inlet condition")
     outlet: str = param("pressure", one_of(FLOW_BCS), "outlet condition")
     rtol: float = param(1e-9, positive, "relative residual tolerance of the Stokes solve")
-    maxiter: int = param(2000, positive, "MINRES iteration limit")
+    maxiter: int = param(2000, positive, "Stokes GMRES iteration limit")
     workers: int = param(2, positive, "processes applying the AMG blocks (2 = both cores)")
 
 

@@ -44,7 +44,8 @@ class FlowField:
         """This flow at another mean speed.  Steady Stokes flow with the end pressure 0 is
         linear in the data that drive it (the end profile, or the flow rate), so velocity,
         pressure, flow rates and pressure drops all scale by U' / U; the solver record is
-        the original solve's (MINRES is linear too: its iterates scale exactly)."""
+        the original solve's (GMRES from x = 0 is homogeneous in the right-hand side: its
+        iterates scale exactly, up to rounding)."""
         if mean_speed == self.mean_speed:
             return self
         k = mean_speed / self.mean_speed

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
+from scipy.sparse.linalg import spsolve
 
 from ..geometry.domain import THETA_MIN
 from .stokes import EndCondition, StokesSystem
@@ -58,13 +59,45 @@ def cross_section_profile(geometry, plane_k: int, flow_rate: float) -> tuple[np.
     L = sp.coo_matrix((np.concatenate([offv, diag]), (np.concatenate([rows, np.arange(n)]),
                                                       np.concatenate([cols, np.arange(n)]))),
                       shape=(n, n)).tocsc()
-    from scipy.sparse.linalg import spsolve
-
     w = spsolve(L, np.ones(n))
     phi_flux = float(w.sum() * h[0] * h[1])
     out = np.zeros(m.shape)
     out[m] = w * flow_rate / phi_flux
     return out, phi_flux
+
+
+def _plane_solutions(system: StokesSystem, nz: int) -> np.ndarray:
+    """phi of -lap_xy phi = 1 on every plane of z-face unknowns, in A[2]'s row order.
+
+    The in-plane part of A[2] (its off-diagonals within a plane, unscaled from the half
+    volume of the end planes, plus ``plane_diag``) is mu times the operator of
+    :func:`cross_section_profile` on each plane, block diagonal over the planes.  Each
+    plane's block is solved directly; planes with identical blocks (a tube's planes away
+    from the robots) share one solve.
+    """
+    A2 = system.A[2].tocoo()
+    n = A2.shape[0]
+    k_of = system.face_index[2] % (nz + 1)
+    half = np.where((k_of == 0) | (k_of == nz), 0.5, 1.0)
+    keep = (A2.row != A2.col) & (k_of[A2.row] == k_of[A2.col])
+    diag = np.arange(n)
+    L = sp.csr_matrix((np.concatenate([A2.data[keep] / half[A2.row[keep]], system.plane_diag])
+                       / system.mu, (np.concatenate([A2.row[keep], diag]),
+                                     np.concatenate([A2.col[keep], diag]))), shape=A2.shape)
+    order = np.argsort(k_of, kind="stable")  # rows are in C order, with k fastest
+    L = L[order][:, order].tocsr()
+    L.sort_indices()
+    bounds = np.searchsorted(k_of[order], np.arange(nz + 2))
+    phi = np.empty(n)
+    solved: dict[tuple, np.ndarray] = {}
+    for a, b in zip(bounds[:-1], bounds[1:]):
+        if b > a:
+            block = L[a:b, a:b]
+            key = (block.indptr.tobytes(), block.indices.tobytes(), block.data.tobytes())
+            if key not in solved:
+                solved[key] = spsolve(block.tocsc(), np.ones(b - a))
+            phi[order[a:b]] = solved[key]
+    return phi
 
 
 #: in-plane (x, y) 4-neighbour connectivity for labelling the pieces of one z-layer
@@ -92,10 +125,12 @@ def axial_coarse_space(geometry, system: StokesSystem, inlet: EndCondition,
 
     (the tridiagonal Poiseuille chain for a tube), with a pressure end adding 2 c_f / (h_z^2
     dx dy) to the piece it bounds (the plane is h_z/2 away) and a profile end nothing
-    (Neumann).  Z (n_p x pieces) maps pieces to pressure cells.  Identical plane masks share
-    one 2-D solve.  Measured: the same T as layers for the tubes; on the Y-vein (100 um)
-    MINRES needs 101 iterations instead of 118 with whole layers.  Returns (Z, T) in
-    physical units.
+    (Neumann).  Z (n_p x pieces) maps pieces to pressure cells.  The 2-D operators of the
+    planes of unknowns are read off the assembled A[2] (its in-plane couplings and
+    ``plane_diag``), so their cut-cell fractions are not searched for again.  Measured: the
+    same T as layers for the tubes; on the Y-vein (100 um) the block-diagonal MINRES that
+    preceded GMRES needed 101 iterations instead of 118 with whole layers.  Returns (Z, T)
+    in physical units.
     """
     from scipy import ndimage
 
@@ -107,18 +142,14 @@ def axial_coarse_space(geometry, system: StokesSystem, inlet: EndCondition,
     cell_piece, n_pieces = ndimage.label(pcell, structure=_IN_PLANE)
     faces = geometry.fluid_mask(2)
     face_piece, n_face_pieces = ndimage.label(faces, structure=_IN_PLANE)
-    cond = np.zeros(n_face_pieces + 1)
-    cache: dict[bytes, np.ndarray] = {}
-    for k in range(nz + 1):
-        m = faces[:, :, k]
-        if not m.any():
-            continue
-        key = np.packbits(m).tobytes()
-        if key not in cache:
+    phi = _plane_solutions(system, nz)
+    cond = np.bincount(face_piece.flat[system.face_index[2]], phi, n_face_pieces + 1)
+    for k, end in ((0, inlet), (nz, outlet)):
+        if end.kind == "profile" and faces[:, :, k].any():
             profile, phi_flux = cross_section_profile(geometry, k, 1.0)
-            cache[key] = profile * phi_flux  # phi of -lap phi = 1, unscaled
-        cond += np.bincount(face_piece[:, :, k].ravel(), cache[key].ravel(),
-                            n_face_pieces + 1) * (h[0] * h[1] / system.mu)
+            cond += np.bincount(face_piece[:, :, k].ravel(), (profile * phi_flux).ravel(),
+                                n_face_pieces + 1)
+    cond *= h[0] * h[1] / system.mu
     # one face of each face piece tells which cell pieces it joins (0: an open end)
     fi, fj, fk = np.nonzero(faces)
     _, first = np.unique(face_piece[fi, fj, fk], return_index=True)

@@ -37,10 +37,10 @@ with the Dirichlet faces moved to g.  The gradient is exactly G = -D^T, so the s
     [ A    -D^T ] [u]   [f]
     [ -D    0   ] [p] = [-g]
 
-is symmetric indefinite (MINRES).  A straight, robot-free tube is solved exactly by the
-z-invariant field u_z = w(x, y), linear p, where w solves the 2-D version of the same operator
-(:func:`.cross_section.cross_section_profile`): the inlet profile is the discrete fully
-developed flow.
+is symmetric indefinite (solved by :func:`fvsolver.linalg.solve_saddle`).  A straight,
+robot-free tube is solved exactly by the z-invariant field u_z = w(x, y), linear p, where w
+solves the 2-D version of the same operator (:func:`.cross_section.cross_section_profile`):
+the inlet profile is the discrete fully developed flow.
 """
 
 from __future__ import annotations
@@ -79,6 +79,10 @@ class StokesSystem:
     known: tuple  # per component: (flat face indices, values) of Dirichlet faces
     cell_index: np.ndarray  # flat cell indices of the pressure unknowns, shape (n_p,)
     mu: float
+    # the in-plane (x, y) part of A[2]'s diagonal, before the half-volume scaling: with A[2]'s
+    # in-plane off-diagonals it is mu times the 2-D operator of cross_section_profile on
+    # every plane of z-face unknowns (the axial coarse space's conductances)
+    plane_diag: np.ndarray
 
     @property
     def sizes(self) -> tuple[int, ...]:
@@ -193,6 +197,7 @@ def assemble_stokes(geometry, mu: float, inlet: EndCondition, outlet: EndConditi
         num_flat = numbers[a].ravel()
         kn_flat, kval_flat = kn.ravel(), kval.ravel()
         diag = np.zeros(n_a)
+        plane = np.zeros(n_a) if a == 2 else None
         rhs = np.zeros(n_a)
         # one slot per stencil entry, ordered by flat offset so that every row's columns come
         # out ascending: (-x, -y, -z, centre, +z, +y, +x).  A slot without a neighbour unknown
@@ -222,6 +227,9 @@ def assemble_stokes(geometry, mu: float, inlet: EndCondition, outlet: EndConditi
             np.copyto(cols[:, slot], nnum, where=is_unk)
             off = np.where(is_unk, coef, 0.0)
             diag += off
+            in_plane = plane is not None and b < 2
+            if in_plane:
+                plane += off
             np.negative(off, out=vals[:, slot])
             wall = ~is_unk
             # (iii) neighbour is a Dirichlet face
@@ -253,6 +261,8 @@ def assemble_stokes(geometry, mu: float, inlet: EndCondition, outlet: EndConditi
                 p = np.column_stack([coords[c][idx[c][w]] for c in range(3)])
                 theta = np.maximum(geometry.wall_step(p, b, s * h[b]), THETA_MIN)
                 diag[w] += coef[w] / theta
+                if in_plane:
+                    plane[w] += coef[w] / theta
         vals[:, 3] = diag
         vals *= half[:, None]
         A = sp.csr_matrix((vals.ravel(), cols.ravel(), np.arange(0, 7 * n_a + 1, 7,
@@ -287,10 +297,12 @@ def assemble_stokes(geometry, mu: float, inlet: EndCondition, outlet: EndConditi
                     np.add.at(g_vec, cnum, -sign * kval[ki, kj, k] / h[2])
         A_blocks.append(A)
         f_parts.append(rhs)
+        if plane is not None:
+            plane_diag = plane
     D = sp.vstack(DT_blocks, format="csr").T  # CSC: its transpose D^T is free for the solver
     face_index = tuple(np.ravel_multi_index(np.nonzero(unknown[a]), grid.face_shape(a))
                        for a in range(3))
     known_out = tuple((np.ravel_multi_index(np.nonzero(known[a][0]), grid.face_shape(a)),
                        known[a][1][known[a][0]]) for a in range(3))
     return StokesSystem(tuple(A_blocks), D, np.concatenate(f_parts), g_vec, face_index,
-                        known_out, np.flatnonzero(pcell), mu)
+                        known_out, np.flatnonzero(pcell), mu, plane_diag)

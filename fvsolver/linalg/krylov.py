@@ -1,6 +1,6 @@
 """Krylov solvers with scipy's calling conventions and a stopping rule on the true residual.
 
-:func:`minres_p` is preconditioned MINRES written out (the Stokes solve); :func:`krylov_solve`
+:func:`gmres_p` is right-preconditioned GMRES written out (the Stokes solve); :func:`krylov_solve`
 wraps scipy's GMRES and CG with a multigrid preconditioner for the oxygen stage.  Both report
 the iterations they ran and the true relative residual ||b - A x|| / ||b||, which is what the
 callers judge (a solver that stops short raises ConvergenceError there, with those numbers).
@@ -60,82 +60,80 @@ def krylov_solve(A, b: np.ndarray, M, *, method: Literal["gmres", "cg"] = "gmres
     return KrylovResult(x, count[0], float(np.linalg.norm(b - A @ x) / bn))
 
 
-def minres_p(K, b, P, *, x0=None, rtol=1e-9, maxiter=1000, callback=None):
-    """Preconditioned MINRES (Paige & Saunders 1975), written out so the stopping rule is ours.
+def gmres_p(K, b, P, *, rtol=1e-9, restart=20, maxiter=1000, callback=None):
+    """Right-preconditioned restarted GMRES (Saad & Schultz 1986), written out so the
+    stopping rule is ours and the basis is the only storage.
 
-    K(x, out) writes K x into out, for K symmetric; P(r, out) writes P r, for P an SPD
-    approximation of K^{-1}.  Each iteration allocates nothing: the three Lanczos vectors
-    rotate through fixed buffers.  The recurrence tracks phibar_k = ||r_k||_P =
-    sqrt(r_k^T P r_k), exact in exact arithmetic.  Iteration stops when the *true* residual
-    satisfies ||b - K x||_2 <= rtol ||b||_2: whenever the estimate phibar_k / phibar_0
-    drops below a target (initially rtol), the true residual is computed (one extra product
-    with K); if it is still too large the target is lowered by the missing factor and the
-    same recurrence continues (nothing is thrown away).
+    K(x, out) writes K x into out; P(r, out) writes P r, for P a fixed linear approximation of
+    K^{-1} (any K, P: neither need be symmetric).  GMRES on K P y = b with x = P y minimises
+    the *unpreconditioned* residual ||b - K x||_2 over x in x_0 + P K_j(K P, r_0), so the
+    Givens recurrence's |g_{j+1}| is the true residual norm (in exact arithmetic).  Basis:
+    classical Gram-Schmidt (two matrix-vector products with the basis, i.e. BLAS level 2),
+    repeated once when it cancels more than 30 % of the vector's norm ("twice is enough",
+    Daniel, Gragg, Kaufman & Stewart, Math. Comp. 30, 1976).  The preconditioned vectors are
+    not stored: at the end of a cycle x += P (V_j y), one more application of P.
 
-    Why not scipy.sparse.linalg.minres: it stops on its own estimate, which on C1 (dx =
-    0.25 um, this preconditioner) ends at 70 iterations with a true residual of 1.8e-9 for
-    rtol 1e-9; reaching the true residual by restarting it (x0 = x, tolerance lowered by the
-    missing factor) took 84 iterations and 4.0-4.3 s, this recurrence 74 iterations and
-    2.8-2.9 s.  Per iteration the two cost the same (0.037-0.043 s).  A test checks that both
-    give the same solution on a small saddle problem.
+    Stopping: when the recurrence's estimate drops below a target (initially rtol) or the
+    cycle of ``restart`` iterations ends, x is updated and the true residual
+    ||b - K x||_2 / ||b||_2 computed; the solve stops when it is <= rtol, else GMRES
+    restarts from it (with the target lowered by the factor the estimate was short).
+    ``callback(iteration, estimate)`` after every iteration.  Memory: restart + 1 basis
+    vectors and four work vectors.
 
-    Returns (x, iterations, true relative residual, history of phibar_k / phibar_0).
+    Returns (x, iterations, true relative residual, history of the estimates).
     """
-    from scipy.linalg.blas import daxpy  # y += a x in one pass, in place
-
     n = len(b)
-    x = np.zeros(n) if x0 is None else np.array(x0, dtype=float)
+    x = np.zeros(n)
     bnorm = float(np.linalg.norm(b))
-    tmp = np.empty(n)
-
-    def true_residual():
-        return float(np.linalg.norm(b - K(x, tmp)) / bnorm)
-
-    r1 = b - K(x, tmp) if x0 is not None else b.copy()
-    y = P(r1, np.empty(n))  # y holds P r2 between iterations
-    beta1 = float(np.sqrt(max(r1 @ y, 0.0)))
     history = [1.0]
-    if beta1 == 0.0 or bnorm == 0.0:
+    if bnorm == 0.0:
         return x, 0, 0.0, history
-    oldb, beta, dbar, epsln, phibar = 0.0, beta1, 0.0, 0.0, beta1
-    cs, sn = -1.0, 0.0
-    w, w1, w2 = np.zeros(n), np.zeros(n), np.zeros(n)
-    v = np.empty(n)
-    r2 = r1.copy()
-    free = np.empty(n)  # the buffer the next K v goes into
-    target = rtol
-    for itn in range(1, maxiter + 1):
-        np.multiply(y, 1.0 / beta, out=v)
-        Kv = K(v, free)
-        if itn >= 2:
-            Kv = daxpy(r1, Kv, a=-beta / oldb)
-        alfa = float(v @ Kv)
-        Kv = daxpy(r2, Kv, a=-alfa / beta)
-        r1, r2, free = r2, Kv, r1
-        y = P(r2, y)
-        oldb = beta
-        beta = float(np.sqrt(max(r2 @ y, 0.0)))
-        oldeps = epsln
-        delta = cs * dbar + sn * alfa
-        gbar = sn * dbar - cs * alfa
-        epsln = sn * beta
-        dbar = -cs * beta
-        gamma = max(float(np.hypot(gbar, beta)), 1e-300)
-        cs, sn = gbar / gamma, beta / gamma
-        phi = cs * phibar
-        phibar = sn * phibar
-        # w_new = (v - oldeps w1 - delta w2) / gamma, with (w1, w2) = (w2, w) of the last step
-        w1, w2, w = w2, w, w1
-        np.multiply(v, 1.0 / gamma, out=w)
-        w = daxpy(w1, w, a=-oldeps / gamma)
-        w = daxpy(w2, w, a=-delta / gamma)
-        x = daxpy(w, x, a=phi)
-        history.append(phibar / beta1)
-        if callback is not None:
-            callback(itn, phibar / beta1)
-        if phibar / beta1 <= target or beta == 0.0:
-            true_res = true_residual()
-            if true_res <= rtol or beta == 0.0:
-                return x, itn, true_res, history
-            target = min(target, phibar / beta1) * 0.8 * rtol / true_res
-    return x, maxiter, true_residual(), history
+    V = np.empty((restart + 1, n))
+    z, tmp = np.empty(n), np.empty(n)
+    r = b.copy()
+    res, total, target = 1.0, 0, rtol
+    while total < maxiter:
+        beta = float(np.linalg.norm(r))
+        V[0] = r / beta
+        H = np.zeros((restart + 1, restart))
+        cs, sn = np.zeros(restart), np.zeros(restart)
+        g = np.zeros(restart + 1)
+        g[0] = beta
+        k, est = 0, res
+        for j in range(min(restart, maxiter - total)):
+            w = K(P(V[j], z), V[j + 1])
+            w_norm = float(np.linalg.norm(w))
+            for _ in range(2):
+                hcol = V[:j + 1] @ w
+                w -= hcol @ V[:j + 1]
+                H[:j + 1, j] += hcol
+                h_next = float(np.linalg.norm(w))
+                if h_next > 0.7 * w_norm:
+                    break
+                w_norm = h_next
+            H[j + 1, j] = h_next
+            if h_next > 0.0:
+                w *= 1.0 / h_next
+            for i in range(j):  # the earlier rotations, then this column's own
+                H[i, j], H[i + 1, j] = (cs[i] * H[i, j] + sn[i] * H[i + 1, j],
+                                        -sn[i] * H[i, j] + cs[i] * H[i + 1, j])
+            rho = max(float(np.hypot(H[j, j], H[j + 1, j])), 1e-300)
+            cs[j], sn[j] = H[j, j] / rho, H[j + 1, j] / rho
+            H[j, j], H[j + 1, j] = rho, 0.0
+            g[j + 1], g[j] = -sn[j] * g[j], cs[j] * g[j]
+            k, total = j + 1, total + 1
+            est = abs(g[j + 1]) / bnorm
+            history.append(est)
+            if callback is not None:
+                callback(total, est)
+            if est <= target or h_next == 0.0:
+                break
+        y = np.linalg.solve(np.triu(H[:k, :k]), g[:k])
+        x += P(y @ V[:k], z)
+        np.subtract(b, K(x, tmp), out=r)
+        res = float(np.linalg.norm(r)) / bnorm
+        if res <= rtol:
+            break
+        if est <= target:  # the estimate ran ahead of the true residual
+            target = min(target, est) * 0.8 * rtol / res
+    return x, total, res, history

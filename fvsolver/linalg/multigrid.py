@@ -24,7 +24,7 @@ The cycle (:class:`VCycle`), for A x = b on level l starting from x = 0:
 with R = P^T and a pseudo-inverse on the coarsest level.  Smoothers are Gauss-Seidel sweeps
 (pyamg's C++ kernel): ``"forward-backward"`` is one forward sweep before and one backward
 sweep after the coarse correction; since the backward sweep is the adjoint of the forward
-one for symmetric A, the V-cycle is then a symmetric operator (required by MINRES) at half
+one for symmetric A, the V-cycle is then a symmetric operator at half
 the cost of ``"symmetric"`` (a forward and a backward sweep on both sides).  Measured on the
 C1 capillary u_z block at dx = 0.125 um (8.7e5 unknowns, operator complexity 1.59):
 contraction 0.28 at 0.072 s per cycle (forward-backward) against 0.17 at 0.130 s

@@ -1,29 +1,36 @@
-"""The Stokes saddle-point solve: MINRES with a block-diagonal multigrid preconditioner.
+"""The Stokes saddle-point solve: GMRES with a block-triangular multigrid preconditioner.
 
-``solve_saddle`` solves the symmetric saddle-point system
+``solve_saddle`` solves the saddle-point system
 
     K = [ A   B^T ]        A = blockdiag(A_0, A_1, A_2)  SPD  (velocity components)
         [ B   0   ]        B = -D                         (negative divergence)
 
-by MINRES with the block-diagonal SPD preconditioner
+by right-preconditioned GMRES (:func:`.krylov.gmres_p`) with the block upper-triangular
 
-    P = blockdiag( V(A_0), V(A_1), V(A_2), S_hat^{-1} ),
+    P = [ A_hat   B^T    ]^{-1}        P [r_u; r_p]:   p = -S_hat^{-1} r_p,
+        [ 0      -S_hat  ]                             u = A_hat^{-1} (r_u - B^T p),
+
+A_hat^{-1} = blockdiag(V(A_0), V(A_1), V(A_2)), one multigrid V-cycle per velocity block
+(:func:`.multigrid.amg_hierarchy`: geometric Galerkin multigrid on the block's face grid),
+and the two-level pressure block
+
     S_hat^{-1} = diag( B diag(A)^{-1} B^T )^{-1} + Z T^{-1} Z^T
 
-V one multigrid V-cycle per velocity block (:func:`.multigrid.amg_hierarchy`: geometric
-Galerkin multigrid on the block's face grid).  The pressure block is two-level: the diagonal
-of the Schur complement with A replaced by its diagonal (equal to the classical (1/mu) M_p
-away from walls, smaller where cut cells make faces stiff), plus a coarse correction
-Z T^{-1} Z^T with T ~ Z^T S Z on a coarse space Z (the flow stage passes piecewise-constant
-pressures along the axis, whose S is the 1-D Poiseuille operator that the local estimate
-misses by orders of magnitude in long vessels).  MINRES with such a P converges in a number
-of iterations independent of h for Stokes on fixed domains (Silvester & Wathen, SIAM J.
-Numer. Anal. 31, 1994; Elman, Silvester & Wathen, "Finite Elements and Fast Iterative
-Solvers", ch. 4).  The measured spectrum and what limits the count are in
-docs/solver-notes.md.
+for the Schur complement S = B A^{-1} B^T: its diagonal with A replaced by its diagonal
+(equal to the classical (1/mu) M_p away from walls, smaller where cut cells make faces
+stiff), plus a coarse correction Z T^{-1} Z^T with T ~ Z^T S Z on a coarse space Z (the flow
+stage passes piecewise-constant pressures along the axis, whose S is the 1-D Poiseuille
+operator that the local estimate misses by orders of magnitude in long vessels).  With
+A_hat = A and S_hat = S, K P has the single eigenvalue 1 with minimal polynomial
+(lambda - 1)^2, so GMRES ends in two iterations; with the approximations the eigenvalues
+cluster where those of A_hat^{-1} A and S_hat^{-1} S lie (Elman, Silvester & Wathen,
+"Finite Elements and Fast Iterative Solvers", ch. 9; Murphy, Golub & Wathen, SIAM J. Sci.
+Comput. 21, 2000).  Against MINRES with the block-diagonal P of the same blocks (which
+needs a symmetric positive definite P and so cannot use the coupling B^T) GMRES needs less
+than half the iterations; measured in docs/solver-notes.md.
 
 Stopping rule: the true residual ``||b - K x||_2 <= rtol ||b||_2`` (see
-:func:`.krylov.minres_p`); :class:`ConvergenceError` is raised when ``maxiter`` iterations do
+:func:`.krylov.gmres_p`); :class:`ConvergenceError` is raised when ``maxiter`` iterations do
 not reach it.
 """
 
@@ -38,15 +45,18 @@ import scipy.sparse as sp
 
 from ..errors import ConvergenceError
 from .blocks import BlockAMG
-from .krylov import SolveInfo, minres_p
+from .krylov import SolveInfo, gmres_p
 
 log = logging.getLogger(__name__)
+
+#: GMRES restart length: 16 basis vectors of the saddle system (docs/solver-notes.md)
+RESTART = 15
 
 
 def solve_saddle(A_blocks, B: sp.csr_matrix, rhs: np.ndarray, *, rtol: float = 1e-9,
                  maxiter: int = 2000,
                  callback: Callable[[int, float], None] | None = None,
-                 coarse: tuple | None = None, x0: np.ndarray | None = None,
+                 coarse: tuple | None = None,
                  workers: int = 1, masks=None) -> tuple[np.ndarray, SolveInfo]:
     """Solve K x = rhs for the saddle-point K of the module docstring (see stopping rule).
 
@@ -76,20 +86,21 @@ def solve_saddle(A_blocks, B: sp.csr_matrix, rhs: np.ndarray, *, rtol: float = 1
     with threadpool_limits(limits=1), BlockAMG(A_blocks, BT, workers, masks) as amg:
 
         def apply(r, out):
-            amg(r[:n_u], out=out[:n_u])
-            rp = r[n_u:]
-            np.multiply(sinv, rp, out=out[n_u:])
+            rp, p = r[n_u:], out[n_u:]
+            np.multiply(sinv, rp, out=p)
             if coarse is not None:
-                out[n_u:] += Z @ T_lu.solve(ZT @ rp)
+                p += Z @ T_lu.solve(ZT @ rp)
+            np.negative(p, out=p)
+            amg(r[:n_u] - BT @ p, out=out[:n_u])
             return out
 
         setup = time.perf_counter() - t0
         t1 = time.perf_counter()
-        x, its, res, hist = minres_p(amg.saddle, rhs, apply, x0=x0, rtol=rtol,
-                                     maxiter=maxiter, callback=callback)
-    info = SolveInfo("minres+block-multigrid", its, res, rtol, setup,
+        x, its, res, hist = gmres_p(amg.saddle, rhs, apply, rtol=rtol, restart=RESTART,
+                                    maxiter=maxiter, callback=callback)
+    info = SolveInfo("gmres+block-triangular-multigrid", its, res, rtol, setup,
                      time.perf_counter() - t1, tuple(hist))
-    log.debug("minres: %d iterations, true residual %.3e", its, res)
+    log.debug("stokes gmres: %d iterations, true residual %.3e", its, res)
     if res > rtol:
-        raise ConvergenceError("Stokes MINRES", its, res, rtol)
+        raise ConvergenceError("Stokes GMRES", its, res, rtol)
     return x, info

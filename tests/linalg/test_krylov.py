@@ -1,4 +1,4 @@
-"""MINRES and the saddle-point solve against a direct solve."""
+"""GMRES and the saddle-point solve against a direct solve."""
 
 import numpy as np
 import pytest
@@ -6,7 +6,7 @@ import scipy.sparse as sp
 from scipy.sparse.linalg import spsolve
 
 from fvsolver.errors import ConvergenceError
-from fvsolver.linalg import minres_p, solve_saddle
+from fvsolver.linalg import gmres_p, solve_saddle
 
 
 def _saddle(n_u=(40, 30), n_p=25, seed=0):
@@ -21,23 +21,36 @@ def _saddle(n_u=(40, 30), n_p=25, seed=0):
     return blocks, B.tocsr(), K, rng.random(K.shape[0])
 
 
-def test_minres_reaches_the_true_residual():
+@pytest.mark.parametrize("restart", [5, 200])
+def test_gmres_reaches_the_true_residual(restart):
+    """Restarted or not, on a nonsymmetric system with a nonsymmetric preconditioner."""
     blocks, B, K, b = _saddle()
+    K = (K + sp.triu(K, 1) * 0.3).tocsr()  # no longer symmetric
     d = 1.0 / np.abs(K.diagonal() + (K.diagonal() == 0))
+    Lo = sp.tril(K, -1).tocsr() * 0.1
 
     def P(r, out):
-        np.multiply(d, r, out=out)
+        np.multiply(d, r - Lo @ (d * r), out=out)
         return out
 
     def Kx(x, out):
         np.copyto(out, K @ x)
         return out
 
-    x, its, res, hist = minres_p(Kx, b, P, rtol=1e-10, maxiter=500)
+    x, its, res, hist = gmres_p(Kx, b, P, rtol=1e-10, restart=restart, maxiter=2000)
     assert res <= 1e-10
     assert np.linalg.norm(b - K @ x) / np.linalg.norm(b) == pytest.approx(res, rel=1e-6)
     assert np.allclose(x, spsolve(K.tocsc(), b), rtol=1e-7, atol=1e-9)
     assert len(hist) == its + 1
+
+
+def test_gmres_stops_at_maxiter_with_the_true_residual():
+    blocks, B, K, b = _saddle(seed=2)
+    x, its, res, _ = gmres_p(lambda v, out: np.copyto(out, K @ v) or out, b,
+                             lambda r, out: np.copyto(out, r) or out, rtol=1e-12, maxiter=4)
+    assert its == 4
+    assert res == pytest.approx(np.linalg.norm(b - K @ x) / np.linalg.norm(b), rel=1e-12)
+    assert res > 1e-3
 
 
 @pytest.mark.parametrize("workers", [1, 2])
@@ -55,21 +68,23 @@ def test_solve_saddle_raises_when_maxiter_is_too_small():
         solve_saddle(blocks, B, b, rtol=1e-12, maxiter=3)
 
 
-def test_minres_agrees_with_scipys_minres():
-    """The same preconditioned MINRES recurrence as scipy.sparse.linalg.minres: the same
-    solution and, to within an iteration or two, the same count."""
-    from scipy.sparse.linalg import LinearOperator, minres
+def test_gmres_agrees_with_scipys_gmres():
+    """The same minimisation as scipy.sparse.linalg.gmres (unrestarted, right-preconditioned
+    by the Jacobi scaling): the same solution, and within an iteration or two the same count."""
+    from scipy.sparse.linalg import LinearOperator, gmres
 
     blocks, B, K, b = _saddle(seed=5)
     d = 1.0 / np.abs(K.diagonal() + (K.diagonal() == 0))
-    x, its, res, _ = minres_p(lambda v, out: np.copyto(out, K @ v) or out, b,
-                              lambda r, out: np.multiply(d, r, out=out), rtol=1e-11,
-                              maxiter=500)
-    M = LinearOperator(K.shape, matvec=lambda r: d * r)
+    x, its, res, _ = gmres_p(lambda v, out: np.copyto(out, K @ v) or out, b,
+                             lambda r, out: np.multiply(d, r, out=out), rtol=1e-11,
+                             restart=500, maxiter=500)
+    # scipy preconditions from the left: give it the right-preconditioned operator K D
+    KD = LinearOperator(K.shape, matvec=lambda v: K @ (d * v))
     counted = []
-    y, info = minres(K, b, M=M, rtol=1e-11, maxiter=500, callback=lambda _: counted.append(1))
+    y, info = gmres(KD, b, rtol=1e-11, atol=0.0, restart=500, maxiter=1,
+                    callback=lambda _: counted.append(1), callback_type="pr_norm")
     assert info == 0 and res <= 1e-11
-    np.testing.assert_allclose(x, y, rtol=1e-8, atol=1e-10 * np.abs(y).max())
+    np.testing.assert_allclose(x, d * y, rtol=1e-8, atol=1e-10 * np.abs(y).max())
     assert abs(its - len(counted)) <= 3
 
 
