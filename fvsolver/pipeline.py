@@ -22,7 +22,7 @@ from . import axisymmetric
 from .case import Case
 from .flow import FlowField, solve_flow
 from .geometry import Geometry, build_geometry
-from .oxygen import OxygenField, solve_oxygen
+from .oxygen import OxygenField, build_mesh, solve_oxygen
 from .post import oxygen_summary
 from .resources import check_resources, gb
 
@@ -269,24 +269,40 @@ def solve_geometry_and_flow(case: Case, progress: Progress | None = None):
     return geometry, flow, (t1 - t0, time.perf_counter() - t1)
 
 
+def shared_stages(case: Case, progress: Progress | None = None) -> tuple:
+    """What the cases of one :func:`flow_key` share: (geometry, flow or None, oxygen mesh or
+    None), solved for ``case``.  The oxygen stage's mesh (control volumes, faces, projected
+    fluxes) depends on the geometry and the flow only, and linearly on the flow, so a group
+    builds it once (for the 3-D scipy solver) and :func:`run_case` scales it with the flow."""
+    geometry, flow, _ = solve_geometry_and_flow(case, progress)
+    mesh = None
+    if case.oxygen.enabled and case.grid.mode != "axisymmetric" and \
+            case.solver.backend == "scipy":
+        mesh = build_mesh(geometry, flow)
+    return geometry, flow, mesh
+
+
 def run_case(case: Case, *, progress: Progress | None = None, given: tuple | None = None,
              max_memory: int | None = None) -> Summary:
     """Solve one case (no sweep) and return its :class:`Summary`.  Writes nothing.
 
-    ``given``: (geometry, flow) already solved for a case with the same :func:`flow_key`
-    (a study's shared flow); the flow is scaled to this case's mean speed (Stokes flow is
-    linear in it).  ``max_memory``: refuse (CaseError) a case whose estimated peak memory
-    exceeds it [bytes] (None: 80 % of this machine's; :mod:`fvsolver.resources`).
+    ``given``: (geometry, flow, oxygen mesh) of :func:`shared_stages` for a case with the same
+    :func:`flow_key` (a study's group); flow and mesh are scaled to this case's mean speed
+    (Stokes flow is linear in it).  ``max_memory``: refuse (CaseError) a case whose estimated
+    peak memory exceeds it [bytes] (None: 80 % of this machine's; :mod:`fvsolver.resources`).
     """
     t0 = time.perf_counter()
     need, limit = check_resources(case, max_memory)
     petsc = case.solver.backend == "petsc"
+    mesh = None
     if petsc:  # each rank voxelizes only its slab (fvsolver.petsc_backend)
         t1 = time.perf_counter()
         geometry, flow, seconds = build_geometry(case), None, (time.perf_counter() - t1, 0.0)
     elif given is not None:
-        geometry, flow = given
+        geometry, flow, mesh = given
         if flow is not None:
+            if mesh is not None:
+                mesh = mesh.scaled(case.flow.mean_speed / flow.mean_speed)
             flow = flow.scaled_to(case.flow.mean_speed)
         seconds = (0.0, 0.0)
     else:
@@ -305,7 +321,8 @@ def run_case(case: Case, *, progress: Progress | None = None, given: tuple | Non
     elif case.oxygen.enabled:
         cb = None if progress is None else (lambda it, res: progress("oxygen", it, res))
         solve = axisymmetric.solve_oxygen_rz if rz else solve_oxygen
-        oxygen = solve(geometry, flow, case, callback=cb)
+        kw = {} if rz else {"mesh": mesh}
+        oxygen = solve(geometry, flow, case, callback=cb, **kw)
     t3 = time.perf_counter()
     timing = {"geometry": seconds[0], "flow": seconds[1], "oxygen": t3 - t2, "total": t3 - t0}
     if petsc:
@@ -350,7 +367,7 @@ def run_sweep(case: Case, *, progress: Progress | None = None,
         log.info("sweep point %d/%d: %s", i + 1, len(points), p)
         key = flow_key(c)
         if key not in shared:
-            shared[key] = solve_geometry_and_flow(c, progress)[:2]
+            shared[key] = shared_stages(c, progress)
         out.append((p, run_case(c, progress=progress, given=shared[key],
                                 max_memory=max_memory)))
     return out

@@ -41,7 +41,7 @@ from .pipeline import (
     flow_key,
     point_name,
     run_case,
-    solve_geometry_and_flow,
+    shared_stages,
     sweep_row,
 )
 from .study_files import capillary_files, cell_robot_files, vein_files
@@ -88,9 +88,9 @@ def plan(case: Case) -> list[Point]:
 # ---- tasks (run on the workers) ----------------------------------------------------------
 
 def _flow_task(case: Case):
-    """A group's geometry and flow (None without flow), solved at this case's speed."""
-    geometry, flow, _ = solve_geometry_and_flow(case)
-    return geometry, flow
+    """A group's geometry, flow (None without flow) and oxygen mesh, solved at this case's
+    speed (:func:`~fvsolver.pipeline.shared_stages`)."""
+    return shared_stages(case)
 
 
 def _point_task(shared, case: Case, digest: str) -> tuple[dict, dict | None]:

@@ -64,6 +64,28 @@ def test_a_scaled_flow_is_the_flow_solved_at_that_speed():
     assert scaled.summary()["scaled_from_mean_speed"] == 2e-4
 
 
+def test_a_shared_oxygen_mesh_scaled_is_the_mesh_built_at_that_speed():
+    """A group builds the oxygen mesh once: scaled to another speed it is the mesh built from
+    the flow at that speed, and a point solved on it has the same uptakes."""
+    from fvsolver import gallery
+    from fvsolver.oxygen import build_mesh
+    from fvsolver.pipeline import run_case, shared_stages
+
+    slow, fast = (gallery.capillary_case(0.25e-6, robots=1, length=8e-6, mean_speed=u)
+                  for u in (2e-4, 1e-3))
+    geometry, flow, mesh = shared_stages(slow)
+    direct = build_mesh(geometry, flow.scaled_to(1e-3))
+    scaled = mesh.scaled(1e-3 / 2e-4)
+    for name in ("F", "dir_F", "out_F"):
+        a, b = getattr(scaled, name), getattr(direct, name)
+        assert np.abs(a - b).max() <= 1e-12 * np.abs(b).max(), name
+    for name in ("P", "N", "UU_P", "DD_N", "inlet_face", "g", "volume"):
+        np.testing.assert_array_equal(getattr(scaled, name), getattr(direct, name))
+    shared = run_case(fast, given=(geometry, flow, mesh)).oxygen
+    alone = run_case(fast, given=(geometry, flow, None)).oxygen
+    np.testing.assert_allclose(shared.robot_uptake, alone.robot_uptake, rtol=1e-9)
+
+
 def test_two_local_workers_give_the_same_csv(root, serial, tmp_path):
     proc = _fvsolver(root, *TINY, "--jobs", "2", "--out", str(tmp_path / "s"), "--quiet")
     assert proc.returncode == 0, proc.stderr

@@ -81,8 +81,11 @@ def _draw_slice(plt, ax, sl: dict, title: str):
     fz = np.where(sl["fluid"], np.nan_to_num(sl["flux_z"]), 0.0)
     fx = np.where(sl["fluid"], np.nan_to_num(sl["flux_x"]), 0.0)
     try:
+        # plain white curves as the paper draws them; arrowheads (one patch per line) were
+        # measured to cost 3x the lines themselves (0.91 + 0.36 s against 0.27 + 0.10 s to
+        # draw and save one capillary panel)
         ax.streamplot(z * scale, x * scale, fz, fx, color="w", linewidth=0.5, density=1.0,
-                      arrowsize=0.6)
+                      num_arrows=0)
     except ValueError:  # non-uniform axes from rounding: skip the streamlines
         pass
     _draw_robots(plt, ax, sl["robot_centers"], sl["robot_radii"], y, scale, fill=True,

@@ -40,13 +40,15 @@ def blood_model(geometry, ox):
     return h, RedCells(h, ox.c_max, ox.c_half, ox.hill_n)
 
 
-def solve_oxygen(geometry, flow, case, *, callback=None) -> OxygenField:
-    """Solve the steady O2 field of ``case`` in ``geometry`` with ``flow`` (None: still fluid)."""
+def solve_oxygen(geometry, flow, case, *, callback=None, mesh=None) -> OxygenField:
+    """Solve the steady O2 field of ``case`` in ``geometry`` with ``flow`` (None: still fluid).
+    ``mesh``: :func:`build_mesh` of this geometry and flow when already built (a study's
+    group shares one, :meth:`OxygenMesh.scaled` to each speed)."""
     ox = case.oxygen
     if ox.scheme == "auto":
         ox = replace(ox, scheme=auto_scheme(ox.red_cells, geometry.vessel.grid_aligned_flow))
     t0 = time.perf_counter()
-    mesh = build_mesh(geometry, flow)
+    mesh = build_mesh(geometry, flow) if mesh is None else mesh
     h, blood = blood_model(geometry, ox)
     D_eff = (1 - h) * ox.diffusivity
     grid = geometry.grid

@@ -38,7 +38,7 @@ scheme is conservative) but c could leave [0, c_in].
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import scipy.sparse as sp
@@ -83,6 +83,16 @@ class OxygenMesh:
     @property
     def n(self) -> int:
         return len(self.cell_index)
+
+    def scaled(self, k: float) -> "OxygenMesh":
+        """This mesh for the flow scaled by k > 0 (the same geometry): the fluxes F, dir_F
+        and out_F scale by k, the rest does not depend on the flow.  Exact up to rounding:
+        the projection of :func:`build_mesh` is linear in F and its CG, started from 0 with a
+        relative stopping test, is homogeneous; the upstream and downstream neighbours follow
+        the fluxes' signs, which k > 0 keeps."""
+        if k == 1.0:
+            return self
+        return replace(self, F=k * self.F, dir_F=k * self.dir_F, out_F=k * self.out_F)
 
 
 def _robot_at(geometry, x: np.ndarray) -> np.ndarray:
