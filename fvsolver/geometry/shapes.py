@@ -108,21 +108,64 @@ class Everything:
         return np.full(np.broadcast(x, y, z).shape, -np.inf)
 
 
-def crossing_fraction(phi, p, q, iterations: int = 40) -> np.ndarray:
+def crossing_fraction(phi, p, q, tol: float = 1e-12, bisections: int = 8) -> np.ndarray:
     """Where the surface ``phi = 0`` cuts the segments p -> q, as a fraction t in (0, 1].
 
-    ``p`` and ``q`` are ``(n, 3)`` arrays with ``phi(p) < 0 <= phi(q)``.  Bisection on the sign
-    of phi (robust for unions and differences, whose values are not distances away from the
-    surface); 40 halvings resolve t to 1e-12.
+    ``p`` and ``q`` are ``(n, 3)`` arrays with ``phi(p) < 0 <= phi(q)``.  Every step keeps a
+    bracket [lo, hi] of t with phi < 0 at lo and phi >= 0 at hi, so the root returned is a
+    sign change of phi (robust for unions and differences, whose values are not distances
+    away from the surface); the result is hi once hi - lo <= ``tol``.
+
+    1. ``bisections`` halvings: each bracket is 2^-8 of its segment, within which a smooth
+       wall is flat to ~1e-6 of the segment (curvature radii >= 4 voxels).
+    2. Secant steps with guards: the bracket's secant root t = hi - f_hi (hi - lo) /
+       (f_hi - f_lo) has an error ~ (bracket width)^2 / (8 R) there, so phi is evaluated at
+       t -+ 0.45 tol; when the signs differ the bracket is those two points (done), otherwise
+       both points tighten it and the next secant step starts from there.  Two steps close
+       almost every bracket (measured on the capillary's cuts: 14 evaluations of phi per
+       segment in all, against 40 halvings of plain bisection; the same t to 1e-12).
+    3. A bracket still open after ``SECANT_STEPS`` (a kink of a union inside it) is bisected
+       to the end.
     """
     p, q = np.asarray(p, float), np.asarray(q, float)
-    lo = np.zeros(len(p))
-    hi = np.ones(len(p))
     d = q - p
-    for _ in range(iterations):
+    n = len(p)
+
+    def f(t, rows=slice(None)):
+        x = p[rows] + t[:, None] * d[rows]
+        return phi(x[:, 0], x[:, 1], x[:, 2])
+
+    lo, hi = np.zeros(n), np.ones(n)
+    for _ in range(bisections):
         mid = 0.5 * (lo + hi)
-        x = p + mid[:, None] * d
-        inside = phi(x[:, 0], x[:, 1], x[:, 2]) < 0
+        inside = f(mid) < 0
         lo = np.where(inside, mid, lo)
         hi = np.where(inside, hi, mid)
+    f_lo, f_hi = f(lo), f(hi)
+    rows = np.flatnonzero(hi - lo > tol)
+    for _ in range(SECANT_STEPS):
+        if not len(rows):
+            return hi
+        a, b, fa, fb = lo[rows], hi[rows], f_lo[rows], f_hi[rows]
+        with np.errstate(divide="ignore", invalid="ignore"):  # f_hi = f_lo: the midpoint
+            t = b - fb * (b - a) / (fb - fa)
+        t = np.clip(np.where(np.isfinite(t), t, 0.5 * (a + b)), a + GUARD * tol, b - GUARD * tol)
+        for g in (t - GUARD * tol, t + GUARD * tol):
+            fg = f(g, rows)
+            inside = fg < 0
+            lo[rows] = a = np.where(inside, np.maximum(a, g), a)
+            f_lo[rows] = fa = np.where(inside & (g >= a), fg, fa)
+            hi[rows] = b = np.where(inside, b, np.minimum(b, g))
+            f_hi[rows] = fb = np.where(~inside & (g <= b), fg, fb)
+        rows = rows[hi[rows] - lo[rows] > tol]
+    while len(rows):
+        mid = 0.5 * (lo[rows] + hi[rows])
+        inside = f(mid, rows) < 0
+        lo[rows] = np.where(inside, mid, lo[rows])
+        hi[rows] = np.where(inside, hi[rows], mid)
+        rows = rows[hi[rows] - lo[rows] > tol]
     return hi
+
+
+SECANT_STEPS = 4  # guarded secant steps before the brackets still open are bisected
+GUARD = 0.45  # the guards sit at t -+ GUARD tol: their bracket is narrower than tol

@@ -51,6 +51,31 @@ def test_crossing_fraction_is_the_exact_wall_position():
     np.testing.assert_allclose(x_wall, np.sqrt(1 - p[:, 1] ** 2), atol=1e-11)
 
 
+def test_crossing_fraction_finds_a_sign_change_of_unions_and_differences():
+    """Kinks (two overlapping spheres cut out of a tube) and segments that cross several
+    surfaces: the secant steps keep a bracket, so the result is a sign change of phi to
+    1e-12, as plain bisection finds."""
+    from fvsolver.geometry.shapes import Difference, Sphere, Union
+
+    shape = Difference(Tube((0, 0, 0), (0, 0, 1), 1.0),
+                       Union((Sphere((0.6, 0, 0), 0.5), Sphere((0.6, 0, 0.6), 0.5))))
+    rng = np.random.default_rng(2)
+    p = rng.uniform(-0.3, 0.3, (4000, 3))
+    q = p + rng.normal(size=(4000, 3)) * 0.8
+    keep = (shape(*p.T) < 0) & (shape(*q.T) >= 0)
+    p, q = p[keep], q[keep]
+    t = crossing_fraction(shape, p, q)
+    at = lambda s: shape(*(p + s[:, None] * (q - p)).T)  # noqa: E731
+    assert (at(t) >= 0).all() and (at(t - 1e-12) < 0).all()
+    lo, hi = np.zeros(len(p)), np.ones(len(p))
+    for _ in range(45):
+        mid = 0.5 * (lo + hi)
+        inside = at(mid) < 0
+        lo, hi = np.where(inside, mid, lo), np.where(inside, hi, mid)
+    single = np.abs(hi - t) <= 1e-11
+    assert single.mean() > 0.95  # elsewhere the segment crosses twice: another sign change
+
+
 def test_fluid_volume_approaches_the_tube_volume():
     g = build_geometry(case_from_dict({"robots": {"count": 0}, "grid": {"spacing": 0.2e-6}}))
     vol = g.fluid_cells * g.grid.cell_volume
