@@ -106,7 +106,10 @@ def test_an_impossible_grid_is_refused_fast_and_small(root, tmp_path):
     _, err = proc.communicate()
     assert proc.returncode == 2 and time.perf_counter() - t0 < 5
     assert peak < 1e9
-    assert "estimated 3.92e+03 GB" in err
+    # 800 x 800 x 3400 box cells at resources.STOKES bytes each, plus resources.BASE
+    from fvsolver.resources import BASE, STOKES, gb
+
+    assert f"estimated {gb(BASE + 800 * 800 * 3400 * STOKES)} of memory" in err
 
 
 def test_a_foreign_folder_is_refused_unless_forced(root, tmp_path):
