@@ -29,7 +29,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .mesh import OxygenMesh
-from .schemes import Scheme, tvd_correction, tvd_jacobian
+from .schemes import Scheme, limited_correction, limited_jacobian
 
 log = logging.getLogger(__name__)
 
@@ -50,8 +50,8 @@ class OxygenSystem:
         """R(c) of the module docstring (dead cells: R = c)."""
         q = blood.F(c)
         r = self.C @ q + self.L @ c + self.K * c - self.b
-        if self.scheme.limiter is not None:
-            corr = tvd_correction(q, mesh, mesh.F, self.scheme.limiter, self.q_inlet)
+        if self.scheme.limited:
+            corr = limited_correction(self.scheme, q, mesh, mesh.F, self.q_inlet)
             r += np.bincount(mesh.P, corr, mesh.n) - np.bincount(mesh.N, corr, mesh.n)
         r[self.dead] = c[self.dead]
         return r
@@ -63,15 +63,14 @@ class OxygenSystem:
         G = self.D_eff * mesh.g
         a, b = self.scheme.weights(G, mesh.F)
         J = G * (c[mesh.P] - c[mesh.N]) + a * q[mesh.P] - b * q[mesh.N]
-        if self.scheme.limiter is not None:
-            J += tvd_correction(q, mesh, mesh.F, self.scheme.limiter, self.q_inlet)
+        if self.scheme.limited:
+            J += limited_correction(self.scheme, q, mesh, mesh.F, self.q_inlet)
         return J
 
     def limited_jacobian(self, mesh: OxygenMesh, blood, c: np.ndarray) -> sp.csr_matrix:
-        """d/dc of the limited part T(q(c)): T'(q) diag(F'(c)) (:func:`.schemes.tvd_jacobian`;
+        """d/dc of the limited part T(q(c)): T'(q) diag(F'(c)) (:func:`.schemes.limited_jacobian`;
         the Newton tail of the iteration adds it to :meth:`jacobian`)."""
-        T = tvd_jacobian(blood.F(c), mesh, mesh.F, self.scheme.limiter, self.scheme.dlimiter,
-                         self.q_inlet)
+        T = limited_jacobian(self.scheme, blood.F(c), mesh, mesh.F, self.q_inlet)
         return (T @ sp.diags(blood.dF(c))).tocsr()
 
     def jacobian(self, blood, c: np.ndarray | None = None) -> sp.csr_matrix:

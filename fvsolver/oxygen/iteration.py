@@ -16,7 +16,9 @@ wall_avoid on some grids) continues with Newton
 steps on the limited flux itself: J = C diag(F') + L + K + T'(q) diag(F') with the analytic
 Jacobian of the limited part (:func:`.schemes.tvd_jacobian`), solved by GMRES preconditioned
 by an incomplete LU of that J (the upwind multigrid does not precondition its downwind
-couplings; docs/solver-notes.md).
+couplings; docs/solver-notes.md).  The smooth limiter (``vanalbada_smooth``) takes these
+Newton steps from the first one: its flux is smooth in c, so Newton converges there in a
+bounded number of steps.
 
 Inner accuracy: Newton steps are solved to the forcing term eta = min(0.1, ||R|| / ||b||)
 (Eisenstat-Walker type), tight enough to keep Newton's quadratic convergence.
@@ -178,7 +180,7 @@ def iterate(system, mesh, blood, c0: np.ndarray, solver: LinearSolver, *, linear
     J_lin = system.jacobian(blood) if linear else None
     anderson = Anderson(depth=ANDERSON_DEPTH)
     name = "deferred-correction" if deferred else "Newton"
-    tail = False  # Newton on the limited flux (module docstring)
+    tail = system.scheme.smooth  # Newton on the limited flux (module docstring)
     for it in range(max_steps):
         if history[-1] <= rtol:
             break

@@ -21,6 +21,18 @@ only when q = c (``linear_only``):
                   solution is smooth, bounded (TVD)
     tvd_vanalbada the same with psi(r) = (r^2 + r) / (r^2 + 1), r > 0 (van Albada 1982),
                   smooth in r, which helps the deferred correction converge
+    vanalbada_smooth  upwind plus F phi(a, b) / 2 with van Albada's limiter in its original
+                  slope form, a = q_D - q_U, b = q_U - q_UU,
+                      phi = [a (b^2 + e) + b (a^2 + e)] / (a^2 + b^2 + 2 e),
+                      e = SMOOTH_EPS^2 (q_U^2 + q_D^2) + (SMOOTH_FLOOR q_in)^2,
+                  without the switch to 0 where ab < 0: phi is smooth in q (for |a|, |b| >>
+                  sqrt(e) the r-form van Albada where ab > 0, at most about the smaller
+                  difference where ab < 0; Fromm's linear scheme where the differences are
+                  below sqrt(e), a scale relative to the local values, so depleted regions
+                  keep the full limiter).  Second order where smooth, bounded in practice
+                  but not TVD; solved by Newton with its exact Jacobian from the first step
+                  (docs/solver-notes.md: 9-11 steps where tvd_vanalbada's deferred
+                  correction takes 73 to > 150)
 """
 
 from __future__ import annotations
@@ -81,12 +93,18 @@ class Scheme:
     limiter: Callable | None = None  # psi(r) of the deferred high-order part
     dlimiter: Callable | None = None  # psi'(r), for the Newton tail of the iteration
     linear_only: bool = False  # the weights hold only for q = c (no red cells)
+    smooth: bool = False  # the smooth slope limiter (vanalbada_smooth): Newton throughout
     doc: str = ""
 
     @property
     def deferred(self) -> bool:
-        """Solved by deferred correction (the limited flux is not linear in q)."""
+        """Solved by deferred correction (the r-limited flux is not linear in q)."""
         return self.limiter is not None
+
+    @property
+    def limited(self) -> bool:
+        """Has a high-order limited part (deferred, or smooth and solved by Newton)."""
+        return self.limiter is not None or self.smooth
 
 
 SCHEMES = {s.name: s for s in (
@@ -97,7 +115,12 @@ SCHEMES = {s.name: s for s in (
            doc="bounded second order (van Leer limiter)"),
     Scheme("tvd_vanalbada", upwind, van_albada, d_van_albada,
            doc="bounded second order (van Albada limiter)"),
+    Scheme("vanalbada_smooth", upwind, smooth=True,
+           doc="second order, smooth van Albada slope limiter, Newton"),
 )}
+
+SMOOTH_EPS = 1e-2  # vanalbada_smooth: the limiter is linear below 1 % of the local values
+SMOOTH_FLOOR = 1e-6  # ... and below 1e-6 of the inlet value (where the values vanish)
 
 
 def auto_scheme(red_cells: bool, grid_aligned_flow: bool) -> str:
@@ -127,6 +150,15 @@ def _stencil(q, mesh, F, q_inlet):
     """Per interior face: upwind U, downwind D and far-upwind UU cells, whether the face
     has a far-upwind value (``ok``), which of those is the inlet ghost, and the ratio
     r = (q_U - q_UU) / (q_D - q_U) with its denominator (r = 0 where that vanishes)."""
+    U, D, UU, ok, ghost, num, den = _differences(q, mesh, F, q_inlet)
+    nonzero = np.abs(den) > 1e-300
+    r = np.where(nonzero, num / np.where(nonzero, den, 1.0), 0.0)
+    return U, D, UU, ok & nonzero, ghost, r, den
+
+
+def _differences(q, mesh, F, q_inlet):
+    """Per interior face: U, D, UU, ``ok``, ``ghost`` as in :func:`_stencil`, and the
+    differences num = q_U - q_UU, den = q_D - q_U."""
     P, N = mesh.P, mesh.N
     fwd = F >= 0
     U = np.where(fwd, P, N)
@@ -139,10 +171,61 @@ def _stencil(q, mesh, F, q_inlet):
         ghost = mesh.inlet_face & fwd & ~ok
         qUU = np.where(ghost, 2.0 * q_inlet - q[U], qUU)
         ok = ok | ghost
-    num, den = q[U] - qUU, q[D] - q[U]
-    nonzero = np.abs(den) > 1e-300
-    r = np.where(nonzero, num / np.where(nonzero, den, 1.0), 0.0)
-    return U, D, UU, ok & nonzero, ghost, r, den
+    return U, D, UU, ok, ghost, q[U] - qUU, q[D] - q[U]
+
+
+def _smooth_limiter(q, mesh, F, q_inlet):
+    """The vanalbada_smooth limiter per face (module docstring) and its derivatives: phi,
+    dphi/da, dphi/db and dphi/de times de/dq_U, de/dq_D (e depends on q_U and q_D)."""
+    U, D, UU, ok, ghost, b, a = _differences(q, mesh, F, q_inlet)
+    scale = q_inlet if q_inlet else float(np.abs(q).max(initial=0.0))
+    e = SMOOTH_EPS ** 2 * (q[U] ** 2 + q[D] ** 2) + (SMOOTH_FLOOR * scale) ** 2
+    e = np.maximum(e, 1e-300)
+    num = a * (b * b + e) + b * (a * a + e)
+    den = a * a + b * b + 2.0 * e
+    phi = num / den
+    d_a = (b * b + e + 2.0 * a * b) / den - num * 2.0 * a / den ** 2
+    d_b = (a * a + e + 2.0 * a * b) / den - num * 2.0 * b / den ** 2
+    d_e = ((a + b) * den - 2.0 * num) / den ** 2
+    k = 2.0 * SMOOTH_EPS ** 2 * d_e
+    return U, D, UU, ok, ghost, phi, d_a, d_b, k * q[U], k * q[D]
+
+
+def limited_correction(scheme, q, mesh, F, q_inlet=None) -> np.ndarray:
+    """Per interior face the scheme's limited part of the flux P -> N."""
+    if scheme.smooth:
+        *_, ok, _, phi, _, _, _, _ = _smooth_limiter(q, mesh, F, q_inlet)
+        return 0.5 * F * np.where(ok, phi, 0.0)
+    return tvd_correction(q, mesh, F, scheme.limiter, q_inlet)
+
+
+def limited_jacobian(scheme, q, mesh, F, q_inlet=None):
+    """d/dq of the limited part of the residual (row P +, row N -): :func:`tvd_jacobian`,
+    or for the smooth limiter
+
+        d corr = F/2 [ phi_a (dq_D - dq_U) + phi_b (dq_U - dq_UU) + phi_e (de/dq_U dq_U
+                       + de/dq_D dq_D) ]
+
+    (the inlet ghost q_UU = 2 q_in - q_U folds its column into U's).  Checked against finite
+    differences in the tests."""
+    import scipy.sparse as sp
+
+    if not scheme.smooth:
+        return tvd_jacobian(q, mesh, F, scheme.limiter, scheme.dlimiter, q_inlet)
+    U, D, UU, ok, ghost, _, d_a, d_b, e_u, e_d = _smooth_limiter(q, mesh, F, q_inlet)
+    half = 0.5 * F
+    w_d = half * (d_a + e_d)
+    w_uu = -half * d_b
+    w_u = half * (d_b - d_a + e_u) + np.where(ghost, half * d_b, 0.0)
+    has_uu = ok & ~ghost
+    rows, cols, vals = [], [], []
+    for col, w, m in ((U, w_u, ok), (D, w_d, ok), (np.maximum(UU, 0), w_uu, has_uu)):
+        rows += [mesh.P[m], mesh.N[m]]
+        cols += [col[m], col[m]]
+        vals += [w[m], -w[m]]
+    n = len(q)
+    return sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                         shape=(n, n))
 
 
 def tvd_jacobian(q: np.ndarray, mesh, F: np.ndarray, limiter, dlimiter,

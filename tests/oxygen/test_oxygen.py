@@ -236,7 +236,7 @@ def test_limited_jacobian_matches_finite_differences():
     mesh = rz_mesh(geo, poiseuille_rz(geo, case.flow))
     h, blood = blood_model(geo, case.oxygen)
     rng = np.random.default_rng(1)
-    for name in ("tvd_vanalbada", "tvd_vanleer"):
+    for name in ("tvd_vanalbada", "tvd_vanleer", "vanalbada_smooth"):
         system = assemble(mesh, SCHEMES[name], 1e-9, blood, 5e21, np.zeros(mesh.n), True)
         c = 5e21 * (0.2 + 0.8 * rng.random(mesh.n))
         dc = 1e12 * rng.standard_normal(mesh.n)
@@ -264,6 +264,36 @@ def test_newton_tail_reaches_the_deferred_correction_solution(root, monkeypatch)
     assert len(tail.newton_residuals) < len(plain.newton_residuals)
     assert np.abs(tail.c - plain.c).max() <= 1e-8 * plain.c.max()
     assert abs(tail.balance_relative_error) < 1e-8
+
+
+def test_smooth_limiter_newton_is_bounded_and_agrees_with_the_tvd_scheme(root):
+    """vanalbada_smooth on the half Y-vein's wall_avoid: Newton in <= 20 steps (quadratic at
+    the end), the O2 balance to 1e-8, no undershoot below -1e-3 c_in, and uptake and outlet
+    within 1 % of tvd_vanalbada's solution on the same grid."""
+    import numpy as np
+
+    from fvsolver import load_case, run_case
+
+    def solve(scheme):
+        case = load_case(root / "cases" / "y_vein.toml",
+                         {"grid.spacing": 0.3e-3, "geometry.half_domain": True,
+                          "output.vtk": False, "output.plots": False,
+                          "population.strategy": "wall_avoid", "oxygen.scheme": scheme})
+        return case, run_case(case).oxygen
+
+    case, smooth = solve("vanalbada_smooth")
+    _, tvd = solve("tvd_vanalbada")
+    steps = len(smooth.newton_residuals) - 1
+    assert steps <= 20
+    r = smooth.newton_residuals
+    assert r[-1] <= case.oxygen.rtol
+    assert r[-1] <= 10 * r[-2] ** 1.5 and r[-2] <= 10 * r[-3] ** 1.5  # superlinear
+    assert steps < len(tvd.newton_residuals) - 1
+    assert abs(smooth.balance_relative_error) < 1e-8
+    assert smooth.c.min() > -1e-3 * case.oxygen.inlet
+    assert smooth.total_uptake == pytest.approx(tvd.total_uptake, rel=1e-2)
+    assert smooth.outflow == pytest.approx(tvd.outflow, rel=1e-2)
+    assert np.abs(smooth.c - tvd.c).max() <= 0.05 * case.oxygen.inlet
 
 
 def test_jacobian_on_the_shared_pattern_equals_the_sparse_sums():
