@@ -199,6 +199,23 @@ def limited_correction(scheme, q, mesh, F, q_inlet=None) -> np.ndarray:
     return tvd_correction(q, mesh, F, scheme.limiter, q_inlet)
 
 
+def _face_jacobian(mesh, n: int, cells, weights, ok, ghost):
+    """The (n, n) matrix of a face flux's derivative: the weights (w_U, w_D, w_UU) at the
+    columns of the faces' cells (U, D, UU), + on row P and - on row N, on the faces ``ok``
+    (the far-upwind column only where it is a cell, not the inlet ghost)."""
+    import scipy.sparse as sp
+
+    U, D, UU = cells
+    has_uu = ok & ~ghost
+    rows, cols, vals = [], [], []
+    for col, w, m in zip((U, D, np.maximum(UU, 0)), weights, (ok, ok, has_uu)):
+        rows += [mesh.P[m], mesh.N[m]]
+        cols += [col[m], col[m]]
+        vals += [w[m], -w[m]]
+    return sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                         shape=(n, n))
+
+
 def limited_jacobian(scheme, q, mesh, F, q_inlet=None):
     """d/dq of the limited part of the residual (row P +, row N -): :func:`tvd_jacobian`,
     or for the smooth limiter
@@ -208,8 +225,6 @@ def limited_jacobian(scheme, q, mesh, F, q_inlet=None):
 
     (the inlet ghost q_UU = 2 q_in - q_U folds its column into U's).  Checked against finite
     differences in the tests."""
-    import scipy.sparse as sp
-
     if not scheme.smooth:
         return tvd_jacobian(q, mesh, F, scheme.limiter, scheme.dlimiter, q_inlet)
     U, D, UU, ok, ghost, _, d_a, d_b, e_u, e_d = _smooth_limiter(q, mesh, F, q_inlet)
@@ -217,15 +232,7 @@ def limited_jacobian(scheme, q, mesh, F, q_inlet=None):
     w_d = half * (d_a + e_d)
     w_uu = -half * d_b
     w_u = half * (d_b - d_a + e_u) + np.where(ghost, half * d_b, 0.0)
-    has_uu = ok & ~ghost
-    rows, cols, vals = [], [], []
-    for col, w, m in ((U, w_u, ok), (D, w_d, ok), (np.maximum(UU, 0), w_uu, has_uu)):
-        rows += [mesh.P[m], mesh.N[m]]
-        cols += [col[m], col[m]]
-        vals += [w[m], -w[m]]
-    n = len(q)
-    return sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
-                         shape=(n, n))
+    return _face_jacobian(mesh, len(q), (U, D, UU), (w_u, w_d, w_uu), ok, ghost)
 
 
 def tvd_jacobian(q: np.ndarray, mesh, F: np.ndarray, limiter, dlimiter,
@@ -237,8 +244,6 @@ def tvd_jacobian(q: np.ndarray, mesh, F: np.ndarray, limiter, dlimiter,
 
     (the inlet ghost q_UU = 2 q_in - q_U folds its column into U's).  Checked against
     finite differences in the tests."""
-    import scipy.sparse as sp
-
     U, D, UU, good, ghost, r, _ = _stencil(q, mesh, F, q_inlet)
     psi = np.where(good, limiter(r), 0.0)
     dpsi = np.where(good, dlimiter(r), 0.0)
@@ -247,15 +252,7 @@ def tvd_jacobian(q: np.ndarray, mesh, F: np.ndarray, limiter, dlimiter,
     w_d = half * (psi - dpsi * r)
     w_u = half * dpsi - w_d
     w_u = np.where(ghost, w_u - w_uu, w_u)
-    has_uu = good & ~ghost
-    rows, cols, vals = [], [], []
-    for col, w, m in ((U, w_u, good), (D, w_d, good), (np.maximum(UU, 0), w_uu, has_uu)):
-        rows += [mesh.P[m], mesh.N[m]]
-        cols += [col[m], col[m]]
-        vals += [w[m], -w[m]]
-    n = len(q)
-    return sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
-                         shape=(n, n))
+    return _face_jacobian(mesh, len(q), (U, D, UU), (w_u, w_d, w_uu), good, ghost)
 
 
 def tvd_correction(q: np.ndarray, mesh, F: np.ndarray, limiter=van_leer,
