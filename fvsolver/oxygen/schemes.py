@@ -29,9 +29,10 @@ only when q = c (``linear_only``):
                   sqrt(e) the r-form van Albada where ab > 0, at most about the smaller
                   difference where ab < 0; Fromm's linear scheme where the differences are
                   below sqrt(e), a scale relative to the local values, so depleted regions
-                  keep the full limiter).  Second order where smooth, bounded in practice
-                  but not TVD; solved by Newton with its exact Jacobian from the first step
-                  (docs/solver-notes.md: 9-11 steps where tvd_vanalbada's deferred
+                  keep the full limiter).  Second order where smooth; not TVD: it can
+                  overshoot (0.24 % above c_in at a wall on the 50 um half Y-vein).
+                  Solved by Newton with its exact Jacobian from the first step
+                  (docs/solver-notes.md: 9-16 steps where tvd_vanalbada's deferred
                   correction takes 73 to > 150)
 """
 
