@@ -12,13 +12,36 @@ scheme is one exact step.
 A deferred correction that stalls near the solution (||R|| / ||b|| < ``TAIL_BELOW`` and a
 plain step whose line search ends below ``STALL_STEP``: the lagged direction is no longer a
 descent direction, which happens with the limiter's kink at r = 0, e.g. the Y-vein's
-wall_avoid on some grids) continues with Newton
-steps on the limited flux itself: J = C diag(F') + L + K + T'(q) diag(F') with the analytic
-Jacobian of the limited part (:func:`.schemes.tvd_jacobian`), solved by GMRES preconditioned
-by an incomplete LU of that J (the upwind multigrid does not precondition its downwind
-couplings; docs/solver-notes.md).  The smooth limiter (``vanalbada_smooth``) takes these
+wall_avoid on some grids) continues with Newton steps on the limited flux itself:
+J = C diag(F') + L + K + T'(q) diag(F') with the analytic Jacobian T' of the limited part
+(:func:`.schemes.limited_jacobian`).  The smooth limiter (``vanalbada_smooth``) takes these
 Newton steps from the first one: its flux is smooth in c, so Newton converges there in a
 bounded number of steps.
+
+Newton steps on the limited flux are globalised by pseudo-transient continuation (Kelley &
+Keyes 1998) besides the line search: the step solves
+
+    (J + diag(J_up) / CFL_k) dc = -R(c^k),
+
+J_up the Jacobian without the limited part, whose diagonal is each cell's outflow rate
+(convective and diffusive), so CFL_k is a local pseudo-time step in units of the cells'
+residence times.  CFL_0 = ``PTC_CFL0``; CFL grows by ``PTC_GROW`` after a full step and
+shrinks by ``PTC_SHRINK`` after one the line search cut below 1/4, so the iteration turns
+into Newton's (quadratic) near the solution.  Without it, Newton from the uniform inlet value
+on the smooth limiter takes damped steps of 1/128 (22 steps on the 0.3 mm half Y-vein's
+wall_avoid, 28 on the 100 um one's fraction); with it 8 and 11 (docs/solver-notes.md).
+
+These steps are solved by GMRES on J (with the pseudo-time term) preconditioned by one
+multigrid V-cycle of the M-matrix-like
+
+    P = J_up + T'_- + diag(T'_+ 1),
+
+T'_- the limited Jacobian without its positive off-diagonal entries and T'_+ those entries,
+moved onto the diagonal of their rows (row sums kept): J itself is no preconditioning
+matrix (its off-diagonals outweigh its diagonal 2.3 to 1 in a typical row; Gauss-Seidel on
+it diverges), J_up alone misses the limiter's couplings (GMRES needs 37-115 iterations even
+with an exact LU of J_up, against 35-63 with one of P on the 100 um half Y-vein).  It
+replaced an incomplete LU of J, whose factorisation took 5.4 s of each 5.5 s step there.
 
 Inner accuracy: Newton steps are solved to the forcing term eta = min(0.1, ||R|| / ||b||)
 (Eisenstat-Walker type), tight enough to keep Newton's quadratic convergence.
@@ -45,29 +68,20 @@ ANDERSON_DEPTH = 5  # deferred-correction history kept by the Anderson mixing
 DEFERRED_FORCING = 0.1  # relative accuracy of each deferred-correction solve
 STALL_STEP = 1.0 / 16  # a deferred step's line search ending below this: Newton from there
 TAIL_BELOW = 1e-3  # ... once ||R|| / ||b|| is below this (near the solution)
-ILU_DROP, ILU_FILL = 1e-6, 30  # the Newton tail's incomplete LU (spilu drop_tol, fill_factor)
+# pseudo-transient continuation of the Newton steps on the limited flux (module docstring)
+PTC_CFL0 = 10.0  # the first step's pseudo-time step, in units of each cell's convective time
+PTC_GROW = 4.0  # ... times this after a full step (line-search length 1)
+PTC_SHRINK = 0.5  # ... times this after a step shorter than 1/4
 
 
-def ilu_solve(J: sp.csr_matrix, rhs: np.ndarray, rtol: float) -> tuple[np.ndarray, int]:
-    """GMRES on J x = rhs preconditioned by an incomplete LU of J (the Newton tail)."""
-    import scipy.sparse.linalg as spla
-
-    # rows equilibrated (each row's largest entry 1) before the factorisation: the tail's
-    # Jacobian mixes cells whose volumes differ by 1e5, and unscaled its incomplete LU
-    # can find no pivot; GMRES still solves J itself
-    scale = 1.0 / np.maximum(abs(J).max(axis=1).toarray().ravel(), 1e-300)
-    try:
-        ilu = spla.spilu((sp.diags(scale) @ J).tocsc(), drop_tol=ILU_DROP,
-                         fill_factor=ILU_FILL)
-    except RuntimeError as err:  # an exactly singular factor
-        raise ConvergenceError(f"oxygen incomplete LU ({err})", 0, float("inf"), rtol) \
-            from None
-    res = krylov_solve(J, rhs, spla.LinearOperator(J.shape, lambda v: ilu.solve(scale * v)),
-                       rtol=rtol, maxiter=200)
-    if not np.isfinite(res.residual) or res.residual > 10 * rtol:
-        raise ConvergenceError("oxygen GMRES (Newton on the limited flux)", res.iterations,
-                               res.residual, rtol)
-    return res.x, res.iterations
+def preconditioning_matrix(J_up: sp.csr_matrix, T: sp.csr_matrix) -> sp.csr_matrix:
+    """P = J_up + T_- + diag(T_+ 1) of the module docstring: the limited Jacobian T's
+    positive off-diagonal entries moved onto their rows' diagonals."""
+    T = T.tocoo()
+    wrong = (T.row != T.col) & (T.data > 0)
+    lumped = np.bincount(T.row[wrong], T.data[wrong], T.shape[0])
+    kept = sp.csr_matrix((T.data[~wrong], (T.row[~wrong], T.col[~wrong])), shape=T.shape)
+    return (J_up + kept + sp.diags(lumped)).tocsr()
 
 
 class LinearSolver:
@@ -89,6 +103,12 @@ class LinearSolver:
     # oxygen stage's peak on the 50 um half Y-vein from 1.57 to 1.34 kB per fluid cell;
     # the solves measured take at most 18 iterations (docs/solver-notes.md)
     RESTART = 30
+    # Newton steps on the limited flux: GMRES stops after NEWTON_MAXITER iterations, and its
+    # step is used if it has lowered the linear residual below NEWTON_DESCENT (the early
+    # steps on the 100 um half Y-vein's fraction case stagnate at 1e-2 for 1000 iterations
+    # of GMRES(30), where the rest need 18-57)
+    NEWTON_MAXITER = 150
+    NEWTON_DESCENT = 0.5
 
     def __init__(self, mask, rtol, geometric: bool):
         self.mask = mask if geometric else None
@@ -119,6 +139,25 @@ class LinearSolver:
         # little above it, which the outer iteration absorbs (it tests the true R)
         if not np.isfinite(res.residual) or res.residual > 10 * rtol:
             raise ConvergenceError("oxygen GMRES", res.iterations, res.residual, rtol)
+        return res.x
+
+
+    def solve_preconditioned(self, J: sp.csr_matrix, P: sp.csr_matrix, rhs: np.ndarray,
+                             rtol: float) -> np.ndarray:
+        """Solve J x = rhs to ``rtol`` by GMRES preconditioned by one V-cycle of a hierarchy
+        built for P (a fresh one per call: the Newton steps on the limited flux change P)."""
+        smoothing = "symmetric" if self.mask is not None else "forward-backward"
+        M = amg_hierarchy(P, self.mask, smoothing=smoothing).aspreconditioner()
+        self.builds += 1
+        res = krylov_solve(J, rhs, M, rtol=rtol, maxiter=self.NEWTON_MAXITER,
+                           restart=self.RESTART)
+        self.iterations.append(res.iterations)
+        # a step short of rtol is still taken while it lowers the linearised residual by
+        # NEWTON_DESCENT: then it is a descent direction of ||R|| (inexact Newton, Eisenstat &
+        # Walker 1994), and the line search and the next step make up the rest
+        if not np.isfinite(res.residual) or res.residual > max(10 * rtol, self.NEWTON_DESCENT):
+            raise ConvergenceError("oxygen GMRES (Newton on the limited flux)", res.iterations,
+                                   res.residual, rtol)
         return res.x
 
 
@@ -181,15 +220,21 @@ def iterate(system, mesh, blood, c0: np.ndarray, solver: LinearSolver, *, linear
     anderson = Anderson(depth=ANDERSON_DEPTH)
     name = "deferred-correction" if deferred else "Newton"
     tail = system.scheme.smooth  # Newton on the limited flux (module docstring)
+    cfl = None  # the pseudo-time step of the Newton steps on the limited flux
     for it in range(max_steps):
         if history[-1] <= rtol:
             break
         floor = 0.1 * rtol / max(history[-1], 1e-300)  # this step alone reaches rtol
         if tail:
-            J = (system.jacobian(blood, c) + system.limited_jacobian(mesh, blood, c)).tocsr()
-            dc, its = ilu_solve(J, -r, max(floor, min(0.1, history[-1])))
-            solver.iterations.append(its)
+            J_up = system.jacobian(blood, c)
+            T = system.limited_jacobian(mesh, blood, c)
+            cfl = PTC_CFL0 if cfl is None else cfl
+            J_up = (J_up + sp.diags(J_up.diagonal() / cfl)).tocsr()  # pseudo-time term
+            dc = solver.solve_preconditioned((J_up + T).tocsr(), preconditioning_matrix(J_up, T),
+                                             -r, max(floor, min(0.1, history[-1])))
+            del J_up, T
             c, r, lam = _line_search(system, mesh, blood, c, r, dc)
+            cfl *= PTC_GROW if lam == 1.0 else (1.0 if lam >= 0.25 else PTC_SHRINK)
             history.append(float(np.linalg.norm(r) / bnorm))
             log.info("oxygen: Newton step %d on the limited flux, step length %.3g, residual "
                      "%.3e", it + 1, lam, history[-1])

@@ -331,3 +331,28 @@ def test_jacobian_on_the_shared_pattern_equals_the_sparse_sums():
             ref = sp.diags((~s.dead).astype(float)) @ (C + s.L + sp.diags(s.K)) \
                 + sp.diags(s.dead.astype(float))
             assert abs(J - ref).max() <= 1e-14 * abs(ref).max()
+
+
+def test_preconditioning_matrix_lumps_the_positive_couplings_and_keeps_row_sums():
+    """P = J_up + T_- + diag(T_+ 1): T's positive off-diagonal entries move onto their rows'
+    diagonals, the negative ones and the diagonal stay, and every row sum is kept."""
+    import numpy as np
+    import scipy.sparse as sp
+
+    from fvsolver.oxygen.iteration import preconditioning_matrix
+
+    rng = np.random.default_rng(3)
+    n = 40
+    J_up = sp.random(n, n, density=0.1, random_state=4, format="csr")
+    J_up = (-J_up + sp.diags(np.asarray(J_up.sum(axis=1)).ravel() + 1.0)).tocsr()
+    T = sp.random(n, n, density=0.15, random_state=5, format="csr")
+    T.data = rng.standard_normal(T.nnz)
+    P = preconditioning_matrix(J_up, T)
+    ones = np.ones(n)
+    assert np.allclose(P @ ones, J_up @ ones + T @ ones, rtol=0, atol=1e-12)
+    off = (P - sp.diags(P.diagonal())).toarray()
+    assert off.max() <= 1e-15  # J_up's off-diagonals are <= 0, and T's positive ones moved
+    Td = T.toarray()
+    neg = np.where(Td < 0, Td, 0.0) - np.diag(np.diag(np.where(Td < 0, Td, 0.0)))
+    expect_off = (J_up - sp.diags(J_up.diagonal())).toarray() + neg
+    assert np.allclose(off, expect_off, rtol=0, atol=1e-12)
