@@ -45,6 +45,15 @@ WORKLOADS = {
     # fixed costs (minutes)
     "c3_deferred_half_dx50um": {"kind": "y_vein", "dx": 0.05e-3, "quick": False,
                                 "oxygen": True, "geometry": {"half_domain": True}},
+    # the smooth limiter's Newton (AMG-preconditioned GMRES, pseudo-transient continuation)
+    # on the same half domain at 50 um and at 25 um (3.0e6 fluid cells, ~8 GB, tens of
+    # minutes)
+    "c3_smooth_half_dx50um": {"kind": "y_vein", "dx": 0.05e-3, "quick": False, "oxygen": True,
+                              "geometry": {"half_domain": True},
+                              "settings": {"oxygen": {"scheme": "vanalbada_smooth"}}},
+    "c3_smooth_half_dx25um": {"kind": "y_vein", "dx": 0.025e-3, "quick": False,
+                              "oxygen": True, "geometry": {"half_domain": True},
+                              "settings": {"oxygen": {"scheme": "vanalbada_smooth"}}},
 }
 
 
@@ -124,6 +133,8 @@ def _measure(name: str) -> dict:
            "output": {"vtk": False, "plots": False}}
     if "flow" in spec:
         raw["flow"] = {"model": spec["flow"]}
+    for section, values in spec.get("settings", {}).items():
+        raw.setdefault(section, {}).update(values)
     case = case_from_dict(raw)
     t0 = time.perf_counter()
     geom = build_geometry(case)

@@ -9,7 +9,12 @@ calibrated on the measured peaks of ``fvsolver bench`` (summed PSS of the proces
 Stokes 0.39 GB at 1.4e5 cells and 2.17 GB at 1.1e6 (1840 B per cell between them; the GMRES
 basis of 16 saddle-point vectors is 0.34 GB of it at 1.1e6), the C1
 plasma oxygen stage 0.97 GB and C2 red cells 1.1 GB at 1.1-1.3e6 cells (860-870 B per cell);
-the constants round these up by about 10 %.  A run whose estimate exceeds the limit (default
+the constants round these up by about 10 %.  Those boxes were ~78 % fluid.  A kind whose box
+is mostly solid estimates its fluid share f by sampling its lumen
+(:meth:`~fvsolver.geometry.vessel.Vessel.fluid_fraction`; the Y-vein's inclined branches
+leave f = 0.18), and is charged BOX + f per_cell / 0.78 per box cell: on the half Y-vein at
+50 um (2.0e6 box cells) 1.35 GB against 1.06 GB measured (maximum RSS of a whole run with
+Stokes).  A run whose estimate exceeds the limit (default
 80 % of this machine's memory) is refused as bad input, naming ``grid.spacing``.
 """
 
@@ -23,6 +28,11 @@ BASE = 0.2e9  # interpreter, numpy, scipy, VTK [bytes]
 STOKES = 2000.0  # bytes per box cell with Stokes flow (matrices, multigrid, GMRES basis)
 OXYGEN = 1000.0  # bytes per box cell otherwise (mesh, Jacobian, AMG levels, GMRES basis)
 DEFAULT_FRACTION = 0.8
+# kinds that estimate their box's fluid share (``Vessel.fluid_fraction``): BOX bytes per box
+# cell (masks, apertures, signed distances) plus the per-cell costs above per fluid cell,
+# scaled from the boxes they were measured on, which were FITTED_FLUID fluid
+BOX = 100.0
+FITTED_FLUID = 0.78
 
 
 def machine_memory() -> int:
@@ -50,7 +60,10 @@ def parse_size(key: str, text: str) -> int:
 def estimate_peak_memory(case, grid) -> int:
     """Peak memory [bytes] of solving ``case`` on ``grid`` (module docstring)."""
     per_cell = STOKES if case.flow.model == "stokes" else OXYGEN
-    return int(BASE + grid.n_cells * per_cell)
+    fraction = case.geometry.fluid_fraction(case)
+    if fraction is None:
+        return int(BASE + grid.n_cells * per_cell)
+    return int(BASE + grid.n_cells * (BOX + fraction * per_cell / FITTED_FLUID))
 
 
 def gb(n: float) -> str:

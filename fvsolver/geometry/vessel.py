@@ -11,6 +11,8 @@ ask of the kind's name:
     check(case)        refuse (CaseError) inputs this kind cannot take
     grid(case)         the voxel grid it will use, without voxelizing (resources are
                        estimated from it before anything is allocated)
+    fluid_fraction     (case) -> the fluid share of that grid's box, sampled without
+                       voxelizing, or None (kinds whose box is mostly fluid)
     build(case)        voxelize -> :class:`~fvsolver.geometry.domain.Geometry`, which carries
                        the boundary roles, hydraulic diameter, inlet sections and wall line
     straight_tube      a z-invariant circular tube (``radius``): exact Poiseuille flow exists
@@ -57,6 +59,12 @@ class Vessel:
 
     def build(self, case):
         raise NotImplementedError(f"{type(self).__name__}.build")
+
+    def fluid_fraction(self, case) -> float | None:
+        """The fraction of the grid's box that is fluid, estimated without voxelizing (for
+        the memory estimate of :mod:`fvsolver.resources`), or None: unknown (the estimate
+        then charges every box cell as fluid, which is right for boxes fitted to a tube)."""
+        return None
 
 
 VESSELS: dict[str, type[Vessel]] = {}

@@ -97,6 +97,17 @@ class YVein(Vessel):
         return replace(grid, shape=(grid.shape[0], ny, grid.shape[2]),
                        origin=(grid.origin[0], 0.0, grid.origin[2]))
 
+    def fluid_fraction(self, case) -> float:
+        """The share of the box inside the lumen, from the lumen's signed distance at the
+        centres of a lattice of at most 64^3 points over the box (the inclined branches
+        leave ~5 box cells per fluid cell)."""
+        lumen, _, _, _, _ = self._layout()
+        grid = self.grid(case)
+        axes = [grid.origin[b] + (np.arange(n) + 0.5) * (grid.upper[b] - grid.origin[b]) / n
+                for b, n in enumerate(min(64, m) for m in grid.shape)]
+        x, y, z = np.meshgrid(*axes, indexing="ij")
+        return float(np.mean(lumen(x, y, z) < 0))
+
     def build(self, case) -> Geometry:
         lumen, _, _, z_in, _ = self._layout()
         grid = self.grid(case)
