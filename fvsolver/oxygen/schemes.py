@@ -22,18 +22,18 @@ only when q = c (``linear_only``):
     tvd_vanalbada the same with psi(r) = (r^2 + r) / (r^2 + 1), r > 0 (van Albada 1982),
                   smooth in r, which helps the deferred correction converge
     vanalbada_smooth  upwind plus F phi(a, b) / 2 with van Albada's limiter in its original
-                  slope form, a = q_D - q_U, b = q_U - q_UU,
-                      phi = [a (b^2 + e) + b (a^2 + e)] / (a^2 + b^2 + 2 e),
-                      e = SMOOTH_EPS^2 (q_U^2 + q_D^2) + (SMOOTH_FLOOR q_in)^2,
-                  without the switch to 0 where ab < 0: phi is smooth in q (for |a|, |b| >>
-                  sqrt(e) the r-form van Albada where ab > 0, at most about the smaller
-                  difference where ab < 0; Fromm's linear scheme where the differences are
-                  below sqrt(e), a scale relative to the local values, so depleted regions
-                  keep the full limiter).  Second order where smooth; not TVD: it can
-                  overshoot (0.24 % above c_in at a wall on the 50 um half Y-vein).
-                  Solved by Newton with its exact Jacobian from the first step
-                  (docs/solver-notes.md: 9-16 steps where tvd_vanalbada's deferred
-                  correction takes 73 to > 150)
+                  slope form, a = q_D - q_U, b = q_U - q_UU, and a smooth switch:
+                      phi = [a (b^2 + e) + b (a^2 + e)] / (a^2 + b^2 + 2 e) w,
+                      w = (1 + a b / sqrt((a b)^2 + e^2)) / 2,
+                      e = SMOOTH_EPS^2 (q_U^2 + q_D^2) + (SMOOTH_FLOOR q_in)^2:
+                  where |a b| >> e it is the r-form van Albada (w = 1 where ab > 0, 0 at
+                  extrema), in between smooth in q (Fromm's linear scheme where both
+                  differences are below sqrt(e), a scale relative to the local values, so
+                  depleted regions keep the full limiter).  Second order where smooth;
+                  bounded to the blend's width: 0.06-0.08 % above c_in at the Y-vein's
+                  wall_avoid wall (0.4-1.2 % without the switch w).  Solved by Newton with
+                  its exact Jacobian from the first step (docs/solver-notes.md: 11-15 steps
+                  at 100 um where tvd_vanalbada's deferred correction takes 73 to > 150)
 """
 
 from __future__ import annotations
@@ -177,19 +177,29 @@ def _differences(q, mesh, F, q_inlet):
 
 def _smooth_limiter(q, mesh, F, q_inlet):
     """The vanalbada_smooth limiter per face (module docstring) and its derivatives: phi,
-    dphi/da, dphi/db and dphi/de times de/dq_U, de/dq_D (e depends on q_U and q_D)."""
+    dphi/da, dphi/db and dphi/de times de/dq_U, de/dq_D (e depends on q_U and q_D).
+
+    phi = phi_0 w: phi_0 the regularised slope form, w = (1 + t / sqrt(t^2 + e^2)) / 2 with
+    t = a b the smooth switch (w -> 1 where t >> e, -> 0 where -t >> e)."""
     U, D, UU, ok, ghost, b, a = _differences(q, mesh, F, q_inlet)
     scale = q_inlet if q_inlet else float(np.abs(q).max(initial=0.0))
     e = SMOOTH_EPS ** 2 * (q[U] ** 2 + q[D] ** 2) + (SMOOTH_FLOOR * scale) ** 2
     e = np.maximum(e, 1e-300)
     num = a * (b * b + e) + b * (a * a + e)
     den = a * a + b * b + 2.0 * e
-    phi = num / den
-    d_a = (b * b + e + 2.0 * a * b) / den - num * 2.0 * a / den ** 2
-    d_b = (a * a + e + 2.0 * a * b) / den - num * 2.0 * b / den ** 2
-    d_e = ((a + b) * den - 2.0 * num) / den ** 2
-    k = 2.0 * SMOOTH_EPS ** 2 * d_e
-    return U, D, UU, ok, ghost, phi, d_a, d_b, k * q[U], k * q[D]
+    phi0 = num / den
+    p_a = (b * b + e + 2.0 * a * b) / den - num * 2.0 * a / den ** 2
+    p_b = (a * a + e + 2.0 * a * b) / den - num * 2.0 * b / den ** 2
+    p_e = ((a + b) * den - 2.0 * num) / den ** 2
+    t = a * b
+    root = np.sqrt(t * t + e * e)
+    w = 0.5 * (1.0 + t / root)
+    w_t = 0.5 * e * e / root ** 3
+    w_e = -0.5 * t * e / root ** 3
+    d_a = p_a * w + phi0 * w_t * b
+    d_b = p_b * w + phi0 * w_t * a
+    k = 2.0 * SMOOTH_EPS ** 2 * (p_e * w + phi0 * w_e)
+    return U, D, UU, ok, ghost, phi0 * w, d_a, d_b, k * q[U], k * q[D]
 
 
 def limited_correction(scheme, q, mesh, F, q_inlet=None) -> np.ndarray:
