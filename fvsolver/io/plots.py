@@ -287,8 +287,10 @@ def slices_figure(slices: list, path: str | Path, title: str = "") -> Path:
                              else (4.5 * n, 5))
     top = max(float(np.nanmax(np.where(s["fluid"], s["c"], np.nan))) for _, s in slices)
     im = None
-    for ax, (label, sl) in zip(axes.ravel(), slices):
+    for i, (ax, (label, sl)) in enumerate(zip(axes.ravel(), slices)):
         im = _draw_slice(plt, ax, {**sl, "c_scale": top}, label)
+        if not stacked and i > 0:
+            ax.set_ylabel("")  # side by side: one axis label, on the left panel
     fig.suptitle(title)
     fig.colorbar(im, ax=axes, label="plasma O2 [molecules/m^3]", shrink=0.8)
     return _save_untight(plt, fig, path)

@@ -70,8 +70,8 @@ class OxygenSystem:
     def limited_jacobian(self, mesh: OxygenMesh, blood, c: np.ndarray) -> sp.csr_matrix:
         """d/dc of the limited part T(q(c)): T'(q) diag(F'(c)) (:func:`.schemes.limited_jacobian`;
         the Newton tail of the iteration adds it to :meth:`jacobian`)."""
-        T = limited_jacobian(self.scheme, blood.F(c), mesh, mesh.F, self.q_inlet)
-        return (T @ sp.diags(blood.dF(c))).tocsr()
+        return limited_jacobian(self.scheme, blood.F(c), mesh, mesh.F, self.q_inlet,
+                                col_scale=blood.dF(c))
 
     def jacobian(self, blood, c: np.ndarray | None = None) -> sp.csr_matrix:
         """dR/dc without the limited part: C diag(F'(c)) + L + K (c None: plasma, F' = 1);

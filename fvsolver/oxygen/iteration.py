@@ -230,9 +230,10 @@ def iterate(system, mesh, blood, c0: np.ndarray, solver: LinearSolver, *, linear
             T = system.limited_jacobian(mesh, blood, c)
             cfl = PTC_CFL0 if cfl is None else cfl
             J_up = (J_up + sp.diags(J_up.diagonal() / cfl)).tocsr()  # pseudo-time term
-            dc = solver.solve_preconditioned((J_up + T).tocsr(), preconditioning_matrix(J_up, T),
-                                             -r, max(floor, min(0.1, history[-1])))
-            del J_up, T
+            J, P = (J_up + T).tocsr(), preconditioning_matrix(J_up, T)
+            del J_up, T  # only J and P live through the solve
+            dc = solver.solve_preconditioned(J, P, -r, max(floor, min(0.1, history[-1])))
+            del J, P
             c, r, lam = _line_search(system, mesh, blood, c, r, dc)
             cfl *= PTC_GROW if lam == 1.0 else (1.0 if lam >= 0.25 else PTC_SHRINK)
             history.append(float(np.linalg.norm(r) / bnorm))

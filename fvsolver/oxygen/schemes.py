@@ -175,59 +175,81 @@ def _differences(q, mesh, F, q_inlet):
     return U, D, UU, ok, ghost, q[U] - qUU, q[D] - q[U]
 
 
-def _smooth_limiter(q, mesh, F, q_inlet):
-    """The vanalbada_smooth limiter per face (module docstring) and its derivatives: phi,
+def _smooth_limiter(q, mesh, F, q_inlet, derivatives: bool = True):
+    """The vanalbada_smooth limiter per face (module docstring) and, if ``derivatives``,
     dphi/da, dphi/db and dphi/de times de/dq_U, de/dq_D (e depends on q_U and q_D).
 
     phi = phi_0 w: phi_0 the regularised slope form, w = (1 + t / sqrt(t^2 + e^2)) / 2 with
-    t = a b the smooth switch (w -> 1 where t >> e, -> 0 where -t >> e)."""
+    t = a b the smooth switch (w -> 1 where t >> e, -> 0 where -t >> e).  With
+    den = a^2 + b^2 + 2 e:  dphi_0/da = (b^2 + e + 2ab - 2a phi_0) / den,  dphi_0/db the
+    same with a, b exchanged, dphi_0/de = (a + b - 2 phi_0) / den;  dw/dt = e^2 / (2 root^3),
+    dw/de = -t e / (2 root^3), root = sqrt(t^2 + e^2).  Face-sized temporaries are freed as
+    soon as they are used (they set the oxygen stage's peak memory)."""
     U, D, UU, ok, ghost, b, a = _differences(q, mesh, F, q_inlet)
     scale = q_inlet if q_inlet else float(np.abs(q).max(initial=0.0))
-    e = SMOOTH_EPS ** 2 * (q[U] ** 2 + q[D] ** 2) + (SMOOTH_FLOOR * scale) ** 2
-    e = np.maximum(e, 1e-300)
-    num = a * (b * b + e) + b * (a * a + e)
+    qU, qD = q[U], q[D]
+    e = qU * qU
+    e += qD * qD
+    e *= SMOOTH_EPS ** 2
+    e += (SMOOTH_FLOOR * scale) ** 2
+    np.maximum(e, 1e-300, out=e)
+    ab = a * b
     den = a * a + b * b + 2.0 * e
-    phi0 = num / den
-    p_a = (b * b + e + 2.0 * a * b) / den - num * 2.0 * a / den ** 2
-    p_b = (a * a + e + 2.0 * a * b) / den - num * 2.0 * b / den ** 2
-    p_e = ((a + b) * den - 2.0 * num) / den ** 2
-    t = a * b
-    root = np.sqrt(t * t + e * e)
-    w = 0.5 * (1.0 + t / root)
+    phi0 = (a * (b * b + e) + b * (a * a + e)) / den
+    root = np.sqrt(ab * ab + e * e)
+    w = 0.5 * (1.0 + ab / root)
+    if not derivatives:
+        phi0 *= w
+        return U, D, UU, ok, ghost, phi0
     w_t = 0.5 * e * e / root ** 3
-    w_e = -0.5 * t * e / root ** 3
-    d_a = p_a * w + phi0 * w_t * b
-    d_b = p_b * w + phi0 * w_t * a
-    k = 2.0 * SMOOTH_EPS ** 2 * (p_e * w + phi0 * w_e)
-    return U, D, UU, ok, ghost, phi0 * w, d_a, d_b, k * q[U], k * q[D]
+    del root
+    d_a = (b * b + e + 2.0 * ab - 2.0 * a * phi0) / den * w + phi0 * w_t * b
+    d_b = (a * a + e + 2.0 * ab - 2.0 * b * phi0) / den * w + phi0 * w_t * a
+    # d/de of phi_0 w: (a + b - 2 phi_0) / den w + phi_0 dw/de, dw/de = -t w_t / e
+    k = ((a + b - 2.0 * phi0) / den * w - phi0 * ab * w_t / e) * (2.0 * SMOOTH_EPS ** 2)
+    del den, w_t, ab, e
+    phi0 *= w
+    return U, D, UU, ok, ghost, phi0, d_a, d_b, k * qU, k * qD
 
 
 def limited_correction(scheme, q, mesh, F, q_inlet=None) -> np.ndarray:
     """Per interior face the scheme's limited part of the flux P -> N."""
     if scheme.smooth:
-        *_, ok, _, phi, _, _, _, _ = _smooth_limiter(q, mesh, F, q_inlet)
+        *_, ok, _, phi = _smooth_limiter(q, mesh, F, q_inlet, derivatives=False)
         return 0.5 * F * np.where(ok, phi, 0.0)
     return tvd_correction(q, mesh, F, scheme.limiter, q_inlet)
 
 
-def _face_jacobian(mesh, n: int, cells, weights, ok, ghost):
+def _face_jacobian(mesh, n: int, cells, weights, ok, ghost, col_scale=None):
     """The (n, n) matrix of a face flux's derivative: the weights (w_U, w_D, w_UU) at the
     columns of the faces' cells (U, D, UU), + on row P and - on row N, on the faces ``ok``
-    (the far-upwind column only where it is a cell, not the inlet ghost)."""
+    (the far-upwind column only where it is a cell, not the inlet ghost), each column j
+    times ``col_scale[j]`` if given (the chain rule's diag(dq/dc) on the right).  Built as
+    one preallocated triplet list with 32-bit indices: the face-sized pieces of a list of
+    parts and their joined copy were 1.5 kB per cell of the oxygen stage's peak."""
     import scipy.sparse as sp
 
     U, D, UU = cells
-    has_uu = ok & ~ghost
-    rows, cols, vals = [], [], []
-    for col, w, m in zip((U, D, np.maximum(UU, 0)), weights, (ok, ok, has_uu)):
-        rows += [mesh.P[m], mesh.N[m]]
-        cols += [col[m], col[m]]
-        vals += [w[m], -w[m]]
-    return sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
-                         shape=(n, n))
+    parts = ((U, weights[0], ok), (D, weights[1], ok), (np.maximum(UU, 0), weights[2],
+                                                          ok & ~ghost))
+    counts = [int(m.sum()) for _, _, m in parts]
+    size = 2 * sum(counts)
+    idx = np.int32 if n < 2 ** 31 else np.int64
+    rows, cols, vals = np.empty(size, idx), np.empty(size, idx), np.empty(size)
+    pos = 0
+    for (col, w, m), k in zip(parts, counts):
+        c = col[m]
+        v = w[m] if col_scale is None else w[m] * col_scale[c]
+        for sign, row in ((1.0, mesh.P), (-1.0, mesh.N)):
+            rows[pos:pos + k] = row[m]
+            cols[pos:pos + k] = c
+            vals[pos:pos + k] = sign * v
+            pos += k
+        del c, v
+    return sp.csr_matrix((vals, (rows, cols)), shape=(n, n))
 
 
-def limited_jacobian(scheme, q, mesh, F, q_inlet=None):
+def limited_jacobian(scheme, q, mesh, F, q_inlet=None, col_scale=None):
     """d/dq of the limited part of the residual (row P +, row N -): :func:`tvd_jacobian`,
     or for the smooth limiter
 
@@ -237,17 +259,17 @@ def limited_jacobian(scheme, q, mesh, F, q_inlet=None):
     (the inlet ghost q_UU = 2 q_in - q_U folds its column into U's).  Checked against finite
     differences in the tests."""
     if not scheme.smooth:
-        return tvd_jacobian(q, mesh, F, scheme.limiter, scheme.dlimiter, q_inlet)
+        return tvd_jacobian(q, mesh, F, scheme.limiter, scheme.dlimiter, q_inlet, col_scale)
     U, D, UU, ok, ghost, _, d_a, d_b, e_u, e_d = _smooth_limiter(q, mesh, F, q_inlet)
     half = 0.5 * F
     w_d = half * (d_a + e_d)
     w_uu = -half * d_b
     w_u = half * (d_b - d_a + e_u) + np.where(ghost, half * d_b, 0.0)
-    return _face_jacobian(mesh, len(q), (U, D, UU), (w_u, w_d, w_uu), ok, ghost)
+    return _face_jacobian(mesh, len(q), (U, D, UU), (w_u, w_d, w_uu), ok, ghost, col_scale)
 
 
 def tvd_jacobian(q: np.ndarray, mesh, F: np.ndarray, limiter, dlimiter,
-                 q_inlet: float | None = None):
+                 q_inlet: float | None = None, col_scale=None):
     """d/dq of the limited part of the residual, sum over faces of +-corr (row P +, row N -),
     corr = F psi(r) (q_D - q_U) / 2, r = (q_U - q_UU) / (q_D - q_U):
 
@@ -263,7 +285,7 @@ def tvd_jacobian(q: np.ndarray, mesh, F: np.ndarray, limiter, dlimiter,
     w_d = half * (psi - dpsi * r)
     w_u = half * dpsi - w_d
     w_u = np.where(ghost, w_u - w_uu, w_u)
-    return _face_jacobian(mesh, len(q), (U, D, UU), (w_u, w_d, w_uu), good, ghost)
+    return _face_jacobian(mesh, len(q), (U, D, UU), (w_u, w_d, w_uu), good, ghost, col_scale)
 
 
 def tvd_correction(q: np.ndarray, mesh, F: np.ndarray, limiter=van_leer,
