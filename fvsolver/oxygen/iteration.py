@@ -27,9 +27,10 @@ J_up the Jacobian without the limited part, whose diagonal is each cell's outflo
 (convective and diffusive), so CFL_k is a local pseudo-time step in units of the cells'
 residence times.  CFL_0 = ``PTC_CFL0``; CFL grows by ``PTC_GROW`` after a full step and
 shrinks by ``PTC_SHRINK`` after one the line search cut below 1/4, so the iteration turns
-into Newton's (quadratic) near the solution.  Without it, Newton from the uniform inlet value
-on the smooth limiter takes damped steps of 1/128 (22 steps on the 0.3 mm half Y-vein's
-wall_avoid, 28 on the 100 um one's fraction); with it 8 and 11 (docs/solver-notes.md).
+into Newton's (quadratic) near the solution.  Without it, Newton on the smooth limiter takes
+damped steps down to 1/128: 28 steps on the 100 um half Y-vein's fraction from the uniform
+inlet value, 22 on the 0.3 mm one's wall_avoid from the upwind solution; with it 11 and 8
+(docs/solver-notes.md).
 
 These steps are solved by GMRES on J (with the pseudo-time term) preconditioned by one
 multigrid V-cycle of the M-matrix-like
