@@ -142,7 +142,6 @@ class LinearSolver:
             raise ConvergenceError("oxygen GMRES", res.iterations, res.residual, rtol)
         return res.x
 
-
     def solve_preconditioned(self, J: sp.csr_matrix, P: sp.csr_matrix, rhs: np.ndarray,
                              rtol: float) -> np.ndarray:
         """Solve J x = rhs to ``rtol`` by GMRES preconditioned by one V-cycle of a hierarchy
