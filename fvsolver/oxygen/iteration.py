@@ -229,7 +229,8 @@ def iterate(system, mesh, blood, c0: np.ndarray, solver: LinearSolver, *, linear
             J_up = system.jacobian(blood, c)
             T = system.limited_jacobian(mesh, blood, c)
             cfl = PTC_CFL0 if cfl is None else cfl
-            J_up = (J_up + sp.diags(J_up.diagonal() / cfl)).tocsr()  # pseudo-time term
+            # the pseudo-time term diag(J_up) / CFL, in place on J_up's diagonal entries
+            J_up.data[system.diag_pos] *= 1.0 + 1.0 / cfl
             J, P = (J_up + T).tocsr(), preconditioning_matrix(J_up, T)
             del J_up, T  # only J and P live through the solve
             dc = solver.solve_preconditioned(J, P, -r, max(floor, min(0.1, history[-1])))
