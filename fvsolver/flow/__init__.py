@@ -15,7 +15,7 @@ from .stokes import EndCondition, StokesSystem, assemble_stokes
 log = logging.getLogger(__name__)
 
 __all__ = ["FlowField", "solve_flow", "assemble_stokes", "cross_section_profile",
-           "EndCondition", "StokesSystem"]
+           "end_conditions", "flow_field", "system_faces", "EndCondition", "StokesSystem"]
 
 
 @dataclass(frozen=True)
@@ -122,24 +122,31 @@ def _empty_pressure_drop(geometry, flow_cfg, flow_rate):
     return solve_flow(empty, flow_cfg).pressure_drop
 
 
-def solve_flow(geometry, flow_cfg, *, callback=None) -> FlowField:
-    """Solve the flow of ``flow_cfg`` (a :class:`~fvsolver.case.FlowConfig`) in ``geometry``."""
-    grid = geometry.grid
-    nx, ny, nz = grid.shape
-    h = np.asarray(grid.spacing)
-    mu = flow_cfg.viscosity
-    U = flow_cfg.mean_speed
-    fluid = geometry.fluid_mask()
-    if flow_cfg.model == "poiseuille":
-        return _poiseuille(geometry, flow_cfg)
+def end_conditions(geometry, flow_cfg) -> dict:
+    """{'inlet': EndCondition, 'outlet': EndCondition} of ``flow_cfg``: a profile end carries
+    the discrete fully developed profile of its plane at the case's flow rate (a 2-D
+    problem on the plane alone, :meth:`~fvsolver.geometry.Geometry.end_plane`)."""
+    nz = geometry.grid.shape[2]
     conds = {}
     for end, kind, k, area in (("inlet", flow_cfg.inlet, 0, geometry.inlet_area),
                                ("outlet", flow_cfg.outlet, nz, geometry.outlet_area)):
         if kind == "profile":
-            prof, _ = cross_section_profile(geometry, k, U * area)
+            prof, _ = cross_section_profile(geometry.end_plane(k), 0 if k == 0 else 1,
+                                            flow_cfg.mean_speed * area)
             conds[end] = EndCondition("profile", prof)
         else:
             conds[end] = EndCondition("pressure", pressure=0.0)
+    return conds
+
+
+def solve_flow(geometry, flow_cfg, *, callback=None) -> FlowField:
+    """Solve the flow of ``flow_cfg`` (a :class:`~fvsolver.case.FlowConfig`) in ``geometry``."""
+    grid = geometry.grid
+    h = np.asarray(grid.spacing)
+    mu = flow_cfg.viscosity
+    if flow_cfg.model == "poiseuille":
+        return _poiseuille(geometry, flow_cfg)
+    conds = end_conditions(geometry, flow_cfg)
     system = assemble_stokes(geometry, mu, conds["inlet"], conds["outlet"])
     # Scaled unknowns: momentum rows / mu, pressure q = p / (mu s), continuity rows * s with
     # s = 1 / h_min, so every row of the residual is in units of (m/s) / m^2.
@@ -155,8 +162,19 @@ def solve_flow(geometry, flow_cfg, *, callback=None) -> FlowField:
                            masks=system.unknown_masks(grid))
     n_u = sum(system.sizes)
     u = x[:n_u]
-    p_cells = x[n_u:] * mu * s
     div = system.D @ u - system.g
+    faces = system_faces(system, grid, u)
+    pressure = np.zeros(grid.shape)
+    pressure.flat[system.cell_index] = x[n_u:] * mu * s
+    pcells = np.zeros(grid.shape, bool)
+    pcells.flat[system.cell_index] = True
+    return flow_field(geometry, flow_cfg, conds, faces, pressure, pcells,
+                      float(np.abs(div).max()) if div.size else 0.0, info)
+
+
+def system_faces(system: StokesSystem, grid, u: np.ndarray) -> list[np.ndarray]:
+    """Per axis the face-velocity array of the unknowns ``u`` (in the system's order) and
+    the system's Dirichlet faces."""
     cuts = np.cumsum([0] + list(system.sizes))
     faces = []
     for a in range(3):
@@ -165,22 +183,32 @@ def solve_flow(geometry, flow_cfg, *, callback=None) -> FlowField:
         kidx, kval = system.known[a]
         arr.flat[kidx] = kval
         faces.append(arr)
-    pressure = np.zeros(grid.shape)
-    pressure.flat[system.cell_index] = p_cells
-    pcells = np.zeros(grid.shape, bool)
-    pcells.flat[system.cell_index] = True
+    return faces
+
+
+def flow_field(geometry, flow_cfg, conds, faces, pressure, pcells, divergence_max, info,
+               pressure_drop_empty=None) -> FlowField:
+    """The FlowField of solved face velocities and pressures: flow rates through the end
+    planes and the branches' inlet sections, the pressure drop, and the empty-vessel drop
+    (given, or :func:`_empty_pressure_drop`)."""
+    grid = geometry.grid
+    nz = grid.shape[2]
+    h = grid.spacing
+    fluid = geometry.fluid_mask()
     dA = h[0] * h[1]
     q_in = float(faces[2][:, :, 0].sum() * dA)
     q_out = float(faces[2][:, :, nz].sum() * dA)
     dp = (_end_pressure(pressure, pcells, fluid, 0, 1, conds["inlet"])
           - _end_pressure(pressure, pcells, fluid, nz - 1, nz - 2, conds["outlet"]))
-    dp0 = _empty_pressure_drop(geometry, flow_cfg, q_in) if geometry.robots else dp
+    dp0 = pressure_drop_empty
+    if dp0 is None:
+        dp0 = _empty_pressure_drop(geometry, flow_cfg, q_in) if geometry.robots else dp
     branches = {name: float(faces[2][:, :, 0][section].sum() * dA)
                 for name, section in geometry.inlet_sections.items()}
     log.info("stokes: %d iterations, residual %.2e, Q = %.4e m^3/s, dp = %.4e Pa",
              info.iterations, info.residual, q_in, dp)
     return FlowField(tuple(faces), pressure, pcells, q_in, q_out, float(dp), float(dp0),
-                     float(np.abs(div).max()) if div.size else 0.0, branches, info, U)
+                     divergence_max, branches, info, flow_cfg.mean_speed)
 
 
 def _poiseuille(geometry, flow_cfg) -> FlowField:

@@ -66,24 +66,31 @@ def cross_section_profile(geometry, plane_k: int, flow_rate: float) -> tuple[np.
     return out, phi_flux
 
 
-def _plane_solutions(system: StokesSystem, nz: int) -> np.ndarray:
-    """phi of -lap_xy phi = 1 on every plane of z-face unknowns, in A[2]'s row order.
-
-    The in-plane part of A[2] (its off-diagonals within a plane, unscaled from the half
-    volume of the end planes, plus ``plane_diag``) is mu times the operator of
-    :func:`cross_section_profile` on each plane, block diagonal over the planes.  Each
-    plane's block is solved directly; planes with identical blocks (a tube's planes away
-    from the robots) share one solve.
-    """
+def plane_operator(system: StokesSystem, nz: int) -> sp.csr_matrix:
+    """The in-plane part of A[2] as the operator of :func:`cross_section_profile` on every
+    plane of z-face unknowns, in A[2]'s row order (block diagonal over the planes): its
+    off-diagonals within a plane, unscaled from the half volume of the end planes, plus
+    ``plane_diag``, over mu."""
     A2 = system.A[2].tocoo()
     n = A2.shape[0]
     k_of = system.face_index[2] % (nz + 1)
     half = np.where((k_of == 0) | (k_of == nz), 0.5, 1.0)
     keep = (A2.row != A2.col) & (k_of[A2.row] == k_of[A2.col])
     diag = np.arange(n)
-    L = sp.csr_matrix((np.concatenate([A2.data[keep] / half[A2.row[keep]], system.plane_diag])
-                       / system.mu, (np.concatenate([A2.row[keep], diag]),
-                                     np.concatenate([A2.col[keep], diag]))), shape=A2.shape)
+    return sp.csr_matrix((np.concatenate([A2.data[keep] / half[A2.row[keep]],
+                                          system.plane_diag]) / system.mu,
+                          (np.concatenate([A2.row[keep], diag]),
+                           np.concatenate([A2.col[keep], diag]))), shape=A2.shape)
+
+
+def _plane_solutions(system: StokesSystem, nz: int) -> np.ndarray:
+    """phi of -lap_xy phi = 1 on every plane of z-face unknowns, in A[2]'s row order
+    (:func:`plane_operator`).  Each plane's block is solved directly; planes with identical
+    blocks (a tube's planes away from the robots) share one solve.
+    """
+    L = plane_operator(system, nz)
+    n = L.shape[0]
+    k_of = system.face_index[2] % (nz + 1)
     order = np.argsort(k_of, kind="stable")  # rows are in C order, with k fastest
     L = L[order][:, order].tocsr()
     L.sort_indices()

@@ -143,12 +143,17 @@ def _connected_faces(geometry, masks):
     return out
 
 
-def assemble_stokes(geometry, mu: float, inlet: EndCondition, outlet: EndCondition) -> StokesSystem:
-    """Assemble the MAC Stokes system of the module docstring for ``geometry``."""
+def assemble_stokes(geometry, mu: float, inlet: EndCondition, outlet: EndCondition, *,
+                    drop_pockets: bool = True) -> StokesSystem:
+    """Assemble the MAC Stokes system of the module docstring for ``geometry``.
+    ``drop_pockets``: leave out fluid faces with no path to an open end (False for a PETSc
+    rank's slab, whose local connectivity is not the vessel's)."""
     grid = geometry.grid
     h = np.asarray(grid.spacing)
     nx, ny, nz = grid.shape
-    masks = _connected_faces(geometry, [geometry.fluid_mask(a) for a in range(3)])
+    masks = [geometry.fluid_mask(a) for a in range(3)]
+    if drop_pockets:
+        masks = _connected_faces(geometry, masks)
     ends = {0: inlet, nz: outlet}
 
     # unknown faces and Dirichlet faces per component

@@ -97,7 +97,19 @@ class Geometry:
         """The same vessel on the layers x_lo <= i < x_hi of the grid (a PETSc rank's slab
         and its ghost layers): the box sides stay those of the whole grid."""
         g = self.grid
-        grid = g.part((x_lo, 0, 0), (x_hi, g.shape[1], g.shape[2]))
+        return self.part((x_lo, 0, 0), (x_hi, g.shape[1], g.shape[2]))
+
+    def end_plane(self, k: int) -> "Geometry":
+        """The one cell layer next to z-face plane k (0 or nz) of the grid: its fluid_mask(2)
+        holds that plane (index 0 of the part for k = 0, 1 for k = nz), so a cross-section
+        problem on it needs no more than the plane."""
+        g = self.grid
+        k0 = 0 if k == 0 else k - 1
+        return self.part((0, 0, k0), (g.shape[0], g.shape[1], k0 + 1))
+
+    def part(self, lo, hi) -> "Geometry":
+        """The same vessel on the cells lo <= index < hi of the grid."""
+        grid = self.grid.part(lo, hi)
         return Geometry(self.vessel, grid, self.lumen, self.robots, open_ends=self.open_ends,
                         inlet_area=self.inlet_area, outlet_area=self.outlet_area,
                         length=self.length, hydraulic_diameter=self.hydraulic_diameter,

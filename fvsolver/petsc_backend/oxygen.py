@@ -30,49 +30,30 @@ writer are not on this backend yet: such cases are refused by name.
 from __future__ import annotations
 
 import logging
-import os
 import time
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
-from .errors import CaseError, ConvergenceError
+from ..errors import ConvergenceError
+from .comm import GHOST, allsum, petsc, rank, slabs
 
 log = logging.getLogger(__name__)
 
-GHOST = 2  # layers of the neighbours' slabs each rank builds
 
 
-def petsc():
-    """petsc4py's PETSc module, initialised, or CaseError saying how to install it."""
-    try:
-        import petsc4py
-
-        petsc4py.init()
-        from petsc4py import PETSc
-    except ImportError:
-        raise CaseError("solver.backend", "'petsc' needs petsc4py (pip install '.[petsc]' "
-                        "after the steps in the README's 'PETSc backend' section)") from None
-    return PETSc
 
 
-def rank() -> int:
-    """This process's rank in COMM_WORLD under mpiexec (from the OpenMPI or MPICH
-    environment, so the command line can ask before petsc4py is imported), else 0."""
-    for var in ("OMPI_COMM_WORLD_RANK", "PMI_RANK"):
-        if os.environ.get(var, "").isdigit():
-            return int(os.environ[var])
-    return 0
 
 
 def _plasma_system(geometry, case):
     """(mesh, system, scheme) of the still-fluid plasma problem on ``geometry`` (a rank's
     slab, or the whole grid for rank 0's output): the serial path's mesh and assembly."""
-    from .oxygen import SCHEMES, auto_scheme
-    from .oxygen.assembly import assemble
-    from .oxygen.blood import Plasma
-    from .oxygen.mesh import build_mesh
+    from ..oxygen import SCHEMES, auto_scheme
+    from ..oxygen.assembly import assemble
+    from ..oxygen.blood import Plasma
+    from ..oxygen.mesh import build_mesh
 
     ox = case.oxygen
     scheme = SCHEMES[auto_scheme(False, geometry.vessel.grid_aligned_flow)
@@ -83,34 +64,14 @@ def _plasma_system(geometry, case):
     return mesh, system, scheme
 
 
-def slabs(shape, comm, PETSc) -> np.ndarray:
-    """x-layer boundaries of every rank's slab, (size + 1,): rank r owns [b[r], b[r+1])."""
-    da = PETSc.DMDA().create(dim=3, sizes=tuple(int(n) for n in shape),
-                             proc_sizes=(comm.getSize(), 1, 1), stencil_width=GHOST,
-                             comm=comm)
-    counts = np.asarray(da.getOwnershipRanges()[0], int)
-    da.destroy()
-    return np.concatenate([[0], np.cumsum(counts)])
 
 
-def _allsum(values: np.ndarray, comm, PETSc) -> np.ndarray:
-    """The sum over ranks of equal-length float arrays (a reduction through a PETSc Vec of
-    size ranks x len: no mpi4py needed)."""
-    n = len(values)
-    v = PETSc.Vec().createMPI((n, n * comm.getSize()), comm=comm)
-    v.setArray(np.asarray(values, float))
-    scatter, full = PETSc.Scatter.toAll(v)
-    scatter.scatter(v, full)
-    out = full.getArray().reshape(comm.getSize(), n).sum(axis=0)
-    for o in (scatter, full, v):
-        o.destroy()
-    return out
 
 
 def solve_oxygen_petsc(geometry, case):
     """Solve the oxygen field of a still-fluid ``case`` on every rank of COMM_WORLD (module
     docstring).  Returns (c in the serial numbering on rank 0, None elsewhere; stats)."""
-    from .oxygen.blood import Plasma
+    from ..oxygen.blood import Plasma
 
     PETSc = petsc()
     comm = PETSc.COMM_WORLD
@@ -128,7 +89,7 @@ def solve_oxygen_petsc(geometry, case):
     layer = np.bincount(mesh.cell_index // (grid.shape[1] * grid.shape[2]), minlength=hi - lo)
     mine = np.zeros(nx)
     mine[x0:x1] = layer[x0 - lo:x1 - lo]
-    counts = _allsum(mine, comm, PETSc).astype(np.int64)
+    counts = allsum(mine, comm, PETSc).astype(np.int64)
     first = np.concatenate([[0], np.cumsum(counts)])  # global number of each layer's first
     local_first = np.concatenate([[0], np.cumsum(layer)])
     li = mesh.cell_index // (grid.shape[1] * grid.shape[2])  # slab layer of each CV
@@ -208,7 +169,7 @@ def write_piece(out: Path, piece) -> None:
     """Write this rank's piece into ``out`` under a temporary name, then rename it."""
     import os
 
-    from .io.vtk import write_vti
+    from ..io.vtk import write_vti
 
     rel = piece_files(rank() + 1)[-1]
     target = Path(out) / rel
@@ -221,15 +182,13 @@ def write_piece(out: Path, piece) -> None:
         tmp.unlink(missing_ok=True)
 
 
-def barrier() -> None:
-    petsc().COMM_WORLD.barrier()
 
 
 def _reduced_totals(mesh, system, owned, c_own, ox, n_bodies, comm, PETSc) -> dict:
     """Each body's uptake and the box inflow from every rank's own rows, summed over the
     ranks (no rank needs the whole field), and the O2 balance from them; ConvergenceError
     on every rank when it misses BALANCE_TOL (the check the serial field makes)."""
-    from .oxygen import BALANCE_TOL
+    from ..oxygen import BALANCE_TOL
 
     c = np.zeros(mesh.n)
     c[owned] = c_own  # owned rows in slab order are the rank's contiguous global block
@@ -240,7 +199,7 @@ def _reduced_totals(mesh, system, owned, c_own, ox, n_bodies, comm, PETSc) -> di
     on_d = owned[mesh.dir_cell]
     inflow = float(np.sum(ox.diffusivity * mesh.dir_g[on_d]
                           * (mesh.dir_w[on_d] * ox.inlet - c[mesh.dir_cell[on_d]])))
-    summed = _allsum(np.concatenate([up, [inflow]]), comm, PETSc)
+    summed = allsum(np.concatenate([up, [inflow]]), comm, PETSc)
     up, inflow = summed[:-1], float(summed[-1])
     scale = max(abs(inflow), float(np.abs(up).sum()), 1e-300)
     balance = (inflow - float(up.sum())) / scale
@@ -253,8 +212,8 @@ def _reduced_totals(mesh, system, owned, c_own, ox, n_bodies, comm, PETSc) -> di
 def oxygen_field(geometry, case, c: np.ndarray, stats: dict):
     """Rank 0: the serial OxygenField of the gathered solution ``c`` (uptakes, balance,
     fluxes, as the scipy path reports them)."""
-    from .oxygen.blood import Plasma
-    from .oxygen.field import make_field
+    from ..oxygen.blood import Plasma
+    from ..oxygen.field import make_field
 
     ox = case.oxygen
     mesh, system, scheme = _plasma_system(geometry, case)

@@ -1,0 +1,139 @@
+"""What every part of the PETSc backend shares: the PETSc module, ranks, slabs, reductions
+and the global numbering of unknowns that live on x-layers.
+
+Numbering.  The backend's unknowns (oxygen control volumes; Stokes velocities and
+pressures) each belong to one x-layer of the grid (a cell layer, or for x-faces a face
+layer), and each rank owns the layers of its slab.  The global order is rank by rank, within
+a rank kind by kind (u_x, u_y, u_z, p for Stokes; one kind for oxygen), within a kind layer by
+layer, within a layer in C order, so a rank's rows are one contiguous block and a kind's
+unknowns on a rank are a contiguous sub-block.  A slab's serial code numbers its own
+unknowns of each kind in C order, x slowest, so an unknown's position within its layer is
+its slab number minus that of the layer's first: given every layer's global count per kind
+(one reduction), each rank numbers all unknowns of its slab, ghosts included, without asking
+their owners, provided its slab holds the same unknowns on a layer as the whole grid does
+(true for every layer of a slab: fluid and pressure cells are local properties).
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+from ..errors import CaseError
+
+GHOST = 2  # layers of the neighbours' slabs each rank builds
+
+
+def petsc():
+    """petsc4py's PETSc module, initialised, or CaseError saying how to install it."""
+    try:
+        import petsc4py
+
+        petsc4py.init()
+        from petsc4py import PETSc
+    except ImportError:
+        raise CaseError("solver.backend", "'petsc' needs petsc4py (pip install '.[petsc]' "
+                        "after the steps in the README's 'PETSc backend' section)") from None
+    return PETSc
+
+
+def rank() -> int:
+    """This process's rank in COMM_WORLD under mpiexec (from the OpenMPI or MPICH
+    environment, so the command line can ask before petsc4py is imported), else 0."""
+    for var in ("OMPI_COMM_WORLD_RANK", "PMI_RANK"):
+        if os.environ.get(var, "").isdigit():
+            return int(os.environ[var])
+    return 0
+
+
+def barrier() -> None:
+    petsc().COMM_WORLD.barrier()
+
+
+def slabs(shape, comm, PETSc) -> np.ndarray:
+    """x-layer boundaries of every rank's slab, (size + 1,): rank r owns [b[r], b[r+1])."""
+    da = PETSc.DMDA().create(dim=3, sizes=tuple(int(n) for n in shape),
+                             proc_sizes=(comm.getSize(), 1, 1), stencil_width=GHOST,
+                             comm=comm)
+    counts = np.asarray(da.getOwnershipRanges()[0], int)
+    da.destroy()
+    return np.concatenate([[0], np.cumsum(counts)])
+
+
+def allgather(values, comm, PETSc) -> np.ndarray:
+    """Every rank's equal-length float array, shape (ranks, len), on every rank (through a
+    PETSc Vec scattered to all: no mpi4py needed)."""
+    values = np.atleast_1d(np.asarray(values, float))
+    n = len(values)
+    v = PETSc.Vec().createMPI((n, n * comm.getSize()), comm=comm)
+    v.setArray(values)
+    scatter, full = PETSc.Scatter.toAll(v)
+    scatter.scatter(v, full)
+    out = full.getArray().reshape(comm.getSize(), n).copy()
+    for o in (scatter, full, v):
+        o.destroy()
+    return out
+
+
+def allsum(values, comm, PETSc) -> np.ndarray:
+    """The sum over ranks of equal-length float arrays."""
+    return allgather(values, comm, PETSc).sum(axis=0)
+
+
+class LayerNumbering:
+    """Global numbers of the unknowns of several kinds on x-layers (module docstring).
+
+    bounds: the slabs (:func:`slabs`); kinds: per kind its number of layers (nx for cells,
+    nx + 1 for x-faces: the last face layer belongs to the last rank); counts[t]: the global
+    count of kind t on every layer (float or int, summed over the owners)."""
+
+    def __init__(self, bounds: np.ndarray, counts: list[np.ndarray], me: int):
+        self.bounds, self.me = np.asarray(bounds), me
+        self.cum = [np.concatenate([[0], np.cumsum(np.asarray(c, np.int64))]) for c in counts]
+        ranks = len(bounds) - 1
+        # per rank and kind: the owned layer range and count
+        own = np.zeros((ranks, len(counts)), np.int64)
+        for t, cum in enumerate(self.cum):
+            for r in range(ranks):
+                lo, hi = self.owned_layers(t, r)
+                own[r, t] = cum[hi] - cum[lo]
+        self.own = own
+        self.rank_start = np.concatenate([[0], np.cumsum(own.sum(axis=1))])
+        self.total = int(self.rank_start[-1])
+
+    def owned_layers(self, t: int, r: int) -> tuple[int, int]:
+        lo, hi = int(self.bounds[r]), int(self.bounds[r + 1])
+        if r == len(self.bounds) - 2:
+            hi = len(self.cum[t]) - 1  # the last rank owns every layer up to the end
+        return lo, hi
+
+    def owner(self, t: int, layer: np.ndarray) -> np.ndarray:
+        r = np.searchsorted(self.bounds, layer, side="right") - 1
+        return np.minimum(r, len(self.bounds) - 2)
+
+    def kind_start(self, t: int, r: int | None = None) -> int:
+        """Global number of rank r's first unknown of kind t."""
+        r = self.me if r is None else r
+        return int(self.rank_start[r] + self.own[r, :t].sum())
+
+    def owned_count(self, t: int) -> int:
+        return int(self.own[self.me, t])
+
+    def numbers(self, t: int, layer: np.ndarray) -> np.ndarray:
+        """Global numbers of a slab's unknowns of kind t, given the global layer of each in
+        the slab's own (C, x slowest) order."""
+        layer = np.asarray(layer, np.int64)
+        if not len(layer):
+            return np.zeros(0, np.int64)
+        first = np.searchsorted(layer, layer, side="left")  # slab number of the layer's first
+        within = np.arange(len(layer)) - first
+        r = self.owner(t, layer)
+        lo = self.bounds[r]
+        start = self.rank_start[r] + np.cumsum(self.own, axis=1)[r, t] - self.own[r, t]
+        cum = self.cum[t]
+        return start + cum[layer] - cum[lo] + within
+
+    def owned(self, t: int, layer: np.ndarray) -> np.ndarray:
+        lo, hi = self.owned_layers(t, self.me)
+        return (layer >= lo) & (layer < hi)

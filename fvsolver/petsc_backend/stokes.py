@@ -1,0 +1,338 @@
+"""The PETSc backend's Stokes solve: the scipy path's MAC system, assembled by slabs.
+
+Assembly.  Each rank runs :func:`~fvsolver.flow.assemble_stokes` on its slab with GHOST
+layers (pockets are not dropped: a slab's connectivity is not the vessel's) and keeps the
+rows of the unknowns on its own layers: u_x on its x-face layers, u_y, u_z and p on its
+cell layers.  Every row of the scaled saddle-point system of :func:`~fvsolver.flow.
+solve_flow`,
+
+    K = [ A / mu   B^T ]      B = -s D,  s = 1 / h_min,
+        [ B        0   ]
+
+couples unknowns one layer away at most, so the slab holds all of its columns; they are
+numbered by :class:`~.comm.LayerNumbering` (rank, then u_x, u_y, u_z, p, then layer).
+The profile ends' fully developed profiles are 2-D problems on the end planes, which every
+rank solves whole (:func:`~fvsolver.flow.end_conditions`).
+
+Solver.  FGMRES (right preconditioned, restart 30) on K with PCFIELDSPLIT, type Schur,
+factorization UPPER: the block upper-triangular preconditioner of the scipy path,
+
+    p = S_hat^{-1} r_p  (PETSc's Schur complement is -B A^{-1} B^T, so S_hat^{-1} is minus
+                         the scipy path's),   u = A_hat^{-1} (r_u - B^T p),
+
+A_hat^{-1} one V-cycle of PETSc's GAMG or hypre BoomerAMG on the velocity block (the
+`solver.pc` key), and the pressure block applied by a Python PC (:class:`SchurPC`):
+
+    S_hat^{-1} = diag( B diag(A)^{-1} B^T )^{-1} + Z T^{-1} Z^T,
+
+with Z the piecewise-constant pressures of whole z-layers and T the 1-D Poiseuille chain
+between them, T_{k-1,k} = -c_k / (h_z^2 dx dy) with the plane conductance c_k = sum(phi) dx dy
+/ mu of the plane's fully developed flow (-lap_xy phi = 1 on the plane's z-faces; the
+in-plane operator of A[2] is distributed like A and solved by CG with the same AMG to 1e-10;
+a profile end plane adds its profile's conductance, a pressure end 2 c to the layer it
+bounds).  The scipy path splits a layer into its in-plane pieces (the two branches of a
+Y-vein); whole layers were measured there to cost ~17 % more iterations on the Y-vein and
+nothing in tubes.  Z^T r is a per-layer sum reduced over the ranks; every rank holds T
+(n_z x n_z) and its LU.  The stopping rule is the scipy path's: the true residual
+||b - K x|| <= rtol ||b||, checked after the solve; otherwise ConvergenceError on every rank.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from ..errors import ConvergenceError
+from ..flow import (
+    EndCondition,
+    assemble_stokes,
+    cross_section_profile,
+    end_conditions,
+    flow_field,
+    system_faces,
+)
+from ..flow.cross_section import plane_operator
+from ..linalg import SolveInfo
+from .comm import GHOST, LayerNumbering, allgather, allsum, petsc, slabs
+
+log = logging.getLogger(__name__)
+
+PLANE_RTOL = 1e-10  # the plane solutions' CG tolerance (they enter only the preconditioner)
+RESTART = 30
+
+
+@dataclass(frozen=True)
+class SlabFlow:
+    """This rank's slab (with ghosts) and its face velocities, what build_mesh reads."""
+
+    lo: int
+    hi: int
+    velocity_faces: tuple
+
+
+class SchurPC:
+    """petsc4py Python PC on the pressure block: -(diag^{-1} r + Z T^{-1} Z^T r)."""
+
+    def __init__(self, sinv, layer, T_lu, comm, PETSc):
+        self.sinv, self.layer, self.T_lu = sinv, layer, T_lu
+        self.comm, self.PETSc, self.n = comm, PETSc, T_lu.shape[0]
+
+    def apply(self, pc, x, y):
+        r = x.getArray(readonly=True)
+        zr = allsum(np.bincount(self.layer, r, self.n), self.comm, self.PETSc)
+        y.setArray(-(self.sinv * r + self.T_lu.solve(zr)[self.layer]))
+
+
+def _slab_conditions(conds: dict, lo: int, hi: int) -> dict:
+    return {end: EndCondition("profile", c.values[lo:hi]) if c.kind == "profile" else c
+            for end, c in conds.items()}
+
+
+def _csr_mat(M: sp.csr_matrix, cols: np.ndarray, n_own: int, N: int, comm, PETSc):
+    """An MPIAIJ matrix of this rank's rows M (local numbering) with columns ``cols``."""
+    M = M.tocsr()
+    M.sort_indices()
+    A = PETSc.Mat().createAIJ(size=((n_own, N), (n_own, N)),
+                              csr=(M.indptr.astype(PETSc.IntType),
+                                   cols[M.indices].astype(PETSc.IntType), M.data), comm=comm)
+    A.assemble()
+    return A
+
+
+def _layer_chain(cond: np.ndarray, conds: dict, h, nz: int) -> sp.csc_matrix:
+    """T of the module docstring from the plane conductances cond[k], k = 0..nz."""
+    k = np.arange(1, nz)
+    c = cond[1:nz]
+    rows = [k - 1, k, k - 1, k]
+    cols = [k - 1, k, k, k - 1]
+    vals = [c, c, -c, -c]
+    for end, plane, layer in (("inlet", 0, 0), ("outlet", nz, nz - 1)):
+        if conds[end].kind == "pressure":
+            rows.append([layer])
+            cols.append([layer])
+            vals.append([2.0 * cond[plane]])
+    T = sp.csc_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                      shape=(nz, nz))
+    return T / (h[2] ** 2 * h[0] * h[1])
+
+
+def _plane_conductances(geometry, slab_system, lo, numbering_z, owned_z, conds, pc, comm,
+                        PETSc) -> np.ndarray:
+    """c_k of the module docstring for every z-face plane k = 0..nz."""
+    grid = geometry.grid
+    nz, h = grid.shape[2], grid.spacing
+    L = plane_operator(slab_system, nz)
+    k_of = slab_system.face_index[2] % (nz + 1)
+    layer = slab_system.face_index[2] // ((grid.shape[1]) * (nz + 1)) + lo
+    gid = numbering_z.numbers(0, layer)
+    rows = np.flatnonzero(owned_z)
+    n_own = len(rows)
+    A = _csr_mat(L[rows], gid, n_own, numbering_z.total, comm, PETSc)
+    ksp = PETSc.KSP().create(comm=comm)
+    ksp.setOperators(A)
+    ksp.setType("cg")
+    ksp.getPC().setType(pc)
+    ksp.setTolerances(rtol=PLANE_RTOL, atol=0.0, max_it=1000)
+    b, phi = A.createVecLeft(), A.createVecRight()
+    b.set(1.0)
+    ksp.solve(b, phi)
+    if ksp.getConvergedReason() <= 0:
+        raise ConvergenceError("Stokes plane solutions (PETSc CG)", ksp.getIterationNumber(),
+                               float("nan"), PLANE_RTOL)
+    cond = allsum(np.bincount(k_of[rows], phi.getArray(), nz + 1), comm, PETSc)
+    for o in (ksp, A, b, phi):
+        o.destroy()
+    for end, k in (("inlet", 0), ("outlet", nz)):
+        if conds[end].kind == "profile":
+            _, phi_flux = cross_section_profile(geometry.end_plane(k), 0 if k == 0 else 1, 1.0)
+            cond[k] += phi_flux / (h[0] * h[1])
+    return cond * h[0] * h[1] / slab_system.mu
+
+
+def _solve_fieldsplit(K, rhs, n_u_own, start, schur, case, comm, PETSc):
+    """FGMRES + PCFIELDSPLIT (Schur, upper) of the module docstring; (x, its, residual)."""
+    n_own = K.getLocalSize()[0]
+    is_u = PETSc.IS().createStride(n_u_own, first=start, step=1, comm=comm)
+    is_p = PETSc.IS().createStride(n_own - n_u_own, first=start + n_u_own, step=1, comm=comm)
+    ksp = PETSc.KSP().create(comm=comm)
+    ksp.setOptionsPrefix("fvsolver_stokes_")
+    opts = PETSc.Options("fvsolver_stokes_")
+    for key, value in (("fieldsplit_u_ksp_type", "preonly"),
+                       ("fieldsplit_u_pc_type", case.solver.pc),
+                       ("fieldsplit_p_ksp_type", "preonly"),
+                       ("fieldsplit_p_pc_type", "none")):
+        opts[key] = value
+    ksp.setOperators(K)
+    ksp.setType("fgmres")
+    ksp.setGMRESRestart(RESTART)
+    ksp.setNormType(PETSc.KSP.NormType.UNPRECONDITIONED)
+    ksp.setTolerances(rtol=case.flow.rtol, atol=0.0, max_it=case.flow.maxiter)
+    pc = ksp.getPC()
+    pc.setType("fieldsplit")
+    pc.setFieldSplitIS(("u", is_u), ("p", is_p))
+    pc.setFieldSplitType(PETSc.PC.CompositeType.SCHUR)
+    pc.setFieldSplitSchurFactType(PETSc.PC.SchurFactType.UPPER)
+    pc.setFieldSplitSchurPreType(PETSc.PC.SchurPreType.A11)
+    ksp.setFromOptions()
+    ksp.setUp()
+    sub = pc.getFieldSplitSubKSP()[1].getPC()
+    sub.setType("python")
+    sub.setPythonContext(schur)
+    b = K.createVecLeft()
+    b.setArray(rhs)
+    x = K.createVecRight()
+    ksp.solve(b, x)
+    its = ksp.getIterationNumber()
+    r = b.duplicate()
+    K.mult(x, r)
+    r.aypx(-1.0, b)
+    rel = r.norm() / max(b.norm(), 1e-300)
+    for o in (ksp, is_u, is_p, b, r):
+        o.destroy()
+    if not rel <= case.flow.rtol * 1.0001:
+        x.destroy()
+        raise ConvergenceError("Stokes (PETSc FGMRES + fieldsplit)", its, float(rel),
+                               case.flow.rtol)
+    return x, its, float(rel)
+
+
+def solve_flow_petsc(geometry, case):
+    """Solve the Stokes flow of ``case`` on every rank of COMM_WORLD (module docstring).
+    Returns (the FlowField on rank 0, None elsewhere; this rank's SlabFlow; stats)."""
+    PETSc = petsc()
+    comm = PETSc.COMM_WORLD
+    me = comm.getRank()
+    t0 = time.perf_counter()
+    cfg = case.flow
+    grid = geometry.grid
+    nx, ny, nz = grid.shape
+    h = np.asarray(grid.spacing)
+    mu, s = cfg.viscosity, 1.0 / h.min()
+    bounds = slabs(grid.shape, comm, PETSc)
+    x0, x1 = int(bounds[me]), int(bounds[me + 1])
+    lo, hi = max(0, x0 - GHOST), min(nx, x1 + GHOST)
+    slab = geometry.slab(lo, hi)
+    conds = end_conditions(geometry, cfg)
+    sc = _slab_conditions(conds, lo, hi)
+    system = assemble_stokes(slab, mu, sc["inlet"], sc["outlet"], drop_pockets=False)
+    # the layer of every slab unknown, per kind u_x, u_y, u_z, p
+    layers = []
+    for a in range(3):
+        fs = slab.grid.face_shape(a)
+        layers.append(system.face_index[a] // (fs[1] * fs[2]) + lo)
+    layers.append(system.cell_index // (ny * nz) + lo)
+    n_layers = [nx + 1, nx, nx, nx]
+    probe = LayerNumbering(bounds, [np.zeros(n) for n in n_layers], me)  # ownership only
+    counts = np.concatenate([np.bincount(layers[t][probe.owned(t, layers[t])], minlength=n)
+                             for t, n in enumerate(n_layers)])
+    counts = np.split(allsum(counts, comm, PETSc), np.cumsum(n_layers)[:-1])
+    num = LayerNumbering(bounds, counts, me)
+    gid = np.concatenate([num.numbers(t, layers[t]) for t in range(4)])
+    owned = np.concatenate([num.owned(t, layers[t]) for t in range(4)])
+    n_u = sum(system.sizes)
+    A_s = sp.block_diag([a / mu for a in system.A], format="csr")
+    B = (-s * system.D).tocsr()
+    K_slab = sp.bmat([[A_s, B.T], [B, None]], format="csr")
+    rows = np.flatnonzero(owned)
+    n_u_own = int(owned[:n_u].sum())
+    rhs = np.concatenate([system.f / mu, -s * system.g])[rows]
+    K = _csr_mat(K_slab[rows], gid, len(rows), num.total, comm, PETSc)
+    t_asm = time.perf_counter()
+    # the pressure block's preconditioner
+    dinv = 1.0 / A_s.diagonal()
+    p_own = rows[n_u_own:] - n_u
+    schur_diag = np.asarray(B[p_own].multiply(B[p_own]) @ dinv).ravel()
+    schur_diag[schur_diag == 0] = 1.0
+    num_z = LayerNumbering(bounds, [counts[2]], me)  # the u_z unknowns alone
+    cond = _plane_conductances(geometry, system, lo, num_z,
+                               owned[n_u - system.sizes[2]:n_u], conds, case.solver.pc,
+                               comm, PETSc)
+    from scipy.sparse.linalg import splu
+
+    T = _layer_chain(cond, conds, h, nz) * (s * s * mu)
+    T_lu = splu((T + sp.identity(nz, format="csc") * (1e-12 * abs(T.diagonal()).max()))
+                .tocsc())
+    p_layer = system.cell_index[p_own] % nz
+    schur = SchurPC(1.0 / schur_diag, p_layer, T_lu, comm, PETSc)
+    t_setup = time.perf_counter()
+    x, its, rel = _solve_fieldsplit(K, rhs, n_u_own, num.kind_start(0), schur, case, comm,
+                                    PETSc)
+    t_solve = time.perf_counter()
+    # this slab's unknowns (ghosts included) from their owners
+    iset = PETSc.IS().createGeneral(gid.astype(PETSc.IntType), comm=PETSc.COMM_SELF)
+    local = PETSc.Vec().createSeq(len(gid), comm=PETSc.COMM_SELF)
+    sc_slab = PETSc.Scatter().create(x, iset, local, None)
+    sc_slab.scatter(x, local)
+    x_slab = local.getArray().copy()
+    for o in (sc_slab, iset, local):
+        o.destroy()
+    faces = tuple(system_faces(system, slab.grid, x_slab[:n_u]))
+    div = (system.D[p_own] @ x_slab[:n_u]) - system.g[p_own]
+    div_max = float(allgather([np.abs(div).max(initial=0.0)], comm, PETSc).max())
+    flow = _gather_flow(geometry, case, conds, system, num, owned, layers, x, mu * s,
+                        div_max, SolveInfo("fgmres+fieldsplit-schur(%s)" % case.solver.pc,
+                                           its, rel, cfg.rtol, t_setup - t_asm,
+                                           t_solve - t_setup), comm, PETSc)
+    x.destroy()
+    K.destroy()
+    stats = {"iterations": its, "residual": rel, "unknowns": num.total,
+             "rows_per_rank": int(len(rows)), "assembly_seconds": t_asm - t0,
+             "setup_seconds": t_setup - t_asm, "solve_seconds": t_solve - t_setup}
+    log.info("stokes (PETSc, %d ranks): %d unknowns, FGMRES + fieldsplit(%s), %d iterations, "
+             "residual %.2e; rank 0: assembly %.1f s, setup %.1f s, solve %.1f s",
+             comm.getSize(), num.total, case.solver.pc, its, rel, t_asm - t0,
+             t_setup - t_asm, t_solve - t_setup)
+    return flow, SlabFlow(lo, hi, faces), stats
+
+
+def _gather_flow(geometry, case, conds, system, num, owned, layers, x, p_scale, div_max,
+                 info, comm, PETSc):
+    """Rank 0: the serial FlowField of the solution x (gathered with the global flat index
+    of every unknown from its owner); None elsewhere."""
+    grid = geometry.grid
+    fshape = [grid.face_shape(a) for a in range(3)]
+    where = []
+    cut = np.cumsum([0] + list(system.sizes) + [len(system.cell_index)])
+    for t in range(4):
+        flat = system.face_index[t] if t < 3 else system.cell_index
+        shape = fshape[t] if t < 3 else grid.shape
+        stride = shape[1] * shape[2]  # the slab's layers are the grid's, offset
+        glob = flat % stride + layers[t] * stride
+        where.append(glob[owned[cut[t]:cut[t + 1]]])
+    wvec = x.duplicate()
+    wvec.setArray(np.concatenate(where).astype(float))
+    scatter, w0 = PETSc.Scatter.toZero(wvec)
+    scatter.scatter(wvec, w0)
+    flat_all = w0.getArray().copy() if comm.getRank() == 0 else None
+    scatter.scatter(x, w0)
+    x_all = w0.getArray().copy() if comm.getRank() == 0 else None
+    for o in (scatter, w0, wvec):
+        o.destroy()
+    dp0 = None
+    if geometry.robots and not geometry.vessel.straight_tube:
+        empty, _, _ = solve_flow_petsc(geometry.without_robots(), case)  # collective
+        dp0 = empty.pressure_drop if empty is not None else None
+    if comm.getRank() != 0:
+        return None
+    faces = [np.zeros(s) for s in fshape]
+    pressure = np.zeros(grid.shape)
+    pcells = np.zeros(grid.shape, bool)
+    for r in range(len(num.bounds) - 1):
+        for t in range(4):
+            a = num.kind_start(t, r)
+            b = a + int(num.own[r, t])
+            idx = flat_all[a:b].astype(np.int64)
+            if t < 3:
+                faces[t].flat[idx] = x_all[a:b]
+            else:
+                pressure.flat[idx] = x_all[a:b] * p_scale
+                pcells.flat[idx] = True
+    for end, k in (("inlet", 0), ("outlet", grid.shape[2])):
+        if conds[end].kind == "profile":
+            faces[2][:, :, k] = conds[end].values
+    return flow_field(geometry, case.flow, conds, faces, pressure, pcells, div_max, info,
+                      pressure_drop_empty=dp0)
