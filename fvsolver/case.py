@@ -247,14 +247,17 @@ def _check_consistency(case: Case) -> None:
         raise CaseError("oxygen.scheme", f"{scheme.name!r} is for linear (plasma-only) "
                         f"problems; use one of {', '.join(others)} with red cells")
     if case.solver.backend == "petsc":  # what fvsolver.petsc_backend solves so far
-        for bad, what in ((case.flow.model != "none" and case.oxygen.enabled,
-                           "still-fluid cases (flow.model = 'none': sphere_in_box, "
-                           "cell_robot); flow is next"),
-                          (case.oxygen.red_cells, "plasma-only oxygen (oxygen.red_cells = "
-                           "false)"),
-                          (case.grid.mode != "voxel", "voxel grids (grid.mode = 'voxel')")):
+        limited = scheme is not None and scheme.limited
+        for key, bad, what in (
+                ("oxygen.red_cells", case.oxygen.red_cells,
+                 "plasma-only oxygen (oxygen.red_cells = false)"),
+                ("oxygen.scheme", limited, "the linear convection schemes (not "
+                 f"{case.oxygen.scheme!r}, whose limiter the scipy path iterates)"),
+                ("oxygen.enabled", not case.oxygen.enabled, "cases with an oxygen field"),
+                ("grid.mode", case.grid.mode != "voxel", "voxel grids (grid.mode = 'voxel')")):
             if bad:
-                raise CaseError("solver.backend", f"'petsc' solves {what} so far")
+                raise CaseError(key, f"the 'petsc' backend (solver.backend) solves {what} "
+                                "so far")
     if case.flow.inlet == "pressure" and case.flow.outlet == "pressure":
         raise CaseError("flow.outlet", "one of flow.inlet / flow.outlet must be 'profile' "
                         "(it sets the flow rate)")

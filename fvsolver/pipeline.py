@@ -295,9 +295,16 @@ def run_case(case: Case, *, progress: Progress | None = None, given: tuple | Non
     need, limit = check_resources(case, max_memory)
     petsc = case.solver.backend == "petsc"
     mesh = None
+    slab_flow = flow_stats = None
     if petsc:  # each rank voxelizes only its slab (fvsolver.petsc_backend)
+        from . import petsc_backend
+
         t1 = time.perf_counter()
-        geometry, flow, seconds = build_geometry(case), None, (time.perf_counter() - t1, 0.0)
+        geometry, flow = build_geometry(case), None
+        t_geo = time.perf_counter()
+        if case.flow.model != "none":
+            flow, slab_flow, flow_stats = petsc_backend.solve_flow_petsc(geometry, case)
+        seconds = (t_geo - t1, time.perf_counter() - t_geo)
     elif given is not None:
         geometry, flow, mesh = given
         if flow is not None:
@@ -312,12 +319,12 @@ def run_case(case: Case, *, progress: Progress | None = None, given: tuple | Non
     oxygen = None
     rz = case.grid.mode == "axisymmetric"
     stats = piece = None
-    if petsc and case.oxygen.enabled:
-        from . import petsc_backend
-
-        c, stats, piece = petsc_backend.solve_oxygen_petsc(geometry, case)
+    if petsc:  # (the case check asks for the oxygen field)
+        c, stats, piece = petsc_backend.solve_oxygen_petsc(geometry, case, slab_flow)
+        if flow_stats is not None:
+            stats["flow"] = flow_stats
         if c is not None:  # rank 0
-            oxygen = petsc_backend.oxygen_field(geometry, case, c, stats)
+            oxygen = petsc_backend.oxygen_field(geometry, case, flow, c, stats)
     elif case.oxygen.enabled:
         cb = None if progress is None else (lambda it, res: progress("oxygen", it, res))
         solve = axisymmetric.solve_oxygen_rz if rz else solve_oxygen

@@ -134,7 +134,7 @@ class GridConfig:
 
 
 BACKENDS = ("scipy", "petsc")
-PETSC_PCS = ("gamg", "hypre")
+PETSC_PCS = ("auto", "gamg", "hypre")
 
 
 @dataclass(frozen=True)
@@ -143,8 +143,9 @@ class SolverConfig:
 
     backend: str = param("scipy", one_of(BACKENDS), "scipy (this process), or petsc (PETSc "
                          "under MPI: mpiexec -n N fvsolver run ...)")
-    pc: str = param("gamg", one_of(PETSC_PCS), "petsc: the AMG preconditioner, PETSc's GAMG "
-                    "or hypre BoomerAMG")
+    pc: str = param("auto", one_of(PETSC_PCS), "petsc: the AMG preconditioner, PETSc's GAMG "
+                    "or hypre BoomerAMG; auto: GAMG for the symmetric problems, BoomerAMG "
+                    "for the oxygen with flow")
     maxiter: int = param(2000, positive, "petsc: Krylov iteration limit")
 
 

@@ -261,8 +261,10 @@ def _faces(geometry, flow, fluid, num, owner, apert) -> dict:
                 out_F=cat(o_F))
 
 
-def build_mesh(geometry, flow=None) -> OxygenMesh:
-    """Control volumes, faces and (projected) fluxes of the module docstring."""
+def build_mesh(geometry, flow=None, *, project: bool = True) -> OxygenMesh:
+    """Control volumes, faces and (projected) fluxes of the module docstring.  ``project``
+    False: the Stokes fluxes as they are (a PETSc rank's slab, which projects on all ranks
+    together: :mod:`fvsolver.petsc_backend.oxygen`)."""
     grid = geometry.grid
     shape = grid.shape
     fluid = geometry.fluid_mask()
@@ -288,7 +290,7 @@ def build_mesh(geometry, flow=None) -> OxygenMesh:
     # connected components of the interior-face graph (used by the projection and the solver)
     _, component = connected_components(
         sp.coo_matrix((np.ones(len(P)), (P, N)), shape=(n, n)), directed=False)
-    if flow is not None:
+    if flow is not None and project:
         F = _project(n, P, N, G, F, mesh, fluid, component)
     on_inlet = np.zeros(n, bool)
     if geometry.open_ends:

@@ -14,6 +14,7 @@ before it knows the backend).
 
 from .comm import barrier, rank
 from .oxygen import PIECE_ARRAYS, oxygen_field, piece_files, solve_oxygen_petsc, write_piece
+from .stokes import solve_flow_petsc
 
 __all__ = ["PIECE_ARRAYS", "barrier", "oxygen_field", "piece_files", "rank",
-           "solve_oxygen_petsc", "write_piece"]
+           "solve_flow_petsc", "solve_oxygen_petsc", "write_piece"]

@@ -137,3 +137,83 @@ class LayerNumbering:
     def owned(self, t: int, layer: np.ndarray) -> np.ndarray:
         lo, hi = self.owned_layers(t, self.me)
         return (layer >= lo) & (layer < hi)
+
+
+def amg(case, symmetric: bool) -> str:
+    """The PETSc PC type for a problem: ``solver.pc``, or for ``auto`` GAMG (smoothed
+    aggregation) on the symmetric ones and hypre BoomerAMG (classical coarsening, which
+    handles the upwind-like M-matrices of convection; GAMG's GMRES stalled at 0.96 on the
+    100 um Y-vein's oxygen) on the oxygen with flow.  Measured in docs/solver-notes.md."""
+    pc = case.solver.pc
+    return pc if pc != "auto" else ("gamg" if symmetric else "hypre")
+
+
+def csr_mat(M, cols: np.ndarray, N: int, comm, PETSc):
+    """The MPIAIJ matrix of this rank's rows ``M`` (a scipy sparse matrix in the slab's
+    column numbering) with the global column numbers ``cols`` of the slab's unknowns."""
+    M = M.tocsr()
+    M.sort_indices()
+    n_own = M.shape[0]
+    A = PETSc.Mat().createAIJ(size=((n_own, N), (n_own, N)),
+                              csr=(M.indptr.astype(PETSc.IntType),
+                                   cols[M.indices].astype(PETSc.IntType), M.data), comm=comm)
+    A.assemble()
+    return A
+
+
+def slab_values(x, gid: np.ndarray, PETSc) -> np.ndarray:
+    """The entries ``gid`` of the distributed vector x (a slab's unknowns, ghosts included)
+    on this rank, from their owners."""
+    iset = PETSc.IS().createGeneral(np.asarray(gid, PETSc.IntType), comm=PETSc.COMM_SELF)
+    local = PETSc.Vec().createSeq(len(gid), comm=PETSc.COMM_SELF)
+    scatter = PETSc.Scatter().create(x, iset, local, None)
+    scatter.scatter(x, local)
+    out = local.getArray().copy()
+    for o in (scatter, iset, local):
+        o.destroy()
+    return out
+
+
+def krylov(A, rhs: np.ndarray, method: str, pc: str, rtol: float, maxiter: int, what: str,
+           comm, PETSc, nullspace: bool = False, slack: float = 1.0001):
+    """Solve A x = rhs (this rank's entries) by PETSc's ``method`` (cg, gmres: right
+    preconditioned) with the AMG ``pc``; the stopping rule ||b - A x|| <= rtol ||b|| on the
+    true residual, checked after the solve (to ``slack`` rtol), else ConvergenceError on
+    every rank.  ``nullspace``: A is singular with the constants as its null space (rhs
+    must be compatible).  Returns (x as a PETSc Vec, iterations, relative residual, setup
+    seconds, solve seconds)."""
+    import time
+
+    from ..errors import ConvergenceError
+
+    t0 = time.perf_counter()
+    if nullspace:
+        ns = PETSc.NullSpace().create(constant=True, comm=comm)
+        A.setNullSpace(ns)
+    ksp = PETSc.KSP().create(comm=comm)
+    ksp.setOperators(A)
+    ksp.setType(method)
+    if method == "gmres":
+        ksp.setPCSide(PETSc.PC.Side.RIGHT)
+        ksp.setGMRESRestart(30)
+    ksp.getPC().setType(pc)
+    ksp.setNormType(PETSc.KSP.NormType.UNPRECONDITIONED)
+    ksp.setTolerances(rtol=rtol, atol=0.0, max_it=maxiter)
+    ksp.setFromOptions()
+    ksp.setUp()
+    t1 = time.perf_counter()
+    b, x = A.createVecLeft(), A.createVecRight()
+    b.setArray(rhs)
+    ksp.solve(b, x)
+    t2 = time.perf_counter()
+    reason, its = ksp.getConvergedReason(), ksp.getIterationNumber()
+    r = b.duplicate()
+    A.mult(x, r)
+    r.aypx(-1.0, b)
+    rel = float(r.norm() / max(b.norm(), 1e-300))
+    for o in (ksp, b, r) + ((ns,) if nullspace else ()):
+        o.destroy()
+    if reason <= 0 or not rel <= rtol * slack:
+        x.destroy()
+        raise ConvergenceError(what, its, rel, rtol)
+    return x, its, rel, t1 - t0, t2 - t1

@@ -1,30 +1,39 @@
-"""The PETSc backend: the oxygen field of a still-fluid case solved on N MPI ranks.
-
-    mpiexec -n N fvsolver run CASE.toml --set solver.backend='"petsc"'
+"""The PETSc backend's oxygen solve: a plasma-only case's field on N MPI ranks.
 
 Decomposition.  A DMDA over the voxel grid (processes only along x) decides which slab of
-x-layers each rank owns.  Each rank builds the geometry of its slab and of GHOST layers on
-either side (:meth:`~fvsolver.geometry.Geometry.slab`: the signed distance is analytic,
-robots are few) and runs the serial code on it: :func:`~fvsolver.oxygen.mesh.build_mesh`
-and :func:`~fvsolver.oxygen.assembly.assemble`, the same vectorised stencil as the scipy
-path.  It keeps the rows of the control volumes whose cell lies in its own layers: their
-faces, and the wall slivers merged into them, lie within one layer of the slab, and the
-limited schemes' far neighbours within two, so GHOST = 2 layers hold everything a row
-needs.  Control volumes are numbered as the serial path numbers them (fluid cells in C
-order, x slowest), so rank r owns one contiguous block of rows and the global solution is
-the serial one entry by entry: a ghost cell's global number is the fluid count of the
-layers before its own (an allgather of one count per layer) plus its rank in its layer.
-The rows go into an MPIAIJ matrix; no rank holds another's rows.
+x-layers each rank owns (:func:`~.comm.slabs`).  Each rank builds the geometry of its slab
+and of GHOST layers on either side (:meth:`~fvsolver.geometry.Geometry.slab`: the signed
+distance is analytic, robots are few) and runs the serial code on it:
+:func:`~fvsolver.oxygen.mesh.build_mesh` and :func:`~fvsolver.oxygen.assembly.assemble`,
+the same vectorised stencil as the scipy path.  It keeps the rows of the control volumes
+whose cell lies in its own layers: their faces, and the wall slivers merged into them, lie
+within one layer of the slab, and the limited schemes' far neighbours within two, so GHOST
+= 2 layers hold everything a row needs.  Control volumes are numbered as the serial path
+numbers them (fluid cells in C order, x slowest: :class:`~.comm.LayerNumbering` with one
+kind), so the global solution is the serial one entry by entry.  The rows go into an MPIAIJ
+matrix; no rank holds another's rows.
+
+Flow.  The face fluxes come from the rank's slab of the distributed Stokes solution
+(:mod:`.stokes`), and the serial path's projection onto divergence-free fluxes on the
+control volumes, F <- F + g (phi_P - phi_N) with L phi = -div F, is one distributed
+problem: each rank assembles the graph-Laplacian rows of its own control volumes, CG with
+the AMG and the constants as null space solves it to the serial tolerance, and each rank
+corrects its slab's faces with phi on its slab (ghosts from their owners).  The
+right-hand side is made compatible by removing its global mean: one connected fluid
+region, as in every shipped vessel (with more, the balance check of rank 0's serial field
+fails and says so).
 
 Solver.  Still fluid makes the operator symmetric positive definite (diffusion with
-Dirichlet faces): conjugate gradients with PETSc's GAMG (or hypre BoomerAMG), the stopping
-rule ||b - A c|| <= rtol ||b|| on the true (unpreconditioned) residual, as the scipy path;
-a solve that stops for any other reason raises ConvergenceError on every rank.
+Dirichlet faces): conjugate gradients; with flow it is not, GMRES(30), right
+preconditioned; both with PETSc's GAMG (or hypre BoomerAMG) and the stopping rule
+||b - A c|| <= rtol ||b|| on the true residual, as the scipy path; a solve that stops for
+any other reason raises ConvergenceError on every rank.  The limited (TVD) schemes and red
+cells, which the scipy path iterates (Newton), are not on this backend yet.
 
-Output.  Rank 0 gathers the solution and builds the serial field (uptakes, balance,
-fluxes) for the summary and VTK files; that needs the whole grid on rank 0 and holds only
-where it fits.  Flow (Stokes, the flux projection), red cells and the parallel .pvti
-writer are not on this backend yet: such cases are refused by name.
+Output.  Each rank's uptakes and boundary fluxes are summed over the ranks for the O2
+balance; rank 0 gathers the solution and builds the serial field (uptakes, balance,
+fluxes) for the summary and VTK files, which needs the whole grid on rank 0 and holds only
+where it fits; every rank writes its own piece of ``fields.pvti``.
 """
 
 from __future__ import annotations
@@ -37,41 +46,87 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ConvergenceError
-from .comm import GHOST, allsum, petsc, rank, slabs
+from .comm import (
+    GHOST,
+    LayerNumbering,
+    allgather,
+    allsum,
+    amg,
+    csr_mat,
+    krylov,
+    petsc,
+    rank,
+    slab_values,
+    slabs,
+)
 
 log = logging.getLogger(__name__)
 
 
-
-
-
-
-
-def _plasma_system(geometry, case):
-    """(mesh, system, scheme) of the still-fluid plasma problem on ``geometry`` (a rank's
-    slab, or the whole grid for rank 0's output): the serial path's mesh and assembly."""
+def _scheme(geometry, case):
     from ..oxygen import SCHEMES, auto_scheme
-    from ..oxygen.assembly import assemble
-    from ..oxygen.blood import Plasma
-    from ..oxygen.mesh import build_mesh
 
     ox = case.oxygen
-    scheme = SCHEMES[auto_scheme(False, geometry.vessel.grid_aligned_flow)
-                     if ox.scheme == "auto" else ox.scheme]
-    mesh = build_mesh(geometry, None)
-    system = assemble(mesh, scheme, ox.diffusivity, Plasma(), ox.inlet, np.zeros(mesh.n),
-                      geometry.open_ends)
-    return mesh, system, scheme
+    return SCHEMES[auto_scheme(False, geometry.vessel.grid_aligned_flow)
+                   if ox.scheme == "auto" else ox.scheme]
 
 
+def _plasma_system(geometry, case, mesh):
+    """The serial path's plasma system on ``mesh`` of ``geometry`` (a rank's slab, or the
+    whole grid for rank 0's output), with the distributed robot sinks of the population."""
+    from ..oxygen.assembly import assemble
+    from ..oxygen.blood import Plasma, sink_rate
+
+    ox = case.oxygen
+    K = np.zeros(mesh.n)
+    if case.population.count > 0:
+        grid = geometry.grid
+        x, y, z = (grid.centers(b)[np.unravel_index(mesh.cell_index, grid.shape)[b]]
+                   for b in range(3))
+        K = sink_rate(case.population, ox.diffusivity, case.robots.radius,
+                      -geometry.lumen(x, y, z)) * mesh.volume
+    return assemble(mesh, _scheme(geometry, case), ox.diffusivity, Plasma(), ox.inlet, K,
+                    geometry.open_ends)
 
 
+def _project(mesh, gid, owned, N, case, comm, PETSc):
+    """The slab mesh with the distributed projection of its fluxes (module docstring)."""
+    from ..oxygen.mesh import PROJECTION_RTOL, divergence
+
+    n, P, Nb, G, F = mesh.n, mesh.P, mesh.N, mesh.g, mesh.F
+    ends = {"dir_cell": mesh.dir_cell, "dir_F": mesh.dir_F, "out_cell": mesh.out_cell,
+            "out_F": mesh.out_F}
+    rows = np.flatnonzero(owned)
+    div = divergence(n, P, Nb, F, ends)[rows]
+    mine = owned[P] | owned[Nb]
+    scale, dmax = allgather([np.abs(F[mine]).max(initial=0.0), np.abs(div).max(initial=0.0)],
+                            comm, PETSc).max(axis=0)
+    if dmax <= 1e-14 * max(scale, 1e-300):
+        return mesh
+    import scipy.sparse as sp
+
+    diag = np.bincount(P, G, n) + np.bincount(Nb, G, n)
+    L = sp.csr_matrix((np.concatenate([-G, -G, diag]),
+                       (np.concatenate([P, Nb, np.arange(n)]),
+                        np.concatenate([Nb, P, np.arange(n)]))), shape=(n, n))
+    total, count = allsum([div.sum(), len(rows)], comm, PETSc)
+    rhs = -(div - total / count)
+    A = csr_mat(L[rows], gid, N, comm, PETSc)
+    phi_v, *_ = krylov(A, rhs, "cg", amg(case, True), PROJECTION_RTOL, 500,
+                       "flux projection (PETSc CG)", comm, PETSc, nullspace=True, slack=10.0)
+    phi = slab_values(phi_v, gid, PETSc)
+    phi_v.destroy()
+    A.destroy()
+    return replace(mesh, F=F + G * (phi[P] - phi[Nb]))
 
 
-def solve_oxygen_petsc(geometry, case):
-    """Solve the oxygen field of a still-fluid ``case`` on every rank of COMM_WORLD (module
-    docstring).  Returns (c in the serial numbering on rank 0, None elsewhere; stats)."""
+def solve_oxygen_petsc(geometry, case, slab_flow=None):
+    """Solve the oxygen field of a plasma-only ``case`` on every rank of COMM_WORLD, in
+    still fluid or in ``slab_flow`` (this rank's :class:`~.stokes.SlabFlow`) (module
+    docstring).  Returns (c in the serial numbering on rank 0, None elsewhere; stats;
+    this rank's piece of fields.pvti)."""
     from ..oxygen.blood import Plasma
+    from ..oxygen.mesh import build_mesh
 
     PETSc = petsc()
     comm = PETSc.COMM_WORLD
@@ -79,53 +134,31 @@ def solve_oxygen_petsc(geometry, case):
     t0 = time.perf_counter()
     ox = case.oxygen
     grid = geometry.grid
-    nx = grid.shape[0]
+    nx, ny, nz = grid.shape
     b = slabs(grid.shape, comm, PETSc)
     x0, x1 = int(b[me]), int(b[me + 1])
     lo, hi = max(0, x0 - GHOST), min(nx, x1 + GHOST)
+    if slab_flow is not None and (slab_flow.lo, slab_flow.hi) != (lo, hi):
+        raise ValueError("the flow's slab is not this rank's oxygen slab")
     slab = geometry.slab(lo, hi)
-    mesh, system, _ = _plasma_system(slab, case)
-    # global numbering: fluid count of every x-layer, from the layers each rank owns
-    layer = np.bincount(mesh.cell_index // (grid.shape[1] * grid.shape[2]), minlength=hi - lo)
-    mine = np.zeros(nx)
-    mine[x0:x1] = layer[x0 - lo:x1 - lo]
-    counts = allsum(mine, comm, PETSc).astype(np.int64)
-    first = np.concatenate([[0], np.cumsum(counts)])  # global number of each layer's first
-    local_first = np.concatenate([[0], np.cumsum(layer)])
-    li = mesh.cell_index // (grid.shape[1] * grid.shape[2])  # slab layer of each CV
-    gid = np.arange(mesh.n) - local_first[li] + first[li + lo]
-    owned = (li + lo >= x0) & (li + lo < x1)
+    mesh = build_mesh(slab, slab_flow, project=False)
+    layer = mesh.cell_index // (ny * nz) + lo  # the x-layer of each control volume
+    owned = (layer >= x0) & (layer < x1)
+    num = LayerNumbering(b, [allsum(np.bincount(layer[owned], minlength=nx), comm, PETSc)],
+                         me)
+    gid, N = num.numbers(0, layer), num.total
+    if slab_flow is not None:
+        mesh = _project(mesh, gid, owned, N, case, comm, PETSc)
+    system = _plasma_system(geometry, case, mesh)
     rows = np.flatnonzero(owned)
-    n_own, N = len(rows), int(first[-1])
-    A_loc = system.jacobian(Plasma())[rows].tocsr()  # L + K (+ C for non-linear_only)
-    A_loc.sort_indices()
-    cols = gid[A_loc.indices].astype(PETSc.IntType)
-    A = PETSc.Mat().createAIJ(size=((n_own, N), (n_own, N)),
-                              csr=(A_loc.indptr.astype(PETSc.IntType), cols, A_loc.data),
-                              comm=comm)
-    A.assemble()
-    rhs = A.createVecLeft()
-    rhs.setArray(system.b[rows])
-    c = A.createVecRight()
+    A = csr_mat(system.jacobian(Plasma())[rows], gid, N, comm, PETSc)  # L + K (+ C)
     t_solve = time.perf_counter()
-    ksp = PETSc.KSP().create(comm=comm)
-    ksp.setOperators(A)
-    ksp.setType("cg")
-    ksp.getPC().setType(case.solver.pc)
-    ksp.setNormType(PETSc.KSP.NormType.UNPRECONDITIONED)
-    ksp.setTolerances(rtol=ox.rtol, atol=0.0, max_it=case.solver.maxiter)
-    ksp.setFromOptions()
-    ksp.setUp()
-    t_setup = time.perf_counter()
-    ksp.solve(rhs, c)
+    method = "cg" if slab_flow is None else "gmres"
+    pc = amg(case, slab_flow is None)
+    c, its, rel, t_setup, t_run = krylov(A, system.b[rows], method, pc, ox.rtol,
+                                         case.solver.maxiter, f"oxygen (PETSc {method})",
+                                         comm, PETSc)
     t_done = time.perf_counter()
-    reason, its = ksp.getConvergedReason(), ksp.getIterationNumber()
-    r = rhs.duplicate()
-    A.mult(c, r)
-    r.aypx(-1.0, rhs)
-    rel = r.norm() / max(rhs.norm(), 1e-300)
-    if reason <= 0 or not rel <= ox.rtol * 1.0001:
-        raise ConvergenceError("oxygen (PETSc CG)", its, float(rel), ox.rtol)
     c_own = c.getArray().copy()
     totals = _reduced_totals(mesh, system, owned, c_own, ox, len(geometry.robots), comm,
                              PETSc)
@@ -133,16 +166,17 @@ def solve_oxygen_petsc(geometry, case):
     scatter, c0 = PETSc.Scatter.toZero(c)
     scatter.scatter(c, c0)
     out = c0.getArray().copy() if me == 0 else None
-    for o in (scatter, c0, r, rhs, c, A, ksp):
+    for o in (scatter, c0, c, A):
         o.destroy()
-    stats = {"backend": "petsc", "ranks": size, "pc": case.solver.pc, "iterations": its,
-             "residual": float(rel), "rows_per_rank": int(n_own), "cells": N,
-             "seconds": time.perf_counter() - t0, "setup_seconds": t_setup - t_solve,
-             "solve_seconds": t_done - t_setup, "slabs": [int(v) for v in b], **totals}
-    log.info("oxygen (PETSc, %d rank%s): %d unknowns, CG + %s, %d iterations, residual "
-             "%.2e; rank 0: slab geometry and assembly %.1f s, preconditioner setup %.1f s, "
-             "solve %.1f s, gather %.1f s", size, "s" * (size > 1), N, case.solver.pc, its,
-             rel, t_solve - t0, t_setup - t_solve, t_done - t_setup, time.perf_counter() - t_done)
+    stats = {"backend": "petsc", "ranks": size, "pc": pc, "method": method,
+             "iterations": its, "residual": rel, "rows_per_rank": int(len(rows)), "cells": N,
+             "seconds": time.perf_counter() - t0, "setup_seconds": t_setup,
+             "solve_seconds": t_run, "slabs": [int(v) for v in b], **totals}
+    log.info("oxygen (PETSc, %d rank%s): %d unknowns, %s + %s, %d iterations, residual "
+             "%.2e; rank 0: slab geometry, projection and assembly %.1f s, preconditioner "
+             "setup %.1f s, solve %.1f s, gather %.1f s", size, "s" * (size > 1), N, method,
+             pc, its, rel, t_solve - t0, t_setup, t_run,
+             time.perf_counter() - t_done)
     return out, stats, piece
 
 
@@ -196,27 +230,35 @@ def _reduced_totals(mesh, system, owned, c_own, ox, n_bodies, comm, PETSc) -> di
     up = np.bincount(mesh.robot_id[on_r], ox.diffusivity * mesh.robot_g[on_r]
                      * (c[mesh.robot_cell[on_r]] - mesh.robot_c[on_r] * ox.inlet),
                      minlength=max(n_bodies, 1))[:n_bodies]
-    on_d = owned[mesh.dir_cell]
+    on_d, on_o = owned[mesh.dir_cell], owned[mesh.out_cell]
     inflow = float(np.sum(ox.diffusivity * mesh.dir_g[on_d]
-                          * (mesh.dir_w[on_d] * ox.inlet - c[mesh.dir_cell[on_d]])))
-    summed = allsum(np.concatenate([up, [inflow]]), comm, PETSc)
-    up, inflow = summed[:-1], float(summed[-1])
-    scale = max(abs(inflow), float(np.abs(up).sum()), 1e-300)
-    balance = (inflow - float(up.sum())) / scale
+                          * (mesh.dir_w[on_d] * ox.inlet - c[mesh.dir_cell[on_d]])
+                          + mesh.dir_F[on_d] * ox.inlet))
+    outflow = float(np.sum(mesh.out_F[on_o] * c[mesh.out_cell[on_o]]))
+    sink = float(np.sum((system.K * c)[owned]))
+    summed = allsum(np.concatenate([up, [inflow, outflow, sink]]), comm, PETSc)
+    up, (inflow, outflow, sink) = summed[:-3], summed[-3:]
+    # (normalised as the serial field's balance_terms)
+    scale = max(abs(inflow), abs(outflow), abs(float(up.sum())),
+                float(-up[up < 0].sum()), 1e-300)
+    balance = float((inflow - outflow - float(up.sum()) - sink) / scale)
     if not abs(balance) <= BALANCE_TOL:
         raise ConvergenceError("oxygen balance check (PETSc)", 1, abs(balance), BALANCE_TOL)
-    return {"uptakes": [float(u) for u in up], "inflow": inflow,
-            "balance_relative_error": balance}
+    return {"uptakes": [float(u) for u in up], "inflow": float(inflow),
+            "outflow": float(outflow), "sink": float(sink), "balance_relative_error": balance}
 
 
-def oxygen_field(geometry, case, c: np.ndarray, stats: dict):
-    """Rank 0: the serial OxygenField of the gathered solution ``c`` (uptakes, balance,
-    fluxes, as the scipy path reports them)."""
+def oxygen_field(geometry, case, flow, c: np.ndarray, stats: dict):
+    """Rank 0: the serial OxygenField of the gathered solution ``c`` in ``flow`` (the
+    gathered FlowField, None in still fluid): uptakes, balance, fluxes, as the scipy path
+    reports them."""
     from ..oxygen.blood import Plasma
     from ..oxygen.field import make_field
+    from ..oxygen.mesh import build_mesh
 
     ox = case.oxygen
-    mesh, system, scheme = _plasma_system(geometry, case)
+    mesh = build_mesh(geometry, flow)
+    system = _plasma_system(geometry, case, mesh)
     return make_field(geometry, mesh, system, Plasma(), c, [1.0, stats["residual"]],
-                      [stats["iterations"]], ox.diffusivity, replace(ox, scheme=scheme.name),
-                      0.0, stats["seconds"])
+                      [stats["iterations"]], ox.diffusivity,
+                      replace(ox, scheme=_scheme(geometry, case).name), 0.0, stats["seconds"])

@@ -53,11 +53,23 @@ from ..flow import (
     cross_section_profile,
     end_conditions,
     flow_field,
+    solve_flow,
     system_faces,
 )
 from ..flow.cross_section import plane_operator
 from ..linalg import SolveInfo
-from .comm import GHOST, LayerNumbering, allgather, allsum, petsc, slabs
+from .comm import (
+    GHOST,
+    LayerNumbering,
+    allgather,
+    allsum,
+    amg,
+    csr_mat,
+    krylov,
+    petsc,
+    slab_values,
+    slabs,
+)
 
 log = logging.getLogger(__name__)
 
@@ -92,17 +104,6 @@ def _slab_conditions(conds: dict, lo: int, hi: int) -> dict:
             for end, c in conds.items()}
 
 
-def _csr_mat(M: sp.csr_matrix, cols: np.ndarray, n_own: int, N: int, comm, PETSc):
-    """An MPIAIJ matrix of this rank's rows M (local numbering) with columns ``cols``."""
-    M = M.tocsr()
-    M.sort_indices()
-    A = PETSc.Mat().createAIJ(size=((n_own, N), (n_own, N)),
-                              csr=(M.indptr.astype(PETSc.IntType),
-                                   cols[M.indices].astype(PETSc.IntType), M.data), comm=comm)
-    A.assemble()
-    return A
-
-
 def _layer_chain(cond: np.ndarray, conds: dict, h, nz: int) -> sp.csc_matrix:
     """T of the module docstring from the plane conductances cond[k], k = 0..nz."""
     k = np.arange(1, nz)
@@ -130,22 +131,12 @@ def _plane_conductances(geometry, slab_system, lo, numbering_z, owned_z, conds, 
     layer = slab_system.face_index[2] // ((grid.shape[1]) * (nz + 1)) + lo
     gid = numbering_z.numbers(0, layer)
     rows = np.flatnonzero(owned_z)
-    n_own = len(rows)
-    A = _csr_mat(L[rows], gid, n_own, numbering_z.total, comm, PETSc)
-    ksp = PETSc.KSP().create(comm=comm)
-    ksp.setOperators(A)
-    ksp.setType("cg")
-    ksp.getPC().setType(pc)
-    ksp.setTolerances(rtol=PLANE_RTOL, atol=0.0, max_it=1000)
-    b, phi = A.createVecLeft(), A.createVecRight()
-    b.set(1.0)
-    ksp.solve(b, phi)
-    if ksp.getConvergedReason() <= 0:
-        raise ConvergenceError("Stokes plane solutions (PETSc CG)", ksp.getIterationNumber(),
-                               float("nan"), PLANE_RTOL)
+    A = csr_mat(L[rows], gid, numbering_z.total, comm, PETSc)
+    phi, *_ = krylov(A, np.ones(len(rows)), "cg", pc, PLANE_RTOL, 1000,
+                     "Stokes plane solutions (PETSc CG)", comm, PETSc)
     cond = allsum(np.bincount(k_of[rows], phi.getArray(), nz + 1), comm, PETSc)
-    for o in (ksp, A, b, phi):
-        o.destroy()
+    phi.destroy()
+    A.destroy()
     for end, k in (("inlet", 0), ("outlet", nz)):
         if conds[end].kind == "profile":
             _, phi_flux = cross_section_profile(geometry.end_plane(k), 0 if k == 0 else 1, 1.0)
@@ -162,7 +153,7 @@ def _solve_fieldsplit(K, rhs, n_u_own, start, schur, case, comm, PETSc):
     ksp.setOptionsPrefix("fvsolver_stokes_")
     opts = PETSc.Options("fvsolver_stokes_")
     for key, value in (("fieldsplit_u_ksp_type", "preonly"),
-                       ("fieldsplit_u_pc_type", case.solver.pc),
+                       ("fieldsplit_u_pc_type", amg(case, True)),
                        ("fieldsplit_p_ksp_type", "preonly"),
                        ("fieldsplit_p_pc_type", "none")):
         opts[key] = value
@@ -216,6 +207,9 @@ def solve_flow_petsc(geometry, case):
     x0, x1 = int(bounds[me]), int(bounds[me + 1])
     lo, hi = max(0, x0 - GHOST), min(nx, x1 + GHOST)
     slab = geometry.slab(lo, hi)
+    if cfg.model == "poiseuille":  # the exact profile: no solve, each rank its own slab
+        flow = solve_flow(geometry, cfg) if me == 0 else None
+        return flow, SlabFlow(lo, hi, solve_flow(slab, cfg).velocity_faces), {}
     conds = end_conditions(geometry, cfg)
     sc = _slab_conditions(conds, lo, hi)
     system = assemble_stokes(slab, mu, sc["inlet"], sc["outlet"], drop_pockets=False)
@@ -240,7 +234,7 @@ def solve_flow_petsc(geometry, case):
     rows = np.flatnonzero(owned)
     n_u_own = int(owned[:n_u].sum())
     rhs = np.concatenate([system.f / mu, -s * system.g])[rows]
-    K = _csr_mat(K_slab[rows], gid, len(rows), num.total, comm, PETSc)
+    K = csr_mat(K_slab[rows], gid, num.total, comm, PETSc)
     t_asm = time.perf_counter()
     # the pressure block's preconditioner
     dinv = 1.0 / A_s.diagonal()
@@ -249,7 +243,7 @@ def solve_flow_petsc(geometry, case):
     schur_diag[schur_diag == 0] = 1.0
     num_z = LayerNumbering(bounds, [counts[2]], me)  # the u_z unknowns alone
     cond = _plane_conductances(geometry, system, lo, num_z,
-                               owned[n_u - system.sizes[2]:n_u], conds, case.solver.pc,
+                               owned[n_u - system.sizes[2]:n_u], conds, amg(case, True),
                                comm, PETSc)
     from scipy.sparse.linalg import splu
 
@@ -262,19 +256,12 @@ def solve_flow_petsc(geometry, case):
     x, its, rel = _solve_fieldsplit(K, rhs, n_u_own, num.kind_start(0), schur, case, comm,
                                     PETSc)
     t_solve = time.perf_counter()
-    # this slab's unknowns (ghosts included) from their owners
-    iset = PETSc.IS().createGeneral(gid.astype(PETSc.IntType), comm=PETSc.COMM_SELF)
-    local = PETSc.Vec().createSeq(len(gid), comm=PETSc.COMM_SELF)
-    sc_slab = PETSc.Scatter().create(x, iset, local, None)
-    sc_slab.scatter(x, local)
-    x_slab = local.getArray().copy()
-    for o in (sc_slab, iset, local):
-        o.destroy()
+    x_slab = slab_values(x, gid, PETSc)  # this slab's unknowns, ghosts included
     faces = tuple(system_faces(system, slab.grid, x_slab[:n_u]))
     div = (system.D[p_own] @ x_slab[:n_u]) - system.g[p_own]
     div_max = float(allgather([np.abs(div).max(initial=0.0)], comm, PETSc).max())
     flow = _gather_flow(geometry, case, conds, system, num, owned, layers, x, mu * s,
-                        div_max, SolveInfo("fgmres+fieldsplit-schur(%s)" % case.solver.pc,
+                        div_max, SolveInfo("fgmres+fieldsplit-schur(%s)" % amg(case, True),
                                            its, rel, cfg.rtol, t_setup - t_asm,
                                            t_solve - t_setup), comm, PETSc)
     x.destroy()
@@ -284,7 +271,7 @@ def solve_flow_petsc(geometry, case):
              "setup_seconds": t_setup - t_asm, "solve_seconds": t_solve - t_setup}
     log.info("stokes (PETSc, %d ranks): %d unknowns, FGMRES + fieldsplit(%s), %d iterations, "
              "residual %.2e; rank 0: assembly %.1f s, setup %.1f s, solve %.1f s",
-             comm.getSize(), num.total, case.solver.pc, its, rel, t_asm - t0,
+             comm.getSize(), num.total, amg(case, True), its, rel, t_asm - t0,
              t_setup - t_asm, t_solve - t_setup)
     return flow, SlabFlow(lo, hi, faces), stats
 

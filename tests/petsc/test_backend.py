@@ -76,8 +76,64 @@ def test_a_solve_that_does_not_converge_exits_3_on_two_ranks(tmp_path):
 
 
 def test_what_the_backend_does_not_solve_yet_is_refused_by_name():
-    with pytest.raises(CaseError, match="solver.backend"):
-        case_from_dict({"solver": {"backend": "petsc"}})  # the capillary: flow
+    for raw, key in (({"oxygen": {"red_cells": True}}, "oxygen.red_cells"),
+                     ({"oxygen": {"scheme": "tvd_vanleer"}}, "oxygen.scheme")):
+        with pytest.raises(CaseError, match=key):
+            case_from_dict({"solver": {"backend": "petsc"}, **raw})
+
+
+FLOW_CASES = {
+    # C1: the capillary with its 5 robots at the default grid
+    "capillary": {"geometry": {"kind": "capillary"}},
+    # the coarse symmetric Y-vein, plasma only (the backend's oxygen is linear so far)
+    "y_vein": {"geometry": {"kind": "y_vein", "half_domain": True},
+               "oxygen": {"red_cells": False}},
+}
+
+
+def _profile_values(d):
+    prof = d["oxygen"].get("profiles", {})
+    return {name: np.asarray(p["c"], float) for name, p in prof.items()
+            if isinstance(p, dict) and "c" in p}
+
+
+@pytest.mark.parametrize("name", sorted(FLOW_CASES))
+@pytest.mark.parametrize("ranks", [1, 2])
+def test_petsc_with_flow_equals_scipy(tmp_path, name, ranks):
+    """Stokes (field split) and the oxygen in its flow (the flux projection on the ranks):
+    per-robot uptake, pressure drop and profiles equal the scipy path's to 1e-6."""
+    raw = FLOW_CASES[name]
+    ref = run_case(case_from_dict({**raw, "output": {"vtk": False, "plots": False}}))
+    ref_d = json.loads(json.dumps(ref.to_dict(), default=float))
+    path = _write_case(tmp_path, name, raw)
+    r = _mpirun(ranks, path, tmp_path / "out")
+    assert r.returncode == 0, r.stderr
+    d = json.loads((tmp_path / "out" / "summary.json").read_text())
+    got = np.array([rb["uptake"] for rb in d["oxygen"]["robots"]])
+    assert len(got) == len(ref.oxygen.robot_uptake)
+    assert np.allclose(got, ref.oxygen.robot_uptake, rtol=1e-6, atol=0)
+    for key in ("pressure_drop", "pressure_drop_empty", "flow_rate"):
+        assert d["flow"][key] == pytest.approx(ref_d["flow"][key], rel=1e-6), key
+    assert d["oxygen"]["total_uptake"] == pytest.approx(ref_d["oxygen"]["total_uptake"],
+                                                        rel=1e-6)
+    mine, theirs = _profile_values(d), _profile_values(ref_d)
+    assert mine.keys() == theirs.keys()
+    assert mine or name != "y_vein"
+    for k in mine:  # to 1e-6 of the profile's scale (the far tail of a depleted vein is
+        # the solver's rtol 1e-10 times c_in, i.e. not a relative match entry by entry)
+        assert np.abs(mine[k] - theirs[k]).max() <= 1e-6 * np.abs(theirs[k]).max(), k
+    par = d["oxygen"]["petsc"]
+    assert par["ranks"] == ranks and par["flow"]["iterations"] > 0
+    assert abs(par["balance_relative_error"]) < 1e-8
+
+
+@pytest.mark.parametrize("key", ["solver.maxiter=1", "flow.maxiter=1"])
+def test_a_flow_case_that_does_not_converge_exits_3_on_two_ranks(tmp_path, key):
+    path = _write_case(tmp_path, "y_vein", FLOW_CASES["y_vein"])
+    r = _mpirun(2, path, tmp_path / "out", key, timeout=120)
+    assert r.returncode == 3, (r.returncode, r.stderr)
+    assert "did not converge" in r.stderr and "Traceback" not in r.stderr
+    assert not (tmp_path / "out" / "summary.json").exists()
 
 
 def test_losing_a_rank_ends_the_run_without_a_hang(tmp_path):
