@@ -24,7 +24,7 @@ from typing import Any
 
 from .errors import CaseError
 from .geometry import VESSELS, Vessel, vessel_class
-from .oxygen.schemes import SCHEMES
+from .oxygen.schemes import SCHEMES, auto_scheme
 from .params import parse_sweep, rows, section, sweep_points
 from .sections import (  # noqa: F401  (the section classes are part of this module's API)
     SECTIONS,
@@ -247,12 +247,14 @@ def _check_consistency(case: Case) -> None:
         raise CaseError("oxygen.scheme", f"{scheme.name!r} is for linear (plasma-only) "
                         f"problems; use one of {', '.join(others)} with red cells")
     if case.solver.backend == "petsc":  # what fvsolver.petsc_backend solves so far
-        limited = scheme is not None and scheme.limited
+        resolved = SCHEMES.get(auto_scheme(case.oxygen.red_cells,
+                                           type(case.geometry).grid_aligned_flow)
+                               if case.oxygen.scheme == "auto" else case.oxygen.scheme)
+        limited = resolved is not None and resolved.limited
         for key, bad, what in (
-                ("oxygen.red_cells", case.oxygen.red_cells,
-                 "plasma-only oxygen (oxygen.red_cells = false)"),
-                ("oxygen.scheme", limited, "the linear convection schemes (not "
-                 f"{case.oxygen.scheme!r}, whose limiter the scipy path iterates)"),
+                ("oxygen.scheme", limited, "the convection schemes without a limiter (not "
+                 f"{resolved.name if resolved else case.oxygen.scheme!r}, whose Newton "
+                 "the scipy path globalises; set oxygen.scheme = 'upwind')"),
                 ("oxygen.enabled", not case.oxygen.enabled, "cases with an oxygen field"),
                 ("grid.mode", case.grid.mode != "voxel", "voxel grids (grid.mode = 'voxel')")):
             if bad:

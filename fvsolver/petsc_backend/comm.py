@@ -52,13 +52,39 @@ def barrier() -> None:
 
 
 def slabs(shape, comm, PETSc) -> np.ndarray:
-    """x-layer boundaries of every rank's slab, (size + 1,): rank r owns [b[r], b[r+1])."""
+    """x-layer boundaries of every rank's slab, (size + 1,): rank r owns [b[r], b[r+1]);
+    a DMDA's even split of the layers."""
     da = PETSc.DMDA().create(dim=3, sizes=tuple(int(n) for n in shape),
                              proc_sizes=(comm.getSize(), 1, 1), stencil_width=GHOST,
                              comm=comm)
     counts = np.asarray(da.getOwnershipRanges()[0], int)
     da.destroy()
     return np.concatenate([[0], np.cumsum(counts)])
+
+
+def balanced_slabs(geometry, comm, PETSc) -> np.ndarray:
+    """Slab boundaries that give every rank about the same number of fluid cells.
+
+    An even split of the layers starts: each rank counts the fluid cells of every layer of
+    its even slab (its own voxelization, nothing else), the counts are reduced, and the
+    boundaries are put where the cumulative count crosses r / ranks of the total (at least
+    one layer per rank).  Measured on the half Y-vein at 50 um (2 ranks): the even split
+    left 95 000 and 277 000 fluid cells."""
+    grid = geometry.grid
+    nx, size = grid.shape[0], comm.getSize()
+    even = slabs(grid.shape, comm, PETSc)
+    if size == 1:
+        return even
+    me = comm.getRank()
+    x0, x1 = int(even[me]), int(even[me + 1])
+    counts = np.zeros(nx)
+    counts[x0:x1] = geometry.slab(x0, x1).fluid_mask().sum(axis=(1, 2))
+    cum = np.cumsum(allsum(counts, comm, PETSc))
+    cuts = np.searchsorted(cum, cum[-1] * np.arange(1, size) / size) + 1
+    bounds = np.concatenate([[0], cuts, [nx]]).astype(int)
+    for r in range(1, size + 1):  # at least one layer each
+        bounds[r] = min(max(bounds[r], bounds[r - 1] + 1), nx - (size - r))
+    return bounds
 
 
 def allgather(values, comm, PETSc) -> np.ndarray:

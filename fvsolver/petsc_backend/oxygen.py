@@ -1,9 +1,9 @@
-"""The PETSc backend's oxygen solve: a plasma-only case's field on N MPI ranks.
+"""The PETSc backend's oxygen solve: a case's oxygen field on N MPI ranks.
 
-Decomposition.  A DMDA over the voxel grid (processes only along x) decides which slab of
-x-layers each rank owns (:func:`~.comm.slabs`).  Each rank builds the geometry of its slab
-and of GHOST layers on either side (:meth:`~fvsolver.geometry.Geometry.slab`: the signed
-distance is analytic, robots are few) and runs the serial code on it:
+Decomposition.  Each rank owns a slab of x-layers holding about its share of the fluid
+cells (:func:`~.comm.balanced_slabs`, from a DMDA's even split).  It builds the geometry of
+its slab and of GHOST layers on either side (:meth:`~fvsolver.geometry.Geometry.slab`: the
+signed distance is analytic, robots are few) and runs the serial code on it:
 :func:`~fvsolver.oxygen.mesh.build_mesh` and :func:`~fvsolver.oxygen.assembly.assemble`,
 the same vectorised stencil as the scipy path.  It keeps the rows of the control volumes
 whose cell lies in its own layers: their faces, and the wall slivers merged into them, lie
@@ -23,12 +23,13 @@ right-hand side is made compatible by removing its global mean: one connected fl
 region, as in every shipped vessel (with more, the balance check of rank 0's serial field
 fails and says so).
 
-Solver.  Still fluid makes the operator symmetric positive definite (diffusion with
-Dirichlet faces): conjugate gradients; with flow it is not, GMRES(30), right
-preconditioned; both with PETSc's GAMG (or hypre BoomerAMG) and the stopping rule
-||b - A c|| <= rtol ||b|| on the true residual, as the scipy path; a solve that stops for
-any other reason raises ConvergenceError on every rank.  The limited (TVD) schemes and red
-cells, which the scipy path iterates (Newton), are not on this backend yet.
+Solver.  Plasma only, the balance is linear.  Still fluid makes the operator symmetric
+positive definite (diffusion with Dirichlet faces): conjugate gradients; with flow it is
+not, GMRES(30), right preconditioned; both with the AMG of :func:`~.comm.amg` and the
+stopping rule ||b - A c|| <= rtol ||b|| on the true residual, as the scipy path; a solve
+that stops for any other reason raises ConvergenceError on every rank.  Red cells make it
+nonlinear: Newton by SNES (:mod:`.newton`).  The limited (TVD) schemes, whose Newton the
+scipy path globalises by pseudo-transient continuation, are not on this backend yet.
 
 Output.  Each rank's uptakes and boundary fluxes are summed over the ranks for the O2
 balance; rank 0 gathers the solution and builds the serial field (uptakes, balance,
@@ -52,13 +53,14 @@ from .comm import (
     allgather,
     allsum,
     amg,
+    balanced_slabs,
     csr_mat,
     krylov,
     petsc,
     rank,
     slab_values,
-    slabs,
 )
+from .newton import snes_solve
 
 log = logging.getLogger(__name__)
 
@@ -67,17 +69,20 @@ def _scheme(geometry, case):
     from ..oxygen import SCHEMES, auto_scheme
 
     ox = case.oxygen
-    return SCHEMES[auto_scheme(False, geometry.vessel.grid_aligned_flow)
+    return SCHEMES[auto_scheme(ox.red_cells, geometry.vessel.grid_aligned_flow)
                    if ox.scheme == "auto" else ox.scheme]
 
 
-def _plasma_system(geometry, case, mesh):
-    """The serial path's plasma system on ``mesh`` of ``geometry`` (a rank's slab, or the
-    whole grid for rank 0's output), with the distributed robot sinks of the population."""
+def _system(geometry, case, mesh):
+    """(system, carriage model, hematocrit) of the serial path on ``mesh`` of ``geometry``
+    (a rank's slab, or the whole grid for rank 0's output), with the distributed robot
+    sinks of the population."""
+    from ..oxygen import blood_model
     from ..oxygen.assembly import assemble
-    from ..oxygen.blood import Plasma, sink_rate
+    from ..oxygen.blood import sink_rate
 
     ox = case.oxygen
+    h, blood = blood_model(geometry, ox)
     K = np.zeros(mesh.n)
     if case.population.count > 0:
         grid = geometry.grid
@@ -85,8 +90,9 @@ def _plasma_system(geometry, case, mesh):
                    for b in range(3))
         K = sink_rate(case.population, ox.diffusivity, case.robots.radius,
                       -geometry.lumen(x, y, z)) * mesh.volume
-    return assemble(mesh, _scheme(geometry, case), ox.diffusivity, Plasma(), ox.inlet, K,
-                    geometry.open_ends)
+    system = assemble(mesh, _scheme(geometry, case), (1 - h) * ox.diffusivity, blood,
+                      ox.inlet, K, geometry.open_ends)
+    return system, blood, h
 
 
 def _project(mesh, gid, owned, N, case, comm, PETSc):
@@ -125,7 +131,6 @@ def solve_oxygen_petsc(geometry, case, slab_flow=None):
     still fluid or in ``slab_flow`` (this rank's :class:`~.stokes.SlabFlow`) (module
     docstring).  Returns (c in the serial numbering on rank 0, None elsewhere; stats;
     this rank's piece of fields.pvti)."""
-    from ..oxygen.blood import Plasma
     from ..oxygen.mesh import build_mesh
 
     PETSc = petsc()
@@ -135,7 +140,7 @@ def solve_oxygen_petsc(geometry, case, slab_flow=None):
     ox = case.oxygen
     grid = geometry.grid
     nx, ny, nz = grid.shape
-    b = slabs(grid.shape, comm, PETSc)
+    b = balanced_slabs(geometry, comm, PETSc) if slab_flow is None else slab_flow.bounds
     x0, x1 = int(b[me]), int(b[me + 1])
     lo, hi = max(0, x0 - GHOST), min(nx, x1 + GHOST)
     if slab_flow is not None and (slab_flow.lo, slab_flow.hi) != (lo, hi):
@@ -149,27 +154,38 @@ def solve_oxygen_petsc(geometry, case, slab_flow=None):
     gid, N = num.numbers(0, layer), num.total
     if slab_flow is not None:
         mesh = _project(mesh, gid, owned, N, case, comm, PETSc)
-    system = _plasma_system(geometry, case, mesh)
+    system, blood, _ = _system(geometry, case, mesh)
     rows = np.flatnonzero(owned)
-    A = csr_mat(system.jacobian(Plasma())[rows], gid, N, comm, PETSc)  # L + K (+ C)
     t_solve = time.perf_counter()
-    method = "cg" if slab_flow is None else "gmres"
     pc = amg(case, slab_flow is None)
-    c, its, rel, t_setup, t_run = krylov(A, system.b[rows], method, pc, ox.rtol,
-                                         case.solver.maxiter, f"oxygen (PETSc {method})",
-                                         comm, PETSc)
+    if ox.red_cells:
+        method = "snes-newtonls+gmres"
+        c0 = np.full(mesh.n, ox.inlet)
+        c0[system.dead] = 0.0
+        c, history, lin_its, t_setup, t_run = snes_solve(system, mesh, blood, c0, gid, rows,
+                                                         N, case, pc, comm, PETSc)
+        its, rel = sum(lin_its), history[-1]
+    else:
+        method = "cg" if slab_flow is None else "gmres"
+        A = csr_mat(system.jacobian(blood)[rows], gid, N, comm, PETSc)  # L + K (+ C)
+        c, its, rel, t_setup, t_run = krylov(A, system.b[rows], method, pc, ox.rtol,
+                                             case.solver.maxiter, f"oxygen (PETSc {method})",
+                                             comm, PETSc)
+        A.destroy()
+        history, lin_its = [1.0, rel], [its]
     t_done = time.perf_counter()
     c_own = c.getArray().copy()
-    totals = _reduced_totals(mesh, system, owned, c_own, ox, len(geometry.robots), comm,
-                             PETSc)
+    totals = _reduced_totals(mesh, system, blood, owned, c_own, ox, len(geometry.robots),
+                             comm, PETSc)
     piece = _piece(slab, mesh, owned, c_own, x0, x1, lo)
     scatter, c0 = PETSc.Scatter.toZero(c)
     scatter.scatter(c, c0)
     out = c0.getArray().copy() if me == 0 else None
-    for o in (scatter, c0, c, A):
+    for o in (scatter, c0, c):
         o.destroy()
     stats = {"backend": "petsc", "ranks": size, "pc": pc, "method": method,
-             "iterations": its, "residual": rel, "rows_per_rank": int(len(rows)), "cells": N,
+             "iterations": its, "residual": rel, "history": history,
+             "linear_iterations": lin_its, "rows_per_rank": int(len(rows)), "cells": N,
              "seconds": time.perf_counter() - t0, "setup_seconds": t_setup,
              "solve_seconds": t_run, "slabs": [int(v) for v in b], **totals}
     log.info("oxygen (PETSc, %d rank%s): %d unknowns, %s + %s, %d iterations, residual "
@@ -218,23 +234,25 @@ def write_piece(out: Path, piece) -> None:
 
 
 
-def _reduced_totals(mesh, system, owned, c_own, ox, n_bodies, comm, PETSc) -> dict:
-    """Each body's uptake and the box inflow from every rank's own rows, summed over the
-    ranks (no rank needs the whole field), and the O2 balance from them; ConvergenceError
-    on every rank when it misses BALANCE_TOL (the check the serial field makes)."""
+def _reduced_totals(mesh, system, blood, owned, c_own, ox, n_bodies, comm, PETSc) -> dict:
+    """Each body's uptake and the boundary fluxes from every rank's own rows, summed over
+    the ranks (no rank needs the whole field), and the O2 balance from them, as the serial
+    field's :func:`~fvsolver.oxygen.field.balance_terms`; ConvergenceError on every rank
+    when it misses BALANCE_TOL."""
     from ..oxygen import BALANCE_TOL
 
+    D = system.D_eff
     c = np.zeros(mesh.n)
     c[owned] = c_own  # owned rows in slab order are the rank's contiguous global block
     on_r = owned[mesh.robot_cell]
-    up = np.bincount(mesh.robot_id[on_r], ox.diffusivity * mesh.robot_g[on_r]
+    up = np.bincount(mesh.robot_id[on_r], D * mesh.robot_g[on_r]
                      * (c[mesh.robot_cell[on_r]] - mesh.robot_c[on_r] * ox.inlet),
                      minlength=max(n_bodies, 1))[:n_bodies]
     on_d, on_o = owned[mesh.dir_cell], owned[mesh.out_cell]
-    inflow = float(np.sum(ox.diffusivity * mesh.dir_g[on_d]
-                          * (mesh.dir_w[on_d] * ox.inlet - c[mesh.dir_cell[on_d]])
-                          + mesh.dir_F[on_d] * ox.inlet))
-    outflow = float(np.sum(mesh.out_F[on_o] * c[mesh.out_cell[on_o]]))
+    inflow = float(np.sum(D * mesh.dir_g[on_d]
+                          * (mesh.dir_w[on_d] * ox.inlet - c[mesh.dir_cell[on_d]]))
+                   + np.sum(mesh.dir_F[on_d]) * float(blood.F(np.float64(ox.inlet))))
+    outflow = float(np.sum(mesh.out_F[on_o] * blood.F(c[mesh.out_cell[on_o]])))
     sink = float(np.sum((system.K * c)[owned]))
     summed = allsum(np.concatenate([up, [inflow, outflow, sink]]), comm, PETSc)
     up, (inflow, outflow, sink) = summed[:-3], summed[-3:]
@@ -252,13 +270,12 @@ def oxygen_field(geometry, case, flow, c: np.ndarray, stats: dict):
     """Rank 0: the serial OxygenField of the gathered solution ``c`` in ``flow`` (the
     gathered FlowField, None in still fluid): uptakes, balance, fluxes, as the scipy path
     reports them."""
-    from ..oxygen.blood import Plasma
     from ..oxygen.field import make_field
     from ..oxygen.mesh import build_mesh
 
     ox = case.oxygen
     mesh = build_mesh(geometry, flow)
-    system = _plasma_system(geometry, case, mesh)
-    return make_field(geometry, mesh, system, Plasma(), c, [1.0, stats["residual"]],
-                      [stats["iterations"]], ox.diffusivity,
-                      replace(ox, scheme=_scheme(geometry, case).name), 0.0, stats["seconds"])
+    system, blood, h = _system(geometry, case, mesh)
+    return make_field(geometry, mesh, system, blood, c, stats["history"],
+                      stats["linear_iterations"], system.D_eff,
+                      replace(ox, scheme=_scheme(geometry, case).name), h, stats["seconds"])

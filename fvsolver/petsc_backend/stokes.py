@@ -64,11 +64,11 @@ from .comm import (
     allgather,
     allsum,
     amg,
+    balanced_slabs,
     csr_mat,
     krylov,
     petsc,
     slab_values,
-    slabs,
 )
 
 log = logging.getLogger(__name__)
@@ -84,6 +84,7 @@ class SlabFlow:
     lo: int
     hi: int
     velocity_faces: tuple
+    bounds: np.ndarray  # every rank's slab (:func:`~.comm.balanced_slabs`)
 
 
 class SchurPC:
@@ -203,13 +204,13 @@ def solve_flow_petsc(geometry, case):
     nx, ny, nz = grid.shape
     h = np.asarray(grid.spacing)
     mu, s = cfg.viscosity, 1.0 / h.min()
-    bounds = slabs(grid.shape, comm, PETSc)
+    bounds = balanced_slabs(geometry, comm, PETSc)
     x0, x1 = int(bounds[me]), int(bounds[me + 1])
     lo, hi = max(0, x0 - GHOST), min(nx, x1 + GHOST)
     slab = geometry.slab(lo, hi)
     if cfg.model == "poiseuille":  # the exact profile: no solve, each rank its own slab
         flow = solve_flow(geometry, cfg) if me == 0 else None
-        return flow, SlabFlow(lo, hi, solve_flow(slab, cfg).velocity_faces), {}
+        return flow, SlabFlow(lo, hi, solve_flow(slab, cfg).velocity_faces, bounds), {}
     conds = end_conditions(geometry, cfg)
     sc = _slab_conditions(conds, lo, hi)
     system = assemble_stokes(slab, mu, sc["inlet"], sc["outlet"], drop_pockets=False)
@@ -273,7 +274,7 @@ def solve_flow_petsc(geometry, case):
              "residual %.2e; rank 0: assembly %.1f s, setup %.1f s, solve %.1f s",
              comm.getSize(), num.total, amg(case, True), its, rel, t_asm - t0,
              t_setup - t_asm, t_solve - t_setup)
-    return flow, SlabFlow(lo, hi, faces), stats
+    return flow, SlabFlow(lo, hi, faces, bounds), stats
 
 
 def _gather_flow(geometry, case, conds, system, num, owned, layers, x, p_scale, div_max,

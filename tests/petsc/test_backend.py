@@ -76,8 +76,11 @@ def test_a_solve_that_does_not_converge_exits_3_on_two_ranks(tmp_path):
 
 
 def test_what_the_backend_does_not_solve_yet_is_refused_by_name():
-    for raw, key in (({"oxygen": {"red_cells": True}}, "oxygen.red_cells"),
-                     ({"oxygen": {"scheme": "tvd_vanleer"}}, "oxygen.scheme")):
+    for raw, key in (({"oxygen": {"scheme": "tvd_vanleer"}}, "oxygen.scheme"),
+                     # red cells in the Y-vein: auto is the limited tvd_vanalbada
+                     ({"geometry": {"kind": "y_vein"}, "oxygen": {"red_cells": True}},
+                      "oxygen.scheme"),
+                     ({"oxygen": {"enabled": False}}, "oxygen.enabled")):
         with pytest.raises(CaseError, match=key):
             case_from_dict({"solver": {"backend": "petsc"}, **raw})
 
@@ -85,7 +88,9 @@ def test_what_the_backend_does_not_solve_yet_is_refused_by_name():
 FLOW_CASES = {
     # C1: the capillary with its 5 robots at the default grid
     "capillary": {"geometry": {"kind": "capillary"}},
-    # the coarse symmetric Y-vein, plasma only (the backend's oxygen is linear so far)
+    # C1 with red cells (Pries hematocrit): Newton by SNES, upwind convection
+    "capillary_redcells": {"geometry": {"kind": "capillary"}, "oxygen": {"red_cells": True}},
+    # the coarse symmetric Y-vein, plasma only (red cells there need the limited scheme)
     "y_vein": {"geometry": {"kind": "y_vein", "half_domain": True},
                "oxygen": {"red_cells": False}},
 }
@@ -125,6 +130,11 @@ def test_petsc_with_flow_equals_scipy(tmp_path, name, ranks):
     par = d["oxygen"]["petsc"]
     assert par["ranks"] == ranks and par["flow"]["iterations"] > 0
     assert abs(par["balance_relative_error"]) < 1e-8
+    # the slabs share the fluid cells evenly (the Y-vein's fluid is not even along x)
+    per_layer = ref.geometry.fluid_mask().sum(axis=(1, 2))
+    b = par["slabs"]
+    shares = [per_layer[b[r]:b[r + 1]].sum() for r in range(ranks)]
+    assert max(shares) <= 1.1 * sum(shares) / ranks, shares
 
 
 @pytest.mark.parametrize("key", ["solver.maxiter=1", "flow.maxiter=1"])
