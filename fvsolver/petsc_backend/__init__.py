@@ -3,7 +3,7 @@
     mpiexec -n N fvsolver run CASE.toml --set solver.backend='"petsc"'
 
     comm     the PETSc module, ranks, slabs, reductions, the global numbering by layers
-    stokes   the MAC Stokes system by slabs, FGMRES with a Schur field split
+    stokes   the MAC Stokes system by slabs, GMRES with a Schur field split
     oxygen   the oxygen balance by slabs (the flux projection on the ranks), CG or GMRES
              with AMG; the reduced uptakes and balance; rank 0's serial field and the
              per-rank pieces of fields.pvti

@@ -14,7 +14,8 @@ numbered by :class:`~.comm.LayerNumbering` (rank, then u_x, u_y, u_z, p, then la
 The profile ends' fully developed profiles are 2-D problems on the end planes, which every
 rank solves whole (:func:`~fvsolver.flow.end_conditions`).
 
-Solver.  FGMRES (right preconditioned, restart 30) on K with PCFIELDSPLIT, type Schur,
+Solver.  GMRES (right preconditioned, restart 30: the preconditioner is a fixed linear
+map, so the flexible variant's second basis is not needed) on K with PCFIELDSPLIT, type Schur,
 factorization UPPER: the block upper-triangular preconditioner of the scipy path,
 
     p = S_hat^{-1} r_p  (PETSc's Schur complement is -B A^{-1} B^T, so S_hat^{-1} is minus
@@ -146,7 +147,7 @@ def _plane_conductances(geometry, slab_system, lo, numbering_z, owned_z, conds, 
 
 
 def _solve_fieldsplit(K, rhs, n_u_own, start, schur, case, comm, PETSc):
-    """FGMRES + PCFIELDSPLIT (Schur, upper) of the module docstring; (x, its, residual)."""
+    """GMRES + PCFIELDSPLIT (Schur, upper) of the module docstring; (x, its, residual)."""
     n_own = K.getLocalSize()[0]
     is_u = PETSc.IS().createStride(n_u_own, first=start, step=1, comm=comm)
     is_p = PETSc.IS().createStride(n_own - n_u_own, first=start + n_u_own, step=1, comm=comm)
@@ -159,7 +160,8 @@ def _solve_fieldsplit(K, rhs, n_u_own, start, schur, case, comm, PETSc):
                        ("fieldsplit_p_pc_type", "none")):
         opts[key] = value
     ksp.setOperators(K)
-    ksp.setType("fgmres")
+    ksp.setType("gmres")  # the preconditioner is linear and fixed (V-cycles, preonly)
+    ksp.setPCSide(PETSc.PC.Side.RIGHT)
     ksp.setGMRESRestart(RESTART)
     ksp.setNormType(PETSc.KSP.NormType.UNPRECONDITIONED)
     ksp.setTolerances(rtol=case.flow.rtol, atol=0.0, max_it=case.flow.maxiter)
@@ -187,7 +189,7 @@ def _solve_fieldsplit(K, rhs, n_u_own, start, schur, case, comm, PETSc):
         o.destroy()
     if not rel <= case.flow.rtol * 1.0001:
         x.destroy()
-        raise ConvergenceError("Stokes (PETSc FGMRES + fieldsplit)", its, float(rel),
+        raise ConvergenceError("Stokes (PETSc GMRES + fieldsplit)", its, float(rel),
                                case.flow.rtol)
     return x, its, float(rel)
 
@@ -231,17 +233,18 @@ def solve_flow_petsc(geometry, case):
     n_u = sum(system.sizes)
     A_s = sp.block_diag([a / mu for a in system.A], format="csr")
     B = (-s * system.D).tocsr()
-    K_slab = sp.bmat([[A_s, B.T], [B, None]], format="csr")
     rows = np.flatnonzero(owned)
     n_u_own = int(owned[:n_u].sum())
     rhs = np.concatenate([system.f / mu, -s * system.g])[rows]
-    K = csr_mat(K_slab[rows], gid, num.total, comm, PETSc)
+    K = csr_mat(sp.bmat([[A_s, B.T], [B, None]], format="csr")[rows], gid, num.total, comm,
+                PETSc)
     t_asm = time.perf_counter()
     # the pressure block's preconditioner
     dinv = 1.0 / A_s.diagonal()
     p_own = rows[n_u_own:] - n_u
     schur_diag = np.asarray(B[p_own].multiply(B[p_own]) @ dinv).ravel()
     schur_diag[schur_diag == 0] = 1.0
+    del A_s, B, dinv  # the slab's copies: PETSc holds the rows now
     num_z = LayerNumbering(bounds, [counts[2]], me)  # the u_z unknowns alone
     cond = _plane_conductances(geometry, system, lo, num_z,
                                owned[n_u - system.sizes[2]:n_u], conds, amg(case, True),
@@ -262,7 +265,7 @@ def solve_flow_petsc(geometry, case):
     div = (system.D[p_own] @ x_slab[:n_u]) - system.g[p_own]
     div_max = float(allgather([np.abs(div).max(initial=0.0)], comm, PETSc).max())
     flow = _gather_flow(geometry, case, conds, system, num, owned, layers, x, mu * s,
-                        div_max, SolveInfo("fgmres+fieldsplit-schur(%s)" % amg(case, True),
+                        div_max, SolveInfo("gmres+fieldsplit-schur(%s)" % amg(case, True),
                                            its, rel, cfg.rtol, t_setup - t_asm,
                                            t_solve - t_setup), comm, PETSc)
     x.destroy()
@@ -270,7 +273,7 @@ def solve_flow_petsc(geometry, case):
     stats = {"iterations": its, "residual": rel, "unknowns": num.total,
              "rows_per_rank": int(len(rows)), "assembly_seconds": t_asm - t0,
              "setup_seconds": t_setup - t_asm, "solve_seconds": t_solve - t_setup}
-    log.info("stokes (PETSc, %d ranks): %d unknowns, FGMRES + fieldsplit(%s), %d iterations, "
+    log.info("stokes (PETSc, %d ranks): %d unknowns, GMRES + fieldsplit(%s), %d iterations, "
              "residual %.2e; rank 0: assembly %.1f s, setup %.1f s, solve %.1f s",
              comm.getSize(), num.total, amg(case, True), its, rel, t_asm - t0,
              t_setup - t_asm, t_solve - t_setup)
