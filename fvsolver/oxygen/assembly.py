@@ -118,8 +118,13 @@ def face_matrix(mesh: OxygenMesh, a, b, extra_diag) -> sp.csr_matrix:
 
 
 def assemble(mesh: OxygenMesh, scheme: Scheme, D_eff: float, blood, c_bnd: float,
-             K: np.ndarray, open_ends: bool) -> OxygenSystem:
-    """C, L, K, b of the module docstring for the boundary value ``c_bnd``."""
+             K: np.ndarray, open_ends: bool, open_cells: np.ndarray | None = None
+             ) -> OxygenSystem:
+    """C, L, K, b of the module docstring for the boundary value ``c_bnd``.  A pocket (a
+    connected component of the interior faces) with no boundary data is held at c = 0;
+    ``open_cells`` (bool per cell) marks cells whose component continues beyond the mesh
+    (a PETSc rank's slab: its ghost layers next to the neighbours' slabs), never a
+    pocket."""
     n = mesh.n
     G = D_eff * mesh.g
     a, b = scheme.weights(G, mesh.F)
@@ -144,6 +149,8 @@ def assemble(mesh: OxygenMesh, scheme: Scheme, D_eff: float, blood, c_bnd: float
     has_bc = np.zeros(int(labels.max()) + 1 if n else 0, bool)
     has_bc[labels[mesh.robot_cell]] = True
     has_bc[labels[mesh.dir_cell]] = True
+    if open_cells is not None:
+        has_bc[labels[open_cells]] = True
     dead = ~has_bc[labels]
     if dead.any():
         log.info("oxygen: %d cells in pockets without boundary data are held at c = 0",

@@ -73,7 +73,7 @@ def _scheme(geometry, case):
                    if ox.scheme == "auto" else ox.scheme]
 
 
-def _system(geometry, case, mesh):
+def _system(geometry, case, mesh, open_cells=None):
     """(system, carriage model, hematocrit) of the serial path on ``mesh`` of ``geometry``
     (a rank's slab, or the whole grid for rank 0's output), with the distributed robot
     sinks of the population."""
@@ -91,7 +91,7 @@ def _system(geometry, case, mesh):
         K = sink_rate(case.population, ox.diffusivity, case.robots.radius,
                       -geometry.lumen(x, y, z)) * mesh.volume
     system = assemble(mesh, _scheme(geometry, case), (1 - h) * ox.diffusivity, blood,
-                      ox.inlet, K, geometry.open_ends)
+                      ox.inlet, K, geometry.open_ends, open_cells)
     return system, blood, h
 
 
@@ -154,7 +154,10 @@ def solve_oxygen_petsc(geometry, case, slab_flow=None):
     gid, N = num.numbers(0, layer), num.total
     if slab_flow is not None:
         mesh = _project(mesh, gid, owned, N, case, comm, PETSc)
-    system, blood, _ = _system(geometry, case, mesh)
+    # a slab's fluid that runs on into a neighbour's slab is no pocket, whatever the slab
+    # holds of its boundaries (a middle slab of the Y-vein cuts a branch between its ends)
+    edge = ((layer == lo) & (lo > 0)) | ((layer == hi - 1) & (hi < nx))
+    system, blood, _ = _system(geometry, case, mesh, edge)
     rows = np.flatnonzero(owned)
     t_solve = time.perf_counter()
     pc = amg(case, slab_flow is None)

@@ -102,11 +102,13 @@ def _profile_values(d):
             if isinstance(p, dict) and "c" in p}
 
 
-@pytest.mark.parametrize("name", sorted(FLOW_CASES))
-@pytest.mark.parametrize("ranks", [1, 2])
+@pytest.mark.parametrize("name, ranks", [(n, r) for n in sorted(FLOW_CASES) for r in (1, 2)]
+                         + [("y_vein", 3)])
 def test_petsc_with_flow_equals_scipy(tmp_path, name, ranks):
     """Stokes (field split) and the oxygen in its flow (the flux projection on the ranks):
-    per-robot uptake, pressure drop and profiles equal the scipy path's to 1e-6."""
+    per-robot uptake, pressure drop and profiles equal the scipy path's to 1e-6.  On 3
+    ranks the middle slab of the Y-vein cuts a branch between its ends (its fluid has no
+    boundary data within the slab and is no pocket)."""
     raw = FLOW_CASES[name]
     ref = run_case(case_from_dict({**raw, "output": {"vtk": False, "plots": False}}))
     ref_d = json.loads(json.dumps(ref.to_dict(), default=float))
