@@ -250,11 +250,13 @@ def _check_consistency(case: Case) -> None:
         resolved = SCHEMES.get(auto_scheme(case.oxygen.red_cells,
                                            type(case.geometry).grid_aligned_flow)
                                if case.oxygen.scheme == "auto" else case.oxygen.scheme)
-        limited = resolved is not None and resolved.limited
+        deferred = resolved is not None and resolved.limited and not resolved.smooth
         for key, bad, what in (
-                ("oxygen.scheme", limited, "the convection schemes without a limiter (not "
-                 f"{resolved.name if resolved else case.oxygen.scheme!r}, whose Newton "
-                 "the scipy path globalises; set oxygen.scheme = 'upwind')"),
+                ("oxygen.scheme", deferred, "the convection schemes without a limiter or "
+                 "with the smooth one (not "
+                 f"{resolved.name if resolved else case.oxygen.scheme!r}, which the scipy "
+                 "path iterates by deferred correction; set oxygen.scheme = "
+                 "'vanalbada_smooth' or 'upwind')"),
                 ("oxygen.enabled", not case.oxygen.enabled, "cases with an oxygen field"),
                 ("grid.mode", case.grid.mode != "voxel", "voxel grids (grid.mode = 'voxel')")):
             if bad:

@@ -201,13 +201,15 @@ def slab_values(x, gid: np.ndarray, PETSc) -> np.ndarray:
 
 
 def krylov(A, rhs: np.ndarray, method: str, pc: str, rtol: float, maxiter: int, what: str,
-           comm, PETSc, nullspace: bool = False, slack: float = 1.0001):
+           comm, PETSc, nullspace: bool = False, slack: float = 1.0001, P=None,
+           accept: float | None = None):
     """Solve A x = rhs (this rank's entries) by PETSc's ``method`` (cg, gmres: right
-    preconditioned) with the AMG ``pc``; the stopping rule ||b - A x|| <= rtol ||b|| on the
-    true residual, checked after the solve (to ``slack`` rtol), else ConvergenceError on
-    every rank.  ``nullspace``: A is singular with the constants as its null space (rhs
-    must be compatible).  Returns (x as a PETSc Vec, iterations, relative residual, setup
-    seconds, solve seconds)."""
+    preconditioned) with the AMG ``pc`` (built on P when given, else on A); the stopping
+    rule ||b - A x|| <= rtol ||b|| on the true residual, checked after the solve (to
+    ``slack`` rtol, or to ``accept`` when given: an inexact step short of rtol that is still
+    used), else ConvergenceError on every rank.  ``nullspace``: A is singular with the
+    constants as its null space (rhs must be compatible).  Returns (x as a PETSc Vec,
+    iterations, relative residual, setup seconds, solve seconds)."""
     import time
 
     from ..errors import ConvergenceError
@@ -217,7 +219,7 @@ def krylov(A, rhs: np.ndarray, method: str, pc: str, rtol: float, maxiter: int, 
         ns = PETSc.NullSpace().create(constant=True, comm=comm)
         A.setNullSpace(ns)
     ksp = PETSc.KSP().create(comm=comm)
-    ksp.setOperators(A)
+    ksp.setOperators(A, A if P is None else P)
     ksp.setType(method)
     if method == "gmres":
         ksp.setPCSide(PETSc.PC.Side.RIGHT)
@@ -239,7 +241,8 @@ def krylov(A, rhs: np.ndarray, method: str, pc: str, rtol: float, maxiter: int, 
     rel = float(r.norm() / max(b.norm(), 1e-300))
     for o in (ksp, b, r) + ((ns,) if nullspace else ()):
         o.destroy()
-    if reason <= 0 or not rel <= rtol * slack:
+    ok = rel <= accept if accept is not None else (reason > 0 and rel <= rtol * slack)
+    if not ok:
         x.destroy()
         raise ConvergenceError(what, its, rel, rtol)
     return x, its, rel, t1 - t0, t2 - t1

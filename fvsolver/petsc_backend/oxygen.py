@@ -28,8 +28,9 @@ positive definite (diffusion with Dirichlet faces): conjugate gradients; with fl
 not, GMRES(30), right preconditioned; both with the AMG of :func:`~.comm.amg` and the
 stopping rule ||b - A c|| <= rtol ||b|| on the true residual, as the scipy path; a solve
 that stops for any other reason raises ConvergenceError on every rank.  Red cells make it
-nonlinear: Newton by SNES (:mod:`.newton`).  The limited (TVD) schemes, whose Newton the
-scipy path globalises by pseudo-transient continuation, are not on this backend yet.
+nonlinear: Newton by SNES (:mod:`.newton`); the smooth limiter (``vanalbada_smooth``) by
+the serial path's Newton with pseudo-transient continuation, on the ranks.  The limited
+schemes that the serial path iterates by deferred correction are not on this backend.
 
 Output.  Each rank's uptakes and boundary fluxes are summed over the ranks for the O2
 balance; rank 0 gathers the solution and builds the serial field (uptakes, balance,
@@ -60,7 +61,7 @@ from .comm import (
     rank,
     slab_values,
 )
-from .newton import snes_solve
+from .newton import ptc_newton, snes_solve
 
 log = logging.getLogger(__name__)
 
@@ -161,12 +162,15 @@ def solve_oxygen_petsc(geometry, case, slab_flow=None):
     rows = np.flatnonzero(owned)
     t_solve = time.perf_counter()
     pc = amg(case, slab_flow is None)
-    if ox.red_cells:
-        method = "snes-newtonls+gmres"
+    if ox.red_cells or system.scheme.limited:
         c0 = np.full(mesh.n, ox.inlet)
         c0[system.dead] = 0.0
-        c, history, lin_its, t_setup, t_run = snes_solve(system, mesh, blood, c0, gid, rows,
-                                                         N, case, pc, comm, PETSc)
+        if system.scheme.limited:  # the smooth limiter (the case check refuses the others)
+            method, solve = "newton-ptc+gmres", ptc_newton
+        else:
+            method, solve = "snes-newtonls+gmres", snes_solve
+        c, history, lin_its, t_setup, t_run = solve(system, mesh, blood, c0, gid, rows, N,
+                                                    case, pc, comm, PETSc)
         its, rel = sum(lin_its), history[-1]
     else:
         method = "cg" if slab_flow is None else "gmres"

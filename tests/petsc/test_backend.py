@@ -90,9 +90,12 @@ FLOW_CASES = {
     "capillary": {"geometry": {"kind": "capillary"}},
     # C1 with red cells (Pries hematocrit): Newton by SNES, upwind convection
     "capillary_redcells": {"geometry": {"kind": "capillary"}, "oxygen": {"red_cells": True}},
-    # the coarse symmetric Y-vein, plasma only (red cells there need the limited scheme)
+    # the coarse symmetric Y-vein in plasma, and with red cells and the smooth limiter
+    # (Newton with pseudo-transient continuation on the ranks)
     "y_vein": {"geometry": {"kind": "y_vein", "half_domain": True},
                "oxygen": {"red_cells": False}},
+    "y_vein_redcells": {"geometry": {"kind": "y_vein", "half_domain": True},
+                        "oxygen": {"scheme": "vanalbada_smooth"}},
 }
 
 
@@ -125,7 +128,7 @@ def test_petsc_with_flow_equals_scipy(tmp_path, name, ranks):
                                                         rel=1e-6)
     mine, theirs = _profile_values(d), _profile_values(ref_d)
     assert mine.keys() == theirs.keys()
-    assert mine or name != "y_vein"
+    assert mine or not name.startswith("y_vein")
     for k in mine:  # to 1e-6 of the profile's scale (the far tail of a depleted vein is
         # the solver's rtol 1e-10 times c_in, i.e. not a relative match entry by entry)
         assert np.abs(mine[k] - theirs[k]).max() <= 1e-6 * np.abs(theirs[k]).max(), k
