@@ -20,12 +20,15 @@ is not here yet.
 
 from __future__ import annotations
 
+import logging
 import time
 
 import numpy as np
 
 from ..errors import ConvergenceError
 from .comm import allsum, csr_mat, krylov
+
+log = logging.getLogger(__name__)
 
 
 class Ghosts:
@@ -115,6 +118,8 @@ def ptc_newton(system, mesh, blood, c0: np.ndarray, gid: np.ndarray, rows: np.nd
         cfl *= PTC_GROW if lam == 1.0 else (1.0 if lam >= 0.25 else PTC_SHRINK)
         history.append(rn / bnorm)
         lin_its.append(int(its))
+        log.info("oxygen (PETSc): Newton step %d on the limited flux, %d GMRES iterations, "
+                 "step length %.3g, residual %.3e", len(lin_its), its, lam, history[-1])
     t2 = time.perf_counter()
     ghosts.destroy()
     if history[-1] > ox.rtol:
