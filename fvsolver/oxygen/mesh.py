@@ -319,16 +319,21 @@ def _spd_solve(A, b, mask):
     return res.x
 
 
+def graph_laplacian(n, P, N, G) -> sp.csr_matrix:
+    """L of the projection: sum over the interior faces of g (e_P - e_N)(e_P - e_N)^T."""
+    diag = np.bincount(P, G, n) + np.bincount(N, G, n)
+    return sp.csr_matrix((np.concatenate([-G, -G, diag]),
+                          (np.concatenate([P, N, np.arange(n)]),
+                           np.concatenate([N, P, np.arange(n)]))), shape=(n, n))
+
+
 def _project(n, P, N, G, F, mesh, mask, labels) -> np.ndarray:
     """Make F divergence-free on the control volumes: F += g (phi_P - phi_N), L phi = -div."""
     div = divergence(n, P, N, F, mesh)
     scale = max(np.abs(F).max(initial=0.0), 1e-300)
     if np.abs(div).max() <= 1e-14 * scale:
         return F
-    diag = np.bincount(P, G, n) + np.bincount(N, G, n)
-    L = sp.csr_matrix((np.concatenate([-G, -G, diag]),
-                       (np.concatenate([P, N, np.arange(n)]),
-                        np.concatenate([N, P, np.arange(n)]))), shape=(n, n))
+    L = graph_laplacian(n, P, N, G)
     # L is singular (constants per connected component); make the right-hand side exactly
     # compatible (zero sum per component) and solve the consistent system with CG
     ncomp = int(labels.max()) + 1 if n else 0

@@ -200,6 +200,16 @@ def slab_values(x, gid: np.ndarray, PETSc) -> np.ndarray:
     return out
 
 
+def true_residual(A, x, b) -> float:
+    """||b - A x|| / ||b|| (the stopping rule both backends check after a solve)."""
+    r = b.duplicate()
+    A.mult(x, r)
+    r.aypx(-1.0, b)
+    rel = float(r.norm() / max(b.norm(), 1e-300))
+    r.destroy()
+    return rel
+
+
 def krylov(A, rhs: np.ndarray, method: str, pc: str, rtol: float, maxiter: int, what: str,
            comm, PETSc, nullspace: bool = False, slack: float = 1.0001, P=None,
            accept: float | None = None):
@@ -235,11 +245,8 @@ def krylov(A, rhs: np.ndarray, method: str, pc: str, rtol: float, maxiter: int, 
     ksp.solve(b, x)
     t2 = time.perf_counter()
     reason, its = ksp.getConvergedReason(), ksp.getIterationNumber()
-    r = b.duplicate()
-    A.mult(x, r)
-    r.aypx(-1.0, b)
-    rel = float(r.norm() / max(b.norm(), 1e-300))
-    for o in (ksp, b, r) + ((ns,) if nullspace else ()):
+    rel = true_residual(A, x, b)
+    for o in (ksp, b) + ((ns,) if nullspace else ()):
         o.destroy()
     ok = rel <= accept if accept is not None else (reason > 0 and rel <= rtol * slack)
     if not ok:

@@ -98,7 +98,7 @@ def _system(geometry, case, mesh, open_cells=None):
 
 def _project(mesh, gid, owned, N, case, comm, PETSc):
     """The slab mesh with the distributed projection of its fluxes (module docstring)."""
-    from ..oxygen.mesh import PROJECTION_RTOL, divergence
+    from ..oxygen.mesh import PROJECTION_RTOL, divergence, graph_laplacian
 
     n, P, Nb, G, F = mesh.n, mesh.P, mesh.N, mesh.g, mesh.F
     ends = {"dir_cell": mesh.dir_cell, "dir_F": mesh.dir_F, "out_cell": mesh.out_cell,
@@ -110,12 +110,7 @@ def _project(mesh, gid, owned, N, case, comm, PETSc):
                             comm, PETSc).max(axis=0)
     if dmax <= 1e-14 * max(scale, 1e-300):
         return mesh
-    import scipy.sparse as sp
-
-    diag = np.bincount(P, G, n) + np.bincount(Nb, G, n)
-    L = sp.csr_matrix((np.concatenate([-G, -G, diag]),
-                       (np.concatenate([P, Nb, np.arange(n)]),
-                        np.concatenate([Nb, P, np.arange(n)]))), shape=(n, n))
+    L = graph_laplacian(n, P, Nb, G)
     total, count = allsum([div.sum(), len(rows)], comm, PETSc)
     rhs = -(div - total / count)
     A = csr_mat(L[rows], gid, N, comm, PETSc)

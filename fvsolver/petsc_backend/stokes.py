@@ -70,6 +70,7 @@ from .comm import (
     krylov,
     petsc,
     slab_values,
+    true_residual,
 )
 
 log = logging.getLogger(__name__)
@@ -181,11 +182,8 @@ def _solve_fieldsplit(K, rhs, n_u_own, start, schur, case, comm, PETSc):
     x = K.createVecRight()
     ksp.solve(b, x)
     its = ksp.getIterationNumber()
-    r = b.duplicate()
-    K.mult(x, r)
-    r.aypx(-1.0, b)
-    rel = r.norm() / max(b.norm(), 1e-300)
-    for o in (ksp, is_u, is_p, b, r):
+    rel = true_residual(K, x, b)
+    for o in (ksp, is_u, is_p, b):
         o.destroy()
     if not rel <= case.flow.rtol * 1.0001:
         x.destroy()
