@@ -24,7 +24,7 @@ from typing import Any
 
 from .errors import CaseError
 from .geometry import VESSELS, Vessel, vessel_class
-from .oxygen.schemes import SCHEMES, auto_scheme
+from .oxygen.schemes import SCHEMES
 from .params import parse_sweep, rows, section, sweep_points
 from .sections import (  # noqa: F401  (the section classes are part of this module's API)
     SECTIONS,
@@ -246,17 +246,8 @@ def _check_consistency(case: Case) -> None:
         others = [s.name for s in SCHEMES.values() if not s.linear_only]
         raise CaseError("oxygen.scheme", f"{scheme.name!r} is for linear (plasma-only) "
                         f"problems; use one of {', '.join(others)} with red cells")
-    if case.solver.backend == "petsc":  # what fvsolver.petsc_backend solves so far
-        resolved = SCHEMES.get(auto_scheme(case.oxygen.red_cells,
-                                           type(case.geometry).grid_aligned_flow)
-                               if case.oxygen.scheme == "auto" else case.oxygen.scheme)
-        deferred = resolved is not None and resolved.limited and not resolved.smooth
+    if case.solver.backend == "petsc":  # what fvsolver.petsc_backend solves
         for key, bad, what in (
-                ("oxygen.scheme", deferred, "the convection schemes without a limiter or "
-                 "with the smooth one (not "
-                 f"{resolved.name if resolved else case.oxygen.scheme!r}, which the scipy "
-                 "path iterates by deferred correction; set oxygen.scheme = "
-                 "'vanalbada_smooth' or 'upwind')"),
                 ("oxygen.enabled", not case.oxygen.enabled, "cases with an oxygen field"),
                 ("grid.mode", case.grid.mode != "voxel", "voxel grids (grid.mode = 'voxel')")):
             if bad:

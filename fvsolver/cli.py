@@ -260,24 +260,29 @@ def _on_sigterm(signum, frame):
 
 
 def _print_summary(name: str, summary) -> None:
-    """The headline numbers of one run on stdout."""
-    f, ox, geom = summary.flow, summary.oxygen, summary.geometry
-    head = f"{name}: {geom.fluid_cells} fluid cells"
+    """The headline numbers of one run on stdout, from summary.json's content (which a
+    PETSc run has on rank 0 without the whole grid)."""
+    d = summary.to_dict()
+    f, ox = d["flow"], d["oxygen"]
+    head = f"{name}: {d['grid']['fluid_cells']} fluid cells"
     if f is None:
         head += ", still fluid"
     else:
-        head += f", Q = {f.flow_rate:.4e} m^3/s, pressure drop {f.pressure_drop:.4e} Pa"
-        if geom.robots:
-            head += f" ({f.pressure_drop / f.pressure_drop_empty:.4f} x empty vessel)"
-        head += "".join(f", {k} {v / f.flow_rate:.4f}" for k, v in f.branch_flows.items())
+        head += f", Q = {f['flow_rate']:.4e} m^3/s, pressure drop {f['pressure_drop']:.4e} Pa"
+        if d["robots"]:
+            head += f" ({f['pressure_drop'] / f['pressure_drop_empty']:.4f} x empty vessel)"
+        head += "".join(f", {k} {v:.4f}" for k, v in f.get("branch_split", {}).items())
     print(head + f", {summary.timing['total']:.1f} s")
     if ox is not None:
-        if geom.robots:
-            print("  robot power [pW]: " + ", ".join(f"{p * 1e12:.1f}" for p in ox.robot_power)
-                  + ("  (relative run, scaled to c_in = c_lung)" if ox.relative else ""))
-        unit = "m^3/s per unit c_in" if ox.relative else "molecules/s"
-        print(f"  O2: inflow {ox.inflow:.4e}, outflow {ox.outflow:.4e}, uptake "
-              f"{ox.total_uptake:.4e} ({unit}), balance error {ox.balance_relative_error:.1e}")
+        relative = ox["units"].startswith("relative")
+        if ox["robots"]:
+            print("  robot power [pW]: " + ", ".join(f"{r['power'] * 1e12:.1f}"
+                                                     for r in ox["robots"])
+                  + ("  (relative run, scaled to c_in = c_lung)" if relative else ""))
+        unit = "m^3/s per unit c_in" if relative else "molecules/s"
+        print(f"  O2: inflow {ox['inflow']:.4e}, outflow {ox['outflow']:.4e}, uptake "
+              f"{ox['total_uptake']:.4e} ({unit}), balance error "
+              f"{ox['balance_relative_error']:.1e}")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -26,16 +26,27 @@ def wall_line(geometry, concentration) -> tuple[np.ndarray, np.ndarray]:
 
     a wall value that does not zigzag with the staircase of an inclined wall.
     """
+    return wall_arc(geometry, wall_samples(geometry, concentration))
+
+
+def wall_samples(geometry, concentration, own: np.ndarray | None = None) -> np.ndarray:
+    """Per z-layer of ``geometry``'s grid (:func:`wall_line`): (global x index of the
+    outermost fluid cell of the row among the x-layers ``own`` (a mask over the grid's
+    x-layers; default all), x_w, c_w), NaN where those layers have no fluid in the row.
+    The inner neighbour may lie outside ``own`` (a PETSc slab's ghost layer); ranks combine
+    their samples with :func:`combine_wall_samples`."""
     grid = geometry.grid
     side = geometry.wall_line.side
     j = grid.nearest(1)
     fluid = geometry.fluid_mask()[:, j, :]
+    mine = fluid if own is None else fluid & np.asarray(own)[:, None]
     x, y, z = grid.centers(0), grid.centers(1)[j], grid.centers(2)
-    ks = np.flatnonzero(fluid.any(axis=0))
+    out = np.full((grid.shape[2], 3), np.nan)
+    ks = np.flatnonzero(mine.any(axis=0))
     if side > 0:  # outermost fluid row on the wall's side, and its inner neighbour
-        i1 = fluid.shape[0] - 1 - np.argmax(fluid[::-1, ks], axis=0)
+        i1 = mine.shape[0] - 1 - np.argmax(mine[::-1, ks], axis=0)
     else:
-        i1 = np.argmax(fluid[:, ks], axis=0)
+        i1 = np.argmax(mine[:, ks], axis=0)
     i2 = np.clip(i1 - side, 0, fluid.shape[0] - 1)
     p = np.column_stack([x[i1], np.full(len(ks), y), z[ks]])
     hx = side * grid.spacing[0]
@@ -44,45 +55,86 @@ def wall_line(geometry, concentration) -> tuple[np.ndarray, np.ndarray]:
     has2 = (i2 != i1) & fluid[i2, ks]
     c2 = np.where(has2, concentration[i2, j, ks], c1)
     d1 = np.abs(xw - x[i1])
-    cw = wall_value(c1, c2, d1, d1 + grid.spacing[0])
-    pts = np.column_stack([xw, z[ks]])
+    out[ks] = np.column_stack([i1 + grid.first[0], xw,
+                               wall_value(c1, c2, d1, d1 + grid.spacing[0])])
+    return out
+
+
+def combine_wall_samples(samples: np.ndarray, side: int) -> np.ndarray:
+    """The whole row's samples from every rank's (shape (ranks, nz, 3)): per z-layer the
+    one of the outermost cell on the wall's side."""
+    key = np.where(np.isnan(samples[..., 0]), -np.inf, side * samples[..., 0])
+    best = np.argmax(key, axis=0)
+    return samples[best, np.arange(samples.shape[1])]
+
+
+def wall_arc(geometry, samples: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(arc length s [m] along the sampled wall points (x_w, z), c_w) of the z-layers that
+    have samples."""
+    ks = np.flatnonzero(~np.isnan(samples[:, 0]))
+    z = geometry.grid.centers(2)
+    pts = np.column_stack([samples[ks, 1], z[ks]])
     s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
-    return s + (z[ks[0]] - grid.origin[2]), cw
+    return s + (z[ks[0]] - geometry.grid.origin[2]), samples[ks, 2]
+
+
+def cup_sums(uz: np.ndarray, fluid: np.ndarray, concentration: np.ndarray) -> np.ndarray:
+    """(sum(u_z), sum(u_z c)) over each z-layer's fluid cells, shape (2, nz): the parts of
+    :func:`cup_mixed` that ranks sum over their own layers."""
+    uz = uz * fluid
+    return np.stack([uz.sum(axis=(0, 1)), (uz * concentration).sum(axis=(0, 1))])
+
+
+def cup_profile(geometry, sums: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    flux, uc = sums
+    ok = flux > 0
+    return geometry.grid.centers(2)[ok] - geometry.grid.origin[2], uc[ok] / flux[ok]
 
 
 def cup_mixed(geometry, flow, concentration) -> tuple[np.ndarray, np.ndarray]:
     """Flow-weighted mean sum(u_z c) / sum(u_z) over each z-layer's fluid cells, vs z [m]."""
-    grid = geometry.grid
-    uz = flow.cell_velocity()[..., 2] * geometry.fluid_mask()
-    flux = uz.sum(axis=(0, 1))
-    ok = flux > 0
-    cm = (uz * concentration).sum(axis=(0, 1))[ok] / flux[ok]
-    return grid.centers(2)[ok] - grid.origin[2], cm
+    sums = cup_sums(flow.cell_velocity()[..., 2], geometry.fluid_mask(), concentration)
+    return cup_profile(geometry, sums)
 
 
 def oxygen_summary(geometry, flow, ox) -> dict:
-    robots = [{"index": rb.index, "center": list(rb.center),
-               "uptake": float(ox.robot_uptake[k]), "power": float(ox.robot_power[k])}
-              for k, rb in enumerate(geometry.robots)]
-    out = {"units": "relative (uptake in m^3/s per unit inlet concentration; power at "
-                    "c_in = c_lung = 7e22)" if ox.relative else "molecules/m^3, molecules/s",
-           "robots": robots, "inflow": ox.inflow, "inflow_diffusive": ox.inflow_diffusive,
-           "outflow": ox.outflow, "total_uptake": ox.total_uptake,
-           "robot_uptake_total": float(ox.robot_uptake.sum()),
-           "volumetric_sink": ox.sink_total,
-           "balance_relative_error": ox.balance_relative_error,
-           "c_min": float(ox.c.min()), "c_max": float(ox.c.max()),
-           "hematocrit": ox.hematocrit, "scheme": ox.scheme,
-           "newton_residuals": list(ox.newton_residuals),
-           "linear_iterations": list(ox.linear_iterations)}
-    if robots:
-        out["uptake_mean"] = float(ox.robot_uptake.mean())
+    profiles = None
     if flow is not None and geometry.open_ends:
         zs, cm = cup_mixed(geometry, flow, ox.concentration)
-        out["profiles"] = {"cup_mixed": {"s": zs.tolist(), "c": cm.tolist()}}
+        profiles = {"cup_mixed": {"s": zs.tolist(), "c": cm.tolist()}}
         if geometry.wall_line is not None:
             s, cw = wall_line(geometry, ox.concentration)
-            out["profiles"]["wall"] = {"s": s.tolist(), "c": cw.tolist()}
+            profiles["wall"] = {"s": s.tolist(), "c": cw.tolist()}
+    return oxygen_dict(geometry, ox.relative, ox.robot_uptake, ox.robot_power, {
+        "inflow": ox.inflow, "inflow_diffusive": ox.inflow_diffusive, "outflow": ox.outflow,
+        "total_uptake": ox.total_uptake, "volumetric_sink": ox.sink_total,
+        "balance_relative_error": ox.balance_relative_error,
+        "c_min": float(ox.c.min()), "c_max": float(ox.c.max()), "hematocrit": ox.hematocrit,
+        "scheme": ox.scheme, "newton_residuals": list(ox.newton_residuals),
+        "linear_iterations": list(ox.linear_iterations)}, profiles)
+
+
+def oxygen_dict(geometry, relative: bool, uptake, power, values: dict,
+                profiles: dict | None) -> dict:
+    """summary.json's ``oxygen`` table from its values (the serial field's, or those the
+    PETSc backend reduces over its ranks)."""
+    uptake = np.asarray(uptake, float)
+    robots = [{"index": rb.index, "center": list(rb.center),
+               "uptake": float(uptake[k]), "power": float(power[k])}
+              for k, rb in enumerate(geometry.robots)]
+    out = {"units": "relative (uptake in m^3/s per unit inlet concentration; power at "
+                    "c_in = c_lung = 7e22)" if relative else "molecules/m^3, molecules/s",
+           "robots": robots}
+    for key in ("inflow", "inflow_diffusive", "outflow", "total_uptake"):
+        out[key] = values[key]
+    out["robot_uptake_total"] = float(uptake.sum())
+    for key in ("volumetric_sink", "balance_relative_error", "c_min", "c_max", "hematocrit",
+                "scheme", "newton_residuals", "linear_iterations"):
+        out[key] = values[key]
+    if robots:
+        out["uptake_mean"] = float(uptake.mean())
+    if profiles is not None:
+        out["profiles"] = profiles
     return out
 
 

@@ -16,6 +16,19 @@ leave f = 0.18), and is charged BOX + f per_cell / 0.78 per box cell: on the hal
 50 um (2.0e6 box cells) 1.35 GB against 1.06 GB measured (maximum RSS of a whole run with
 Stokes).  A run whose estimate exceeds the limit (default
 80 % of this machine's memory) is refused as bad input, naming ``grid.spacing``.
+
+On the PETSc backend each rank holds its slab: the estimate is per rank,
+
+    rank peak ~ BASE + (f n_cells / ranks) * per_fluid_cell,
+
+with per_fluid_cell PETSC_STOKES or PETSC_OXYGEN on one rank and the PARALLEL ones on more
+(an MPIAIJ matrix's off-process part, ghosts, the parallel AMG), f the box's fluid share
+(FITTED_FLUID where a kind does not estimate it), and the limit applies to the ranks this
+machine runs (their count from the MPI launcher's environment, else all of them).
+Calibrated on maximum RSS per rank (README, "PETSc backend"): with Stokes 3.5 kB per fluid
+cell on one rank (half Y-vein, 50 um) and 3.7 kB (25 um), 4.9 kB per fluid cell of a rank on
+2 and 4 ranks (50 um) and 6.1-6.4 kB on 2 (25 um); still fluid 1.0 and 1.7 kB (sphere in a
+box, 2.1e6 cells, 1 and 2 ranks).
 """
 
 from __future__ import annotations
@@ -33,6 +46,9 @@ DEFAULT_FRACTION = 0.8
 # scaled from the boxes they were measured on, which were FITTED_FLUID fluid
 BOX = 100.0
 FITTED_FLUID = 0.78
+# the PETSc backend, bytes per fluid cell of a rank (module docstring): one rank, more ranks
+PETSC_STOKES, PETSC_STOKES_PARALLEL = 4000.0, 7000.0
+PETSC_OXYGEN, PETSC_OXYGEN_PARALLEL = 1100.0, 2000.0
 
 
 def machine_memory() -> int:
@@ -55,6 +71,33 @@ def parse_size(key: str, text: str) -> int:
     if not value > 0:
         raise CaseError(key, f"must be > 0 (got {text!r})")
     return int(value)
+
+
+def mpi_ranks() -> tuple[int, int]:
+    """(ranks in all, ranks on this machine) of the MPI job this process belongs to, from
+    the launcher's environment (Open MPI, MPICH / Hydra, Slurm); (1, 1) outside one."""
+    import os
+
+    env = os.environ
+    total = next((int(env[k]) for k in ("OMPI_COMM_WORLD_SIZE", "PMI_SIZE", "SLURM_NTASKS")
+                  if env.get(k, "").isdigit()), 1)
+    local = next((int(env[k]) for k in ("OMPI_COMM_WORLD_LOCAL_SIZE", "MPI_LOCALNRANKS",
+                                        "SLURM_NTASKS_PER_NODE") if env.get(k, "").isdigit()),
+                 total)
+    return total, min(local, total)
+
+
+def estimate_rank_memory(case, grid, ranks: int) -> int:
+    """Peak memory [bytes] of one of ``ranks`` PETSc ranks solving ``case`` on ``grid``
+    (module docstring)."""
+    stokes = case.flow.model == "stokes"
+    if ranks > 1:
+        per_cell = PETSC_STOKES_PARALLEL if stokes else PETSC_OXYGEN_PARALLEL
+    else:
+        per_cell = PETSC_STOKES if stokes else PETSC_OXYGEN
+    fraction = case.geometry.fluid_fraction(case)
+    fluid = grid.n_cells * (FITTED_FLUID if fraction is None else fraction)
+    return int(BASE + fluid / ranks * per_cell)
 
 
 def estimate_peak_memory(case, grid) -> int:
@@ -83,8 +126,19 @@ def check_resources(case, limit: int | None = None) -> tuple[int, int]:
                             f"than the limit {gb(limit)} (--max-memory to change)")
         return need, limit
     grid = case.geometry.grid(case)
-    need = estimate_peak_memory(case, grid)
     box = " x ".join(f"{n * h:.3g}" for n, h in zip(grid.shape, grid.spacing))
+    if case.solver.backend == "petsc":
+        ranks, here = mpi_ranks()
+        rank_need = estimate_rank_memory(case, grid, ranks)
+        need = rank_need * here
+        if need > limit:
+            raise CaseError("grid.spacing", f"{list(case.grid.spacing)} m makes "
+                            f"{grid.n_cells:.3g} cells over the {box} m box, an estimated "
+                            f"{gb(rank_need)} on each of {ranks} rank{'s' * (ranks > 1)}, "
+                            f"{gb(need)} for the {here} on this machine, more than the limit "
+                            f"{gb(limit)} (more machines, or --max-memory to change)")
+        return need, limit
+    need = estimate_peak_memory(case, grid)
     if need > limit:
         raise CaseError("grid.spacing", f"{list(case.grid.spacing)} m makes {grid.n_cells:.3g} "
                         f"cells over the {box} m box, an estimated {gb(need)} of memory, more "

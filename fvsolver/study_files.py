@@ -9,7 +9,8 @@ from pathlib import Path
 import numpy as np
 
 from .io.results import write_csv
-from .pipeline import point_name, profile_title
+from .pipeline import point_name
+from .summary import profile_title
 
 
 def _slices(finished, named, folder: Path) -> list:

@@ -193,3 +193,29 @@ def test_no_process_of_a_killed_run_survives(root, tmp_path, sig, code):
         time.sleep(0.1)
     assert not _survivors(pgid, pids)
     assert not (tmp_path / "o").exists()
+
+
+def test_the_petsc_backend_is_checked_per_rank_and_per_machine(root, monkeypatch):
+    """The half Y-vein at 12.5 um: refused on one machine's ranks, accepted when the MPI
+    launcher spreads 20 ranks over machines, 2 on each; the estimate falls with the ranks."""
+    import pytest
+
+    from fvsolver import load_case
+    from fvsolver.errors import CaseError
+    from fvsolver.resources import check_resources, estimate_rank_memory
+
+    case = load_case(root / "cases" / "y_vein.toml",
+                     {"grid.spacing": 12.5e-6, "geometry.half_domain": True,
+                      "solver.backend": "petsc"})
+    limit = 19 * 10**9
+    for size, local in ((1, 1), (2, 2), (20, 20)):
+        monkeypatch.setenv("OMPI_COMM_WORLD_SIZE", str(size))
+        monkeypatch.setenv("OMPI_COMM_WORLD_LOCAL_SIZE", str(local))
+        with pytest.raises(CaseError, match="grid.spacing"):
+            check_resources(case, limit)
+    monkeypatch.setenv("OMPI_COMM_WORLD_SIZE", "20")
+    monkeypatch.setenv("OMPI_COMM_WORLD_LOCAL_SIZE", "2")
+    need, _ = check_resources(case, limit)
+    grid = case.geometry.grid(case)
+    assert need == 2 * estimate_rank_memory(case, grid, 20) <= limit
+    assert estimate_rank_memory(case, grid, 4) < estimate_rank_memory(case, grid, 2) / 1.9

@@ -105,7 +105,7 @@ def _end_pressure(p, cells, fluid, k0, k1, cond):
     return 1.5 * _layer_mean(p, cells, fluid, k0) - 0.5 * _layer_mean(p, cells, fluid, k1)
 
 
-def _empty_pressure_drop(geometry, flow_cfg, flow_rate):
+def empty_pressure_drop(geometry, flow_cfg, flow_rate):
     """Pressure drop of the same vessel without its robots, on the same grid, at the same
     flow rate (the reference of the resistance ratio).
 
@@ -190,7 +190,7 @@ def flow_field(geometry, flow_cfg, conds, faces, pressure, pcells, divergence_ma
                pressure_drop_empty=None) -> FlowField:
     """The FlowField of solved face velocities and pressures: flow rates through the end
     planes and the branches' inlet sections, the pressure drop, and the empty-vessel drop
-    (given, or :func:`_empty_pressure_drop`)."""
+    (given, or :func:`empty_pressure_drop`)."""
     grid = geometry.grid
     nz = grid.shape[2]
     h = grid.spacing
@@ -202,7 +202,7 @@ def flow_field(geometry, flow_cfg, conds, faces, pressure, pcells, divergence_ma
           - _end_pressure(pressure, pcells, fluid, nz - 1, nz - 2, conds["outlet"]))
     dp0 = pressure_drop_empty
     if dp0 is None:
-        dp0 = _empty_pressure_drop(geometry, flow_cfg, q_in) if geometry.robots else dp
+        dp0 = empty_pressure_drop(geometry, flow_cfg, q_in) if geometry.robots else dp
     branches = {name: float(faces[2][:, :, 0][section].sum() * dA)
                 for name, section in geometry.inlet_sections.items()}
     log.info("stokes: %d iterations, residual %.2e, Q = %.4e m^3/s, dp = %.4e Pa",

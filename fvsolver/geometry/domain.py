@@ -301,6 +301,9 @@ class Geometry:
         return self.wall_fraction(p, q)
 
 
+_FITTED: set = set()  # the spacings fitted_grid has reported
+
+
 def fitted_grid(lo, hi, spacing, fit=(False, False, True)) -> VoxelGrid:
     """The voxel grid of a vessel's box [lo, hi], with its rule for spacings.
 
@@ -319,9 +322,10 @@ def fitted_grid(lo, hi, spacing, fit=(False, False, True)) -> VoxelGrid:
         n = max(1, round(extent / spacing[a]))
         used = extent / n
         if abs(used - spacing[a]) > 1e-9 * spacing[a]:
-            log.info("grid.spacing: %s = %.6g m used (%.6g m does not divide %.6g m into "
-                     "whole voxels)", "d" + "xyz"[a], used,
-                     spacing[a], extent)
+            if (note := (a, used, spacing[a], extent)) not in _FITTED:  # once per process
+                _FITTED.add(note)   # (the case check, the resources and the build all ask)
+                log.info("grid.spacing: %s = %.6g m used (%.6g m does not divide %.6g m "
+                         "into whole voxels)", "d" + "xyz"[a], used, spacing[a], extent)
             h[a] = used
         shape[a], origin[a] = n, float(lo[a])
     return VoxelGrid(tuple(shape), tuple(h), tuple(origin))

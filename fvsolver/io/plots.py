@@ -71,7 +71,7 @@ def flow_figure(summary, path: str | Path) -> Path:
 
 
 def _draw_slice(plt, ax, sl: dict, title: str):
-    """One concentration panel from a :meth:`~fvsolver.pipeline.Summary.plane_slice`: c on
+    """One concentration panel from a :meth:`~fvsolver.summary.Summary.plane_slice`: c on
     the plane with the streamlines of the in-plane O2 flux and the robots it cuts."""
     x, z, y = sl["x"], sl["z"], float(sl["y"])
     scale, unit = _length_unit(max(z[-1] - z[0], x[-1] - x[0]))

@@ -119,8 +119,7 @@ def make_field(geometry, mesh: OxygenMesh, system, blood, c, history, lin_its, D
         mesh, system, blood, c, ox.inlet, float(uptake.sum()), len(history),
         released=float(-uptake[uptake < 0].sum()))
     relative = not ox.red_cells
-    scale = C_LUNG if relative else 1.0
-    power = ox.efficiency * ox.energy_per_glucose / 6.0 * uptake * scale
+    power = robot_power(ox, uptake)
     conc = np.zeros(geometry.grid.shape)
     conc.flat[mesh.cell_index] = c
     steps = len(history) - 1
@@ -131,6 +130,14 @@ def make_field(geometry, mesh: OxygenMesh, system, blood, c, history, lin_its, D
     return OxygenField(mesh, c, conc, relative, uptake, power, inflow, dif_in, outflow, sink,
                        float(balance), h, tuple(history), tuple(lin_its), system.scheme.name,
                        flux)
+
+
+def robot_power(ox, uptake: np.ndarray) -> np.ndarray:
+    """Each robot's power [W] from its O2 uptake: efficiency x (energy per glucose / 6) per
+    O2 molecule; a plasma-only (relative) run's uptake is per unit inlet concentration and
+    is taken at c_in = C_LUNG."""
+    scale = 1.0 if ox.red_cells else C_LUNG
+    return ox.efficiency * ox.energy_per_glucose / 6.0 * np.asarray(uptake) * scale
 
 
 def isolated_uptake(diffusivity: float, radius: float) -> float:

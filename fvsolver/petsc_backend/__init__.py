@@ -4,17 +4,22 @@
 
     comm     the PETSc module, ranks, slabs, reductions, the global numbering by layers
     stokes   the MAC Stokes system by slabs, GMRES with a Schur field split
+    coarse   the pressure block's axial coarse space by the pieces of each layer
     oxygen   the oxygen balance by slabs (the flux projection on the ranks), CG or GMRES
-             with AMG; the reduced uptakes and balance; rank 0's serial field and the
-             per-rank pieces of fields.pvti
+             with AMG; rank 0's serial field (where gathered) and the per-rank pieces of
+             fields.pvti
+    newton   the nonlinear iterations: SNES Newton, Newton with pseudo-transient
+             continuation, deferred correction
+    reduced  summary.json's totals and profiles reduced over the ranks
 
 Importing this package does not import petsc4py (the command line asks for :func:`rank`
 before it knows the backend).
 """
 
-from .comm import barrier, rank
+from .comm import any_rank, barrier, rank
 from .oxygen import PIECE_ARRAYS, oxygen_field, piece_files, solve_oxygen_petsc, write_piece
+from .reduced import gather_fits
 from .stokes import solve_flow_petsc
 
-__all__ = ["PIECE_ARRAYS", "barrier", "oxygen_field", "piece_files", "rank",
-           "solve_flow_petsc", "solve_oxygen_petsc", "write_piece"]
+__all__ = ["PIECE_ARRAYS", "any_rank", "barrier", "gather_fits", "oxygen_field",
+           "piece_files", "rank", "solve_flow_petsc", "solve_oxygen_petsc", "write_piece"]

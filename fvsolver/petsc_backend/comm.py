@@ -51,6 +51,13 @@ def barrier() -> None:
     petsc().COMM_WORLD.barrier()
 
 
+def any_rank(flag: bool) -> bool:
+    """Whether ``flag`` holds on any rank (collective: every rank learns it, so an error on
+    one rank ends all of them instead of leaving them waiting)."""
+    PETSc = petsc()
+    return bool(allsum([float(flag)], PETSc.COMM_WORLD, PETSc)[0] > 0)
+
+
 def slabs(shape, comm, PETSc) -> np.ndarray:
     """x-layer boundaries of every rank's slab, (size + 1,): rank r owns [b[r], b[r+1]);
     a DMDA's even split of the layers."""

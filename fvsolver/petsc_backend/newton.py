@@ -1,21 +1,23 @@
-"""Red cells on the PETSc backend: Newton's method by PETSc's SNES on the serial residual.
+"""Nonlinear oxygen solves on the PETSc backend: the serial path's iterations on the ranks.
 
 The discrete balance R(c) = C q(c) + L c + K c - b of :mod:`fvsolver.oxygen.assembly`
-(q = F(c) the red cells' carriage) is nonlinear; SNES ``newtonls`` solves it with the
-serial path's pieces: each residual evaluation gathers c on the rank's slab (its own rows
-and the ghosts, one scatter built once) and evaluates the slab's
-:meth:`~fvsolver.oxygen.assembly.OxygenSystem.residual`, keeping its own rows; each
-Jacobian J = C diag(F'(c)) + L + K is the slab's
-:meth:`~fvsolver.oxygen.assembly.OxygenSystem.jacobian` on the same rows, copied into the
-one distributed matrix (the pattern does not change with c).  Steps: GMRES(30), right
-preconditioned, with the AMG, solved to the Eisenstat-Walker forcing term (the serial path
-uses min(0.1, ||R|| / ||b||), of the same family); globalised by SNES's backtracking line
-search on ||R||_2 (the serial path backtracks by halves with the same sufficient-decrease
-test).  The stopping rule is the serial one, ||R|| <= rtol ||b|| (SNES's absolute tolerance
-set to rtol ||b||; relative and step tests off), at most ``oxygen.max_newton`` steps;
-anything else is a ConvergenceError on every rank.  Only schemes without a limiter: the
-limited ones' Newton (pseudo-transient continuation, the lumped preconditioning matrix)
-is not here yet.
+(q = F(c) the red cells' carriage; C holding a limited scheme's flux) is nonlinear with red
+cells or a limiter.  Each rank evaluates R and the Jacobians on its slab with the serial
+code, c gathered onto the slab (its own rows and the ghosts, one scatter built once), and
+keeps its own rows; matrices are copied into MPIAIJ matrices by rows.  Three iterations,
+as in the serial path (:mod:`fvsolver.oxygen.iteration`):
+
+- red cells, unlimited schemes: Newton by PETSc's SNES ``newtonls`` (:func:`snes_solve`);
+  J = C diag(F'(c)) + L + K, GMRES(30) right preconditioned with the AMG to the
+  Eisenstat-Walker forcing term (the serial path uses min(0.1, ||R|| / ||b||), of the same
+  family), SNES's backtracking line search on ||R||_2 (the serial path halves with the same
+  sufficient-decrease test);
+- the smooth limiter: Newton with pseudo-transient continuation (:func:`ptc_newton`);
+- the other limited schemes: deferred correction with Anderson mixing, and Newton with
+  pseudo-transient continuation once it stalls (:func:`deferred_correction`).
+
+The stopping rule is the serial one, ||R|| <= rtol ||b|| on the true residual, at most
+``oxygen.max_newton`` steps; anything else is a ConvergenceError on every rank.
 """
 
 from __future__ import annotations
@@ -26,9 +28,16 @@ import time
 import numpy as np
 
 from ..errors import ConvergenceError
-from .comm import allsum, csr_mat, krylov
+from .comm import allgather, allsum, csr_mat, krylov
 
 log = logging.getLogger(__name__)
+
+# relative accuracy of each deferred-correction solve.  The serial path asks for 0.1, and its
+# GMRES stops past it (median 0.048 on the coarse half Y-vein with red cells); PETSc's GMRES
+# stops at the first iterate below, and at 0.1 the deferred correction then took 104 steps
+# (606 GMRES iterations) instead of the serial path's 73; at 0.01, 73 steps (444 iterations)
+# and a fifth less time (docs/solver-notes.md)
+DEFERRED_FORCING = 0.01
 
 
 class Ghosts:
@@ -55,14 +64,15 @@ def _norm(v: np.ndarray, comm, PETSc) -> float:
 
 
 def ptc_newton(system, mesh, blood, c0: np.ndarray, gid: np.ndarray, rows: np.ndarray,
-               N: int, case, pc: str, comm, PETSc):
+               N: int, case, pc: str, comm, PETSc, steps: int | None = None):
     """Newton on the smooth limited flux with pseudo-transient continuation, the serial
     path's tail iteration (:mod:`fvsolver.oxygen.iteration`) step for step: each step
     solves (J + diag(J_up) / CFL) dc = -R by GMRES with the AMG built on the lumped
     P = J_up + T'_- + diag(T'_+ 1), both distributed by rows, to min(0.1, ||R|| / ||b||),
     a step that stops short used once it has halved the linear residual; backtracking on the
     global ||R||_2; CFL from PTC_CFL0, x PTC_GROW after a full step, x PTC_SHRINK after one
-    cut below 1/4.  Returns what :func:`snes_solve` returns."""
+    cut below 1/4; at most ``steps`` steps (default oxygen.max_newton).  Returns what
+    :func:`snes_solve` returns."""
     from ..oxygen.iteration import (
         PTC_CFL0,
         PTC_GROW,
@@ -89,7 +99,7 @@ def ptc_newton(system, mesh, blood, c0: np.ndarray, gid: np.ndarray, rows: np.nd
     r, rn = residual(c)
     history, lin_its, cfl = [rn / bnorm], [], PTC_CFL0
     t1 = time.perf_counter()
-    for _ in range(ox.max_newton):
+    for _ in range(ox.max_newton if steps is None else steps):
         if history[-1] <= ox.rtol:
             break
         floor = 0.1 * ox.rtol / max(history[-1], 1e-300)
@@ -126,6 +136,182 @@ def ptc_newton(system, mesh, blood, c0: np.ndarray, gid: np.ndarray, rows: np.nd
         x.destroy()
         raise ConvergenceError("oxygen Newton on the limited flux (PETSc)", len(history) - 1,
                                history[-1], ox.rtol)
+    x.setArray(c)
+    return x, history, lin_its, t1 - t0, t2 - t1
+
+
+class _StepSolver:
+    """GMRES(30), right preconditioned, with the AMG, for the deferred-correction steps: as
+    the serial :class:`~fvsolver.oxygen.iteration.LinearSolver`, a new operator is first
+    tried with the kept preconditioner for REBUILD_AFTER iterations, and the AMG is rebuilt
+    only when that falls short (in plasma the operator never changes)."""
+
+    def __init__(self, pc: str, maxiter: int, comm, PETSc):
+        from ..oxygen.iteration import LinearSolver
+
+        self.PETSc, self.A, self.built = PETSc, None, 0
+        self.rebuild_after, self.maxiter = LinearSolver.REBUILD_AFTER, maxiter
+        self.ksp = PETSc.KSP().create(comm=comm)
+        self.ksp.setType("gmres")
+        self.ksp.setPCSide(PETSc.PC.Side.RIGHT)
+        self.ksp.setGMRESRestart(30)
+        self.ksp.setNormType(PETSc.KSP.NormType.UNPRECONDITIONED)
+        self.ksp.getPC().setType(pc)
+
+    def _run(self, rhs, rtol, maxiter):
+        from .comm import true_residual
+
+        self.ksp.setTolerances(rtol=rtol, atol=0.0, max_it=maxiter)
+        b, x = self.A.createVecLeft(), self.A.createVecRight()
+        b.setArray(rhs)
+        self.ksp.solve(b, x)
+        its, rel = self.ksp.getIterationNumber(), true_residual(self.A, x, b)
+        out = x.getArray().copy()
+        for o in (b, x):
+            o.destroy()
+        return out, its, rel
+
+    def __call__(self, A, rhs: np.ndarray, rtol: float) -> tuple[np.ndarray, int]:
+        """dc with ||rhs - A dc|| <= 10 rtol ||rhs|| (the serial acceptance), and the GMRES
+        iterations; ConvergenceError otherwise.  Takes ownership of A."""
+        its = 0
+        if A is not self.A:
+            if self.A is not None:  # the kept preconditioner on the new operator first
+                self.A.destroy()
+                self.A = A
+                self.ksp.getPC().setReusePreconditioner(True)
+                self.ksp.setOperators(A, A)
+                dc, its, rel = self._run(rhs, rtol, self.rebuild_after)
+                if rel <= rtol:
+                    return dc, its
+            self.A = A
+            self.ksp.getPC().setReusePreconditioner(False)
+            self.ksp.setOperators(A, A)
+            self.ksp.setFromOptions()
+            self.built += 1
+        dc, more, rel = self._run(rhs, rtol, self.maxiter)
+        if not (np.isfinite(rel) and rel <= 10 * rtol):
+            raise ConvergenceError("oxygen GMRES (PETSc, deferred correction)", its + more,
+                                   rel, rtol)
+        return dc, its + more
+
+    def destroy(self):
+        for o in (self.ksp, self.A):
+            if o is not None:
+                o.destroy()
+
+
+def anderson_gamma(dF: np.ndarray, f: np.ndarray, comm, PETSc) -> np.ndarray:
+    """gamma = argmin ||f - dF gamma||_2 over the rows of every rank (dF: this rank's rows,
+    m columns) by a tall-skinny QR: dF_i = Q_i R_i on each rank, and with the R_i stacked
+    and the Q_i^T f_i beside them, min ||[Q_i^T f_i] - [R_i] gamma|| is the same problem
+    (the Q_i have orthonormal columns), solved with the serial path's rcond = 1e-12: the
+    serial least squares up to rounding, without its squared condition number of normal
+    equations."""
+    n, m = dF.shape
+    if n < m:  # a rank with fewer rows than columns: zero rows change nothing
+        dF, f = np.vstack([dF, np.zeros((m - n, m))]), np.concatenate([f, np.zeros(m - n)])
+    Q, R = np.linalg.qr(dF)
+    parts = allgather(np.concatenate([R.ravel(), Q.T @ f]), comm, PETSc)
+    gamma, *_ = np.linalg.lstsq(parts[:, :m * m].reshape(-1, m), parts[:, m * m:].ravel(),
+                                rcond=1e-12)
+    return gamma
+
+
+def deferred_correction(system, mesh, blood, c0: np.ndarray, gid: np.ndarray,
+                        rows: np.ndarray, N: int, case, pc: str, comm, PETSc):
+    """The serial path's deferred correction (:func:`fvsolver.oxygen.iteration.iterate`)
+    step for step on the ranks: each step solves J dc = -R(c), J = C_up diag(F'(c)) + L + K
+    without the limited part (constant in plasma), by :class:`_StepSolver` to
+    ``DEFERRED_FORCING`` (never more than 0.1 rtol / ||R|| needs); the Anderson-mixed iterate
+    (depth ANDERSON_DEPTH, :func:`anderson_gamma`) when it lowers the global ||R||, else
+    backtracking by halves from the plain step; a step whose line search ends below
+    STALL_STEP once ||R|| / ||b|| < TAIL_BELOW continues with :func:`ptc_newton` from
+    there.  Returns what :func:`snes_solve` returns."""
+    from ..oxygen.iteration import (
+        ANDERSON_DEPTH,
+        STALL_STEP,
+        TAIL_BELOW,
+        LinearSolver,
+    )
+
+    ox = case.oxygen
+    t0 = time.perf_counter()
+    x = PETSc.Vec().createMPI((len(rows), N), comm=comm)
+    ghosts = Ghosts(gid, x, PETSc)
+
+    def slab(c_own):
+        x.setArray(c_own)
+        return ghosts(x).copy()
+
+    def residual(c_own):
+        r = system.residual(mesh, blood, slab(c_own))[rows]
+        return r, _norm(r, comm, PETSc)
+
+    solver = _StepSolver(pc, case.solver.maxiter or LinearSolver.MAXITER, comm, PETSc)
+    linear = not ox.red_cells
+    A = csr_mat(system.jacobian(blood)[rows], gid, N, comm, PETSc) if linear else None
+    bnorm = max(_norm(system.b[rows], comm, PETSc), 1e-300)
+    c = c0[rows].copy()
+    r, rn = residual(c)
+    history, lin_its, f_hist, g_hist = [rn / bnorm], [], [], []
+    t1 = time.perf_counter()
+    stalled = False
+    try:
+        while len(lin_its) < ox.max_newton and history[-1] > ox.rtol:
+            floor = 0.1 * ox.rtol / max(history[-1], 1e-300)
+            if not linear:
+                A = csr_mat(system.jacobian(blood, slab(c))[rows], gid, N, comm, PETSc)
+            dc, its = solver(A, -r, min(max(floor, DEFERRED_FORCING), 0.1))
+            lin_its.append(int(its))
+            f_hist.append(dc)
+            g_hist.append(c + dc)
+            del f_hist[:-(ANDERSON_DEPTH + 1)], g_hist[:-(ANDERSON_DEPTH + 1)]
+            if len(f_hist) >= 2:
+                dF = np.column_stack([b - a for a, b in zip(f_hist[:-1], f_hist[1:])])
+                dG = np.column_stack([b - a for a, b in zip(g_hist[:-1], g_hist[1:])])
+                c_acc = g_hist[-1] - dG @ anderson_gamma(dF, f_hist[-1], comm, PETSc)
+                r_acc, rn_acc = residual(c_acc)
+                if rn_acc < rn:
+                    c, r, rn = c_acc, r_acc, rn_acc
+                    history.append(rn / bnorm)
+                    log.info("oxygen (PETSc): step %d (Anderson-accelerated deferred "
+                             "correction), residual %.3e", len(lin_its), history[-1])
+                    continue
+                f_hist.clear()
+                g_hist.clear()
+            lam = 1.0
+            while True:  # the serial path's backtracking (halving, sufficient decrease)
+                c_new = c + lam * dc
+                r_new, rn_new = residual(c_new)
+                if rn_new <= (1 - 1e-4 * lam) * rn or lam < 1e-3:
+                    break
+                lam *= 0.5
+            c, r, rn = c_new, r_new, rn_new
+            history.append(rn / bnorm)
+            log.info("oxygen (PETSc): deferred-correction step %d, step length %.3g, "
+                     "residual %.3e", len(lin_its), lam, history[-1])
+            if lam < STALL_STEP and history[-1] < TAIL_BELOW \
+                    and system.scheme.dlimiter is not None:
+                stalled = True
+                log.info("oxygen (PETSc): deferred correction stalled (step length %.3g): "
+                         "Newton on the limited flux from here", lam)
+                break
+        c_slab = slab(c)
+    finally:
+        solver.destroy()
+        ghosts.destroy()
+        x.destroy()
+    t2 = time.perf_counter()
+    if stalled and history[-1] > ox.rtol:
+        x, more, more_its, s1, s2 = ptc_newton(system, mesh, blood, c_slab, gid, rows, N,
+                                               case, pc, comm, PETSc,
+                                               steps=ox.max_newton - len(lin_its))
+        return x, history + more[1:], lin_its + more_its, t1 - t0 + s1, t2 - t1 + s2
+    if history[-1] > ox.rtol:
+        raise ConvergenceError("oxygen deferred correction (PETSc)", len(history) - 1,
+                               history[-1], ox.rtol)
+    x = PETSc.Vec().createMPI((len(rows), N), comm=comm)
     x.setArray(c)
     return x, history, lin_its, t1 - t0, t2 - t1
 

@@ -28,14 +28,15 @@ positive definite (diffusion with Dirichlet faces): conjugate gradients; with fl
 not, GMRES(30), right preconditioned; both with the AMG of :func:`~.comm.amg` and the
 stopping rule ||b - A c|| <= rtol ||b|| on the true residual, as the scipy path; a solve
 that stops for any other reason raises ConvergenceError on every rank.  Red cells make it
-nonlinear: Newton by SNES (:mod:`.newton`); the smooth limiter (``vanalbada_smooth``) by
-the serial path's Newton with pseudo-transient continuation, on the ranks.  The limited
-schemes that the serial path iterates by deferred correction are not on this backend.
+nonlinear: Newton by SNES; the limited schemes by the serial path's iterations on the
+ranks (:mod:`.newton`): Newton with pseudo-transient continuation for the smooth limiter
+(``vanalbada_smooth``), deferred correction for the others.
 
-Output.  Each rank's uptakes and boundary fluxes are summed over the ranks for the O2
-balance; rank 0 gathers the solution and builds the serial field (uptakes, balance,
-fluxes) for the summary and VTK files, which needs the whole grid on rank 0 and holds only
-where it fits; every rank writes its own piece of ``fields.pvti``.
+Output.  summary.json's numbers (uptakes, boundary fluxes and the O2 balance, c_min and
+c_max, the cup-mixed and wall profiles) are reduced over the ranks from each rank's own
+layers (:mod:`.reduced`); every rank writes its own piece of ``fields.pvti``.  Rank 0
+gathers the solution and builds the serial field only for the files that draw it
+(fields.vti, the figures), where it fits.
 """
 
 from __future__ import annotations
@@ -47,7 +48,6 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import ConvergenceError
 from .comm import (
     GHOST,
     LayerNumbering,
@@ -61,7 +61,8 @@ from .comm import (
     rank,
     slab_values,
 )
-from .newton import ptc_newton, snes_solve
+from .newton import deferred_correction, ptc_newton, snes_solve
+from .reduced import oxygen_totals, profiles
 
 log = logging.getLogger(__name__)
 
@@ -97,7 +98,17 @@ def _system(geometry, case, mesh, open_cells=None):
 
 
 def _project(mesh, gid, owned, N, case, comm, PETSc):
-    """The slab mesh with the distributed projection of its fluxes (module docstring)."""
+    """The slab mesh with the distributed projection of its fluxes (module docstring).
+
+    L is singular, with the constants of each connected component as null vectors.  A
+    component of the slab that holds no ghost cell lies in the rank's own layers alone: its
+    right-hand side loses its own mean, and its first cell is pinned (phi = 0: the row and
+    column replaced by the diagonal alone, a change of phi by a constant there, which the
+    fluxes do not see).  The components that reach into ghost layers are taken as one
+    vessel across the ranks: their right-hand side loses the mean over all of them, and one
+    cell of them is pinned on the first rank that has one.  The pinned L is symmetric
+    positive definite: CG with the AMG.  (Separate vessels that each cross slabs would leave
+    it singular: CG then fails and says so, or the balance check does.)"""
     from ..oxygen.mesh import PROJECTION_RTOL, divergence, graph_laplacian
 
     n, P, Nb, G, F = mesh.n, mesh.P, mesh.N, mesh.g, mesh.F
@@ -110,23 +121,52 @@ def _project(mesh, gid, owned, N, case, comm, PETSc):
                             comm, PETSc).max(axis=0)
     if dmax <= 1e-14 * max(scale, 1e-300):
         return mesh
-    L = graph_laplacian(n, P, Nb, G)
-    total, count = allsum([div.sum(), len(rows)], comm, PETSc)
-    rhs = -(div - total / count)
-    A = csr_mat(L[rows], gid, N, comm, PETSc)
+    comp = mesh.component
+    ncomp = int(comp.max(initial=-1)) + 1
+    crossing = np.bincount(comp[~owned], minlength=ncomp) > 0
+    c_own = comp[rows]
+    cross = crossing[c_own]
+    total, count = allsum([div[cross].sum(), cross.sum()], comm, PETSc)
+    local_mean = np.bincount(c_own, div, ncomp) / np.maximum(np.bincount(c_own,
+                                                                        minlength=ncomp), 1)
+    rhs = -(div - np.where(cross, total / max(count, 1), local_mean[c_own]))
+    # pins: the first own cell of each local component, one crossing cell on the first rank
+    first = np.unique(c_own, return_index=True)
+    pin = [i for k, i in zip(*first) if not crossing[k]]
+    cand = np.flatnonzero(cross)
+    ranks_with = allgather([len(cand) > 0, gid[rows[cand[0]]] if len(cand) else -1], comm,
+                           PETSc)
+    holders = np.flatnonzero(ranks_with[:, 0] > 0)
+    pin_gids = {int(gid[rows[i]]) for i in pin}
+    if len(holders):
+        pin_gids.add(int(ranks_with[holders[0], 1]))
+    L = graph_laplacian(n, P, Nb, G).tocsr()[rows]
+    L = L.tocoo()
+    cols = gid[L.col]
+    keep = ~np.isin(cols, list(pin_gids)) & ~np.isin(gid[rows[L.row]], list(pin_gids))
+    pinned_rows = np.flatnonzero(np.isin(gid[rows], list(pin_gids)))
+    diag = float(np.abs(L.data).max(initial=1.0))
+    import scipy.sparse as sp
+
+    Lp = sp.csr_matrix((np.concatenate([L.data[keep], np.full(len(pinned_rows), diag)]),
+                        (np.concatenate([L.row[keep], pinned_rows]),
+                         np.concatenate([L.col[keep], rows[pinned_rows]]))), shape=L.shape)
+    rhs[pinned_rows] = 0.0
+    A = csr_mat(Lp, gid, N, comm, PETSc)
     phi_v, *_ = krylov(A, rhs, "cg", amg(case, True), PROJECTION_RTOL, 500,
-                       "flux projection (PETSc CG)", comm, PETSc, nullspace=True, slack=10.0)
+                       "flux projection (PETSc CG)", comm, PETSc, slack=10.0)
     phi = slab_values(phi_v, gid, PETSc)
     phi_v.destroy()
     A.destroy()
     return replace(mesh, F=F + G * (phi[P] - phi[Nb]))
 
 
-def solve_oxygen_petsc(geometry, case, slab_flow=None):
-    """Solve the oxygen field of a plasma-only ``case`` on every rank of COMM_WORLD, in
-    still fluid or in ``slab_flow`` (this rank's :class:`~.stokes.SlabFlow`) (module
-    docstring).  Returns (c in the serial numbering on rank 0, None elsewhere; stats;
-    this rank's piece of fields.pvti)."""
+def solve_oxygen_petsc(geometry, case, slab_flow=None, gather: bool = False):
+    """Solve the oxygen field of ``case`` on every rank of COMM_WORLD, in still fluid or in
+    ``slab_flow`` (this rank's :class:`~.stokes.SlabFlow`) (module docstring).  Returns
+    (with ``gather`` c in the serial numbering on rank 0, else None; stats, with the totals
+    and profiles of summary.json reduced over the ranks (:mod:`.reduced`); this rank's
+    piece of fields.pvti)."""
     from ..oxygen.mesh import build_mesh
 
     PETSc = petsc()
@@ -160,8 +200,10 @@ def solve_oxygen_petsc(geometry, case, slab_flow=None):
     if ox.red_cells or system.scheme.limited:
         c0 = np.full(mesh.n, ox.inlet)
         c0[system.dead] = 0.0
-        if system.scheme.limited:  # the smooth limiter (the case check refuses the others)
+        if system.scheme.smooth:
             method, solve = "newton-ptc+gmres", ptc_newton
+        elif system.scheme.limited:
+            method, solve = "deferred-correction+gmres", deferred_correction
         else:
             method, solve = "snes-newtonls+gmres", snes_solve
         c, history, lin_its, t_setup, t_run = solve(system, mesh, blood, c0, gid, rows, N,
@@ -177,14 +219,23 @@ def solve_oxygen_petsc(geometry, case, slab_flow=None):
         history, lin_its = [1.0, rel], [its]
     t_done = time.perf_counter()
     c_own = c.getArray().copy()
-    totals = _reduced_totals(mesh, system, blood, owned, c_own, ox, len(geometry.robots),
-                             comm, PETSc)
+    totals = oxygen_totals(mesh, system, blood, owned, c_own, ox, len(geometry.robots), comm,
+                           PETSc)
+    own = (np.arange(lo, hi) >= x0) & (np.arange(lo, hi) < x1)
+    totals["fluid_cells"] = int(allsum([slab.fluid_mask()[own].sum()], comm, PETSc)[0])
+    if slab_flow is not None and geometry.open_ends:
+        uz = slab_flow.velocity_faces[2]
+        totals["profiles"] = profiles(geometry, slab, mesh, slab_values(c, gid, PETSc),
+                                      0.5 * (uz[:, :, :-1] + uz[:, :, 1:]), own, comm, PETSc)
     piece = _piece(slab, mesh, owned, c_own, x0, x1, lo)
-    scatter, c0 = PETSc.Scatter.toZero(c)
-    scatter.scatter(c, c0)
-    out = c0.getArray().copy() if me == 0 else None
-    for o in (scatter, c0, c):
-        o.destroy()
+    out = None
+    if gather:
+        scatter, c0 = PETSc.Scatter.toZero(c)
+        scatter.scatter(c, c0)
+        out = c0.getArray().copy() if me == 0 else None
+        for o in (scatter, c0):
+            o.destroy()
+    c.destroy()
     stats = {"backend": "petsc", "ranks": size, "pc": pc, "method": method,
              "iterations": its, "residual": rel, "history": history,
              "linear_iterations": lin_its, "rows_per_rank": int(len(rows)), "cells": N,
@@ -234,38 +285,6 @@ def write_piece(out: Path, piece) -> None:
         tmp.unlink(missing_ok=True)
 
 
-
-
-def _reduced_totals(mesh, system, blood, owned, c_own, ox, n_bodies, comm, PETSc) -> dict:
-    """Each body's uptake and the boundary fluxes from every rank's own rows, summed over
-    the ranks (no rank needs the whole field), and the O2 balance from them, as the serial
-    field's :func:`~fvsolver.oxygen.field.balance_terms`; ConvergenceError on every rank
-    when it misses BALANCE_TOL."""
-    from ..oxygen import BALANCE_TOL
-
-    D = system.D_eff
-    c = np.zeros(mesh.n)
-    c[owned] = c_own  # owned rows in slab order are the rank's contiguous global block
-    on_r = owned[mesh.robot_cell]
-    up = np.bincount(mesh.robot_id[on_r], D * mesh.robot_g[on_r]
-                     * (c[mesh.robot_cell[on_r]] - mesh.robot_c[on_r] * ox.inlet),
-                     minlength=max(n_bodies, 1))[:n_bodies]
-    on_d, on_o = owned[mesh.dir_cell], owned[mesh.out_cell]
-    inflow = float(np.sum(D * mesh.dir_g[on_d]
-                          * (mesh.dir_w[on_d] * ox.inlet - c[mesh.dir_cell[on_d]]))
-                   + np.sum(mesh.dir_F[on_d]) * float(blood.F(np.float64(ox.inlet))))
-    outflow = float(np.sum(mesh.out_F[on_o] * blood.F(c[mesh.out_cell[on_o]])))
-    sink = float(np.sum((system.K * c)[owned]))
-    summed = allsum(np.concatenate([up, [inflow, outflow, sink]]), comm, PETSc)
-    up, (inflow, outflow, sink) = summed[:-3], summed[-3:]
-    # (normalised as the serial field's balance_terms)
-    scale = max(abs(inflow), abs(outflow), abs(float(up.sum())),
-                float(-up[up < 0].sum()), 1e-300)
-    balance = float((inflow - outflow - float(up.sum()) - sink) / scale)
-    if not abs(balance) <= BALANCE_TOL:
-        raise ConvergenceError("oxygen balance check (PETSc)", 1, abs(balance), BALANCE_TOL)
-    return {"uptakes": [float(u) for u in up], "inflow": float(inflow),
-            "outflow": float(outflow), "sink": float(sink), "balance_relative_error": balance}
 
 
 def oxygen_field(geometry, case, flow, c: np.ndarray, stats: dict):

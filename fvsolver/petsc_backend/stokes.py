@@ -26,23 +26,26 @@ A_hat^{-1} one V-cycle of PETSc's GAMG or hypre BoomerAMG on the velocity block 
 
     S_hat^{-1} = diag( B diag(A)^{-1} B^T )^{-1} + Z T^{-1} Z^T,
 
-with Z the piecewise-constant pressures of whole z-layers and T the 1-D Poiseuille chain
-between them, T_{k-1,k} = -c_k / (h_z^2 dx dy) with the plane conductance c_k = sum(phi) dx dy
-/ mu of the plane's fully developed flow (-lap_xy phi = 1 on the plane's z-faces; the
-in-plane operator of A[2] is distributed like A and solved by CG with the same AMG to 1e-10;
-a profile end plane adds its profile's conductance, a pressure end 2 c to the layer it
-bounds).  The scipy path splits a layer into its in-plane pieces (the two branches of a
-Y-vein); whole layers were measured there to cost ~17 % more iterations on the Y-vein and
-nothing in tubes.  Z^T r is a per-layer sum reduced over the ranks; every rank holds T
-(n_z x n_z) and its LU.  The stopping rule is the scipy path's: the true residual
-||b - K x|| <= rtol ||b||, checked after the solve; otherwise ConvergenceError on every rank.
+with Z the piecewise-constant pressures of the pieces of each z-layer (its connected
+components in the (x, y) plane: one per layer in a tube, one per branch below a Y-junction)
+and T the Poiseuille chain between them, T_ij = -c_f / (h_z^2 dx dy) for a piece f of the
+z-face plane joining pieces i and j, with its conductance c_f = sum_f(phi) dx dy / mu of
+the plane's fully developed flow (-lap_xy phi = 1 on the plane's z-faces; the in-plane
+operator of A[2] is distributed like A and solved by CG with the same AMG to 1e-10; a
+profile end plane adds its profile's conductance, a pressure end 2 c_f to the piece it
+bounds): the scipy path's coarse space, its pieces labelled across the slabs
+(:mod:`.coarse`).  Z^T r is a per-piece sum reduced over the ranks; every rank holds T
+(pieces x pieces) and its LU.  Measured on the 100 um half Y-vein: 54-55 iterations on 1, 2
+and 3 ranks (the scipy path 54), 89-91 with whole z-layers.  The stopping rule is the
+scipy path's: the true residual ||b - K x|| <= rtol ||b||, checked after the solve;
+otherwise ConvergenceError on every rank.
 """
 
 from __future__ import annotations
 
 import logging
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import scipy.sparse as sp
@@ -50,8 +53,9 @@ import scipy.sparse as sp
 from ..errors import ConvergenceError
 from ..flow import (
     EndCondition,
+    FlowField,
     assemble_stokes,
-    cross_section_profile,
+    empty_pressure_drop,
     end_conditions,
     flow_field,
     solve_flow,
@@ -59,6 +63,7 @@ from ..flow import (
 )
 from ..flow.cross_section import plane_operator
 from ..linalg import SolveInfo
+from .coarse import piece_chain
 from .comm import (
     GHOST,
     LayerNumbering,
@@ -72,6 +77,7 @@ from .comm import (
     slab_values,
     true_residual,
 )
+from .reduced import flow_totals
 
 log = logging.getLogger(__name__)
 
@@ -107,44 +113,22 @@ def _slab_conditions(conds: dict, lo: int, hi: int) -> dict:
             for end, c in conds.items()}
 
 
-def _layer_chain(cond: np.ndarray, conds: dict, h, nz: int) -> sp.csc_matrix:
-    """T of the module docstring from the plane conductances cond[k], k = 0..nz."""
-    k = np.arange(1, nz)
-    c = cond[1:nz]
-    rows = [k - 1, k, k - 1, k]
-    cols = [k - 1, k, k, k - 1]
-    vals = [c, c, -c, -c]
-    for end, plane, layer in (("inlet", 0, 0), ("outlet", nz, nz - 1)):
-        if conds[end].kind == "pressure":
-            rows.append([layer])
-            cols.append([layer])
-            vals.append([2.0 * cond[plane]])
-    T = sp.csc_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
-                      shape=(nz, nz))
-    return T / (h[2] ** 2 * h[0] * h[1])
-
-
-def _plane_conductances(geometry, slab_system, lo, numbering_z, owned_z, conds, pc, comm,
-                        PETSc) -> np.ndarray:
-    """c_k of the module docstring for every z-face plane k = 0..nz."""
-    grid = geometry.grid
-    nz, h = grid.shape[2], grid.spacing
+def _plane_solutions(geometry, slab_system, lo, numbering_z, owned_z, pc, comm,
+                     PETSc) -> tuple[np.ndarray, np.ndarray]:
+    """phi of -lap_xy phi = 1 on every plane of z-face unknowns (the module docstring), on
+    the rank's own ones: (their indices into the slab's u_z unknowns, phi there)."""
+    nz = geometry.grid.shape[2]
     L = plane_operator(slab_system, nz)
-    k_of = slab_system.face_index[2] % (nz + 1)
-    layer = slab_system.face_index[2] // ((grid.shape[1]) * (nz + 1)) + lo
+    layer = slab_system.face_index[2] // ((geometry.grid.shape[1]) * (nz + 1)) + lo
     gid = numbering_z.numbers(0, layer)
     rows = np.flatnonzero(owned_z)
     A = csr_mat(L[rows], gid, numbering_z.total, comm, PETSc)
     phi, *_ = krylov(A, np.ones(len(rows)), "cg", pc, PLANE_RTOL, 1000,
                      "Stokes plane solutions (PETSc CG)", comm, PETSc)
-    cond = allsum(np.bincount(k_of[rows], phi.getArray(), nz + 1), comm, PETSc)
+    out = phi.getArray().copy()
     phi.destroy()
     A.destroy()
-    for end, k in (("inlet", 0), ("outlet", nz)):
-        if conds[end].kind == "profile":
-            _, phi_flux = cross_section_profile(geometry.end_plane(k), 0 if k == 0 else 1, 1.0)
-            cond[k] += phi_flux / (h[0] * h[1])
-    return cond * h[0] * h[1] / slab_system.mu
+    return rows, out
 
 
 def _solve_fieldsplit(K, rhs, n_u_own, start, schur, case, comm, PETSc):
@@ -192,9 +176,11 @@ def _solve_fieldsplit(K, rhs, n_u_own, start, schur, case, comm, PETSc):
     return x, its, float(rel)
 
 
-def solve_flow_petsc(geometry, case):
+def solve_flow_petsc(geometry, case, gather: bool = False):
     """Solve the Stokes flow of ``case`` on every rank of COMM_WORLD (module docstring).
-    Returns (the FlowField on rank 0, None elsewhere; this rank's SlabFlow; stats)."""
+    Returns (the flow's totals on every rank: a FlowField without fields, from
+    :func:`~.reduced.flow_totals`; this rank's SlabFlow; stats; with ``gather`` the whole
+    FlowField on rank 0, else None)."""
     PETSc = petsc()
     comm = PETSc.COMM_WORLD
     me = comm.getRank()
@@ -209,8 +195,10 @@ def solve_flow_petsc(geometry, case):
     lo, hi = max(0, x0 - GHOST), min(nx, x1 + GHOST)
     slab = geometry.slab(lo, hi)
     if cfg.model == "poiseuille":  # the exact profile: no solve, each rank its own slab
-        flow = solve_flow(geometry, cfg) if me == 0 else None
-        return flow, SlabFlow(lo, hi, solve_flow(slab, cfg).velocity_faces, bounds), {}
+        mine = solve_flow(slab, cfg)  # (its totals are the exact ones, the slab's or not)
+        full = solve_flow(geometry, cfg) if gather and me == 0 else None
+        return (_totals_only(mine), SlabFlow(lo, hi, mine.velocity_faces, bounds), {},
+                full)
     conds = end_conditions(geometry, cfg)
     sc = _slab_conditions(conds, lo, hi)
     system = assemble_stokes(slab, mu, sc["inlet"], sc["outlet"], drop_pockets=False)
@@ -244,16 +232,17 @@ def solve_flow_petsc(geometry, case):
     schur_diag[schur_diag == 0] = 1.0
     del A_s, B, dinv  # the slab's copies: PETSc holds the rows now
     num_z = LayerNumbering(bounds, [counts[2]], me)  # the u_z unknowns alone
-    cond = _plane_conductances(geometry, system, lo, num_z,
-                               owned[n_u - system.sizes[2]:n_u], conds, amg(case, True),
-                               comm, PETSc)
+    phi_rows, phi = _plane_solutions(geometry, system, lo, num_z,
+                                     owned[n_u - system.sizes[2]:n_u], amg(case, True),
+                                     comm, PETSc)
     from scipy.sparse.linalg import splu
 
-    T = _layer_chain(cond, conds, h, nz) * (s * s * mu)
-    T_lu = splu((T + sp.identity(nz, format="csc") * (1e-12 * abs(T.diagonal()).max()))
-                .tocsc())
-    p_layer = system.cell_index[p_own] % nz
-    schur = SchurPC(1.0 / schur_diag, p_layer, T_lu, comm, PETSc)
+    T, p_piece = piece_chain(geometry, slab, system, lo, x0, x1, phi_rows, phi, conds, comm,
+                             PETSc)
+    T = T * (s * s * mu)
+    T_lu = splu((T + sp.identity(T.shape[0], format="csc")
+                 * (1e-12 * abs(T.diagonal()).max())).tocsc())
+    schur = SchurPC(1.0 / schur_diag, p_piece, T_lu, comm, PETSc)
     t_setup = time.perf_counter()
     x, its, rel = _solve_fieldsplit(K, rhs, n_u_own, num.kind_start(0), schur, case, comm,
                                     PETSc)
@@ -262,12 +251,32 @@ def solve_flow_petsc(geometry, case):
     faces = tuple(system_faces(system, slab.grid, x_slab[:n_u]))
     div = (system.D[p_own] @ x_slab[:n_u]) - system.g[p_own]
     div_max = float(allgather([np.abs(div).max(initial=0.0)], comm, PETSc).max())
-    flow = _gather_flow(geometry, case, conds, system, num, owned, layers, x, mu * s,
-                        div_max, SolveInfo("gmres+fieldsplit-schur(%s)" % amg(case, True),
-                                           its, rel, cfg.rtol, t_setup - t_asm,
-                                           t_solve - t_setup), comm, PETSc)
-    x.destroy()
     K.destroy()
+    uz = faces[2].copy()  # with the profile ends' given velocities, as the serial field
+    for end, k in (("inlet", 0), ("outlet", nz)):
+        if sc[end].kind == "profile":
+            uz[:, :, k] = sc[end].values
+    pressure, pcells = np.zeros(slab.grid.shape), np.zeros(slab.grid.shape, bool)
+    pressure.flat[system.cell_index] = x_slab[n_u:] * (mu * s)
+    pcells.flat[system.cell_index] = True
+    q_in, q_out, dp, branches = flow_totals(geometry, slab, lo, x0, x1, uz, pressure,
+                                            pcells, conds, comm, PETSc)
+    del pressure, pcells, x_slab, uz
+    dp0 = dp
+    if geometry.robots and geometry.vessel.straight_tube:  # the 2-D problem of one plane
+        dp0 = empty_pressure_drop(geometry.end_plane(0), cfg, q_in)
+    elif geometry.robots:  # collective: the vessel again without its robots
+        dp0 = solve_flow_petsc(geometry.without_robots(), case)[0].pressure_drop
+    info = SolveInfo("gmres+fieldsplit-schur(%s)" % amg(case, True), its, rel, cfg.rtol,
+                     t_setup - t_asm, t_solve - t_setup)
+    flow = FlowField((), None, None, q_in, q_out, dp, float(dp0), div_max, branches, info,
+                     cfg.mean_speed)
+    if not gather:  # (the gathered FlowField says it)
+        log.info("stokes: %d iterations, residual %.2e, Q = %.4e m^3/s, dp = %.4e Pa", its,
+                 rel, q_in, dp)
+    full = _gather_flow(geometry, case, conds, system, num, owned, layers, x, mu * s,
+                        div_max, info, dp0, comm, PETSc) if gather else None
+    x.destroy()
     stats = {"iterations": its, "residual": rel, "unknowns": num.total,
              "rows_per_rank": int(len(rows)), "assembly_seconds": t_asm - t0,
              "setup_seconds": t_setup - t_asm, "solve_seconds": t_solve - t_setup}
@@ -275,11 +284,15 @@ def solve_flow_petsc(geometry, case):
              "residual %.2e; rank 0: assembly %.1f s, setup %.1f s, solve %.1f s",
              comm.getSize(), num.total, amg(case, True), its, rel, t_asm - t0,
              t_setup - t_asm, t_solve - t_setup)
-    return flow, SlabFlow(lo, hi, faces, bounds), stats
+    return flow, SlabFlow(lo, hi, faces, bounds), stats, full
+
+
+def _totals_only(flow: FlowField) -> FlowField:
+    return replace(flow, velocity_faces=(), pressure=None, pressure_cells=None)
 
 
 def _gather_flow(geometry, case, conds, system, num, owned, layers, x, p_scale, div_max,
-                 info, comm, PETSc):
+                 info, dp0, comm, PETSc):
     """Rank 0: the serial FlowField of the solution x (gathered with the global flat index
     of every unknown from its owner); None elsewhere."""
     grid = geometry.grid
@@ -301,10 +314,6 @@ def _gather_flow(geometry, case, conds, system, num, owned, layers, x, p_scale, 
     x_all = w0.getArray().copy() if comm.getRank() == 0 else None
     for o in (scatter, w0, wvec):
         o.destroy()
-    dp0 = None
-    if geometry.robots and not geometry.vessel.straight_tube:
-        empty, _, _ = solve_flow_petsc(geometry.without_robots(), case)  # collective
-        dp0 = empty.pressure_drop if empty is not None else None
     if comm.getRank() != 0:
         return None
     faces = [np.zeros(s) for s in fshape]

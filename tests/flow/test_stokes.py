@@ -9,9 +9,9 @@ from fvsolver.case import case_from_dict
 from fvsolver.errors import ConvergenceError
 from fvsolver.flow import (
     EndCondition,
-    _empty_pressure_drop,
     assemble_stokes,
     cross_section_profile,
+    empty_pressure_drop,
     solve_flow,
 )
 from fvsolver.geometry import build_geometry
@@ -106,7 +106,7 @@ def test_empty_tube_3d_equals_2d_cross_section():
     case = gallery.capillary_case(0.4e-6, robots=0, length=6e-6)
     g = build_geometry(case)
     f = solve_flow(g, case.flow)
-    assert _empty_pressure_drop(g, case.flow, f.flow_rate) == pytest.approx(f.pressure_drop,
+    assert empty_pressure_drop(g, case.flow, f.flow_rate) == pytest.approx(f.pressure_drop,
                                                                  rel=1e-7)
 
 

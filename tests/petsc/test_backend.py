@@ -76,11 +76,9 @@ def test_a_solve_that_does_not_converge_exits_3_on_two_ranks(tmp_path):
 
 
 def test_what_the_backend_does_not_solve_yet_is_refused_by_name():
-    for raw, key in (({"oxygen": {"scheme": "tvd_vanleer"}}, "oxygen.scheme"),
-                     # red cells in the Y-vein: auto is the limited tvd_vanalbada
-                     ({"geometry": {"kind": "y_vein"}, "oxygen": {"red_cells": True}},
-                      "oxygen.scheme"),
-                     ({"oxygen": {"enabled": False}}, "oxygen.enabled")):
+    for raw, key in (({"oxygen": {"enabled": False}}, "oxygen.enabled"),
+                     ({"geometry": {"kind": "straight_vein"},
+                       "grid": {"mode": "axisymmetric"}}, "grid.mode")):
         with pytest.raises(CaseError, match=key):
             case_from_dict({"solver": {"backend": "petsc"}, **raw})
 
@@ -96,6 +94,9 @@ FLOW_CASES = {
                "oxygen": {"red_cells": False}},
     "y_vein_redcells": {"geometry": {"kind": "y_vein", "half_domain": True},
                         "oxygen": {"scheme": "vanalbada_smooth"}},
+    # ... and with its default scheme, tvd_vanalbada: deferred correction on the ranks
+    "y_vein_redcells_tvd": {"geometry": {"kind": "y_vein", "half_domain": True},
+                            "grid": {"spacing": 0.2e-3}},
 }
 
 
@@ -122,10 +123,20 @@ def test_petsc_with_flow_equals_scipy(tmp_path, name, ranks):
     got = np.array([rb["uptake"] for rb in d["oxygen"]["robots"]])
     assert len(got) == len(ref.oxygen.robot_uptake)
     assert np.allclose(got, ref.oxygen.robot_uptake, rtol=1e-6, atol=0)
-    for key in ("pressure_drop", "pressure_drop_empty", "flow_rate"):
+    for key in ("pressure_drop", "pressure_drop_empty", "flow_rate", "outflow_rate"):
         assert d["flow"][key] == pytest.approx(ref_d["flow"][key], rel=1e-6), key
-    assert d["oxygen"]["total_uptake"] == pytest.approx(ref_d["oxygen"]["total_uptake"],
-                                                        rel=1e-6)
+    for name, q in ref_d["flow"].get("branch_flows", {}).items():
+        assert d["flow"]["branch_flows"][name] == pytest.approx(q, rel=1e-6), name
+    # summary.json from the ranks' reductions alone (no output here gathers the fields)
+    assert d["grid"]["fluid_cells"] == ref_d["grid"]["fluid_cells"]
+    for key in ("total_uptake", "inflow", "inflow_diffusive", "outflow", "c_max",
+                "hematocrit"):
+        assert d["oxygen"][key] == pytest.approx(ref_d["oxygen"][key], rel=1e-6), key
+    assert d["oxygen"]["c_min"] == pytest.approx(ref_d["oxygen"]["c_min"], rel=1e-6,
+                                                 abs=1e-6 * ref_d["oxygen"]["c_max"])
+    assert d["oxygen"]["scheme"] == ref_d["oxygen"]["scheme"]
+    assert np.allclose([rb["power"] for rb in d["oxygen"]["robots"]],
+                       ref.oxygen.robot_power, rtol=1e-6, atol=0)
     mine, theirs = _profile_values(d), _profile_values(ref_d)
     assert mine.keys() == theirs.keys()
     assert mine or not name.startswith("y_vein")
@@ -221,3 +232,87 @@ def test_each_rank_writes_its_piece_of_a_parallel_vti(tmp_path):
     assert np.array_equal(np.isnan(a), np.isnan(b))
     assert np.allclose(a[~np.isnan(a)], b[~np.isnan(b)], rtol=1e-12, atol=0)
     assert np.array_equal(whole.cell_data["robot"], parallel.cell_data["robot"])
+
+
+STALLED_RUN = """
+import json, sys
+import fvsolver.oxygen.iteration as it
+from fvsolver.case import case_from_dict
+from fvsolver.pipeline import run_case
+it.STALL_STEP, it.TAIL_BELOW = 2.0, 1.0  # switch at the first step
+raw = json.loads(sys.argv[1])
+print(json.dumps(run_case(case_from_dict(raw)).to_dict()["oxygen"], default=float))
+"""
+
+
+def test_deferred_correction_that_stalls_goes_on_by_newton_to_the_same_solution(tmp_path):
+    """Forced to switch at its first step (as it does when it stalls), the backend's
+    deferred correction goes on with Newton on the limited flux (one rank, in a child
+    process: PETSc initialised in this one would spoil the mpiexec runs after it) and
+    reaches the serial solution."""
+    raw = {"geometry": {"kind": "y_vein", "half_domain": True},
+           "grid": {"spacing": 0.3e-3}, "population": {"strategy": "wall_avoid"},
+           "output": {"vtk": False, "plots": False}}
+    ref = run_case(case_from_dict(raw)).to_dict()["oxygen"]
+    r = subprocess.run([sys.executable, "-c", STALLED_RUN,
+                        json.dumps({**raw, "solver": {"backend": "petsc"}})],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    got = json.loads(r.stdout.strip().splitlines()[-1])
+    par = got["petsc"]
+    assert par["method"] == "deferred-correction+gmres"
+    assert len(par["history"]) < len(ref["newton_residuals"])  # one deferred step, then Newton
+    for key in ("wall", "cup_mixed"):
+        a, b = np.asarray(got["profiles"][key]["c"]), np.asarray(ref["profiles"][key]["c"])
+        assert np.abs(a - b).max() <= 1e-8 * np.abs(b).max(), key
+    assert got["total_uptake"] == pytest.approx(ref["total_uptake"], rel=1e-8)
+    assert abs(par["balance_relative_error"]) < 1e-8
+
+
+def test_fields_too_large_for_rank_0_are_not_gathered(tmp_path):
+    """With a memory limit that holds the ranks but not the gathered grid on rank 0, the run
+    writes summary.json (the same numbers) and the pieces of fields.pvti, not fields.vti."""
+    from fvsolver.petsc_backend import gather_fits
+    from fvsolver.resources import BASE, estimate_rank_memory
+
+    raw = {"geometry": {"kind": "sphere_in_box", "size": 16e-6},
+           "grid": {"spacing": 0.25e-6}}
+    case = case_from_dict({**raw, "solver": {"backend": "petsc"}})
+    grid = case.geometry.grid(case)
+    ranks_need = 2 * estimate_rank_memory(case, grid, 2)
+    gather_need = gather_fits(case, grid, 1)[1]
+    assert ranks_need < 2 * gather_need  # (the estimates leave room for the test)
+    limit = (ranks_need + 2 * gather_need) // 2
+    assert limit > 2 * BASE
+    path = _write_case(tmp_path, "sphere_in_box", raw)
+    path.write_text(path.read_text().replace("vtk = false", "vtk = true"))
+    full = _mpirun(2, path, tmp_path / "full")
+    assert full.returncode == 0, full.stderr
+    r = subprocess.run(
+        [MPIEXEC, "--allow-run-as-root", "--oversubscribe", "-n", "2", sys.executable, "-m",
+         "fvsolver", "run", str(path), "--out", str(tmp_path / "out"),
+         "--max-memory", str(limit), "--set", 'solver.backend="petsc"'],
+        capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert "need the whole grid on rank 0" in r.stderr + r.stdout
+    out = tmp_path / "out"
+    files = json.loads((out / "manifest.json").read_text())["files"]
+    assert "fields.vti" not in files and not (out / "fields.vti").exists()
+    assert {"fields.pvti", "fields/piece_0.vti", "fields/piece_1.vti"} <= set(files)
+    a = json.loads((out / "summary.json").read_text())["oxygen"]
+    b = json.loads((tmp_path / "full" / "summary.json").read_text())["oxygen"]
+    assert [x["uptake"] for x in a["robots"]] == pytest.approx(
+        [x["uptake"] for x in b["robots"]], rel=1e-10)
+
+
+def test_a_foreign_output_folder_ends_every_rank_with_exit_2(tmp_path):
+    """Rank 0 alone checks and claims the folder; its refusal ends the other ranks too
+    (before, every rank checked it, and one could see rank 0's claim in progress)."""
+    path = _write_case(tmp_path, "sphere_in_box", CASES["sphere_in_box"])
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "notes.txt").write_text("mine")
+    r = _mpirun(2, path, out, timeout=120)
+    assert r.returncode == 2, (r.returncode, r.stderr)
+    assert "notes.txt" in r.stderr and "Traceback" not in r.stderr
+    assert sorted(p.name for p in out.iterdir()) == ["notes.txt"]
