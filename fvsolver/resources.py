@@ -25,10 +25,11 @@ with per_fluid_cell PETSC_STOKES or PETSC_OXYGEN on one rank and the PARALLEL on
 (an MPIAIJ matrix's off-process part, ghosts, the parallel AMG), f the box's fluid share
 (FITTED_FLUID where a kind does not estimate it), and the limit applies to the ranks this
 machine runs (their count from the MPI launcher's environment, else all of them).
-Calibrated on maximum RSS per rank (README, "PETSc backend"): with Stokes 3.5 kB per fluid
-cell on one rank (half Y-vein, 50 um) and 3.7 kB (25 um), 4.9 kB per fluid cell of a rank on
-2 and 4 ranks (50 um) and 6.1-6.4 kB on 2 (25 um); still fluid 1.0 and 1.7 kB (sphere in a
-box, 2.1e6 cells, 1 and 2 ranks).
+Calibrated on maximum RSS per rank (README, "PETSc backend"), summed over a machine's
+ranks: with Stokes 3.5 kB per fluid cell on one rank (half Y-vein, 50 um) and 3.7-3.9 kB
+(25 um), 4.9 kB per fluid cell of a rank on 2 and 4 ranks (50 um) and 5.9 kB on 2 (25 um:
+8.1 + 9.7 GB for 3.0e6 fluid cells); still fluid 1.0 and 1.7 kB (sphere in a box, 2.1e6
+cells, 1 and 2 ranks).
 """
 
 from __future__ import annotations
@@ -47,7 +48,7 @@ DEFAULT_FRACTION = 0.8
 BOX = 100.0
 FITTED_FLUID = 0.78
 # the PETSc backend, bytes per fluid cell of a rank (module docstring): one rank, more ranks
-PETSC_STOKES, PETSC_STOKES_PARALLEL = 4000.0, 7000.0
+PETSC_STOKES, PETSC_STOKES_PARALLEL = 4000.0, 6000.0
 PETSC_OXYGEN, PETSC_OXYGEN_PARALLEL = 1100.0, 2000.0
 
 

@@ -63,6 +63,42 @@ def _norm(v: np.ndarray, comm, PETSc) -> float:
     return float(np.sqrt(allsum([np.dot(v, v)], comm, PETSc)[0]))
 
 
+class _Balance:
+    """R(c) of the rank's own rows for c given on them: c on the slab (ghosts from their
+    owners), the slab's serial residual, the global ||R||_2; and the serial path's
+    backtracking on it."""
+
+    def __init__(self, system, mesh, blood, gid, rows, N, comm, PETSc):
+        self.system, self.mesh, self.blood, self.rows = system, mesh, blood, rows
+        self.comm, self.PETSc = comm, PETSc
+        self.x = PETSc.Vec().createMPI((len(rows), N), comm=comm)
+        self.ghosts = Ghosts(gid, self.x, PETSc)
+        self.bnorm = max(_norm(system.b[rows], comm, PETSc), 1e-300)
+
+    def slab(self, c_own: np.ndarray) -> np.ndarray:
+        self.x.setArray(c_own)
+        return self.ghosts(self.x).copy()
+
+    def __call__(self, c_own: np.ndarray) -> tuple[np.ndarray, float]:
+        r = self.system.residual(self.mesh, self.blood, self.slab(c_own))[self.rows]
+        return r, _norm(r, self.comm, self.PETSc)
+
+    def line_search(self, c, rn: float, dc):
+        """Backtracking by halves from the full step until ||R|| falls by the sufficient
+        decrease (or the step is below 1e-3): (c, R, ||R||, step length)."""
+        lam = 1.0
+        while True:
+            c_new = c + lam * dc
+            r_new, rn_new = self(c_new)
+            if rn_new <= (1 - 1e-4 * lam) * rn or lam < 1e-3:
+                return c_new, r_new, rn_new, lam
+            lam *= 0.5
+
+    def destroy(self):
+        self.ghosts.destroy()
+        self.x.destroy()
+
+
 def ptc_newton(system, mesh, blood, c0: np.ndarray, gid: np.ndarray, rows: np.ndarray,
                N: int, case, pc: str, comm, PETSc, steps: int | None = None):
     """Newton on the smooth limited flux with pseudo-transient continuation, the serial
@@ -83,27 +119,16 @@ def ptc_newton(system, mesh, blood, c0: np.ndarray, gid: np.ndarray, rows: np.nd
 
     ox = case.oxygen
     t0 = time.perf_counter()
-    x = PETSc.Vec().createMPI((len(rows), N), comm=comm)
-    ghosts = Ghosts(gid, x, PETSc)
-
-    def slab(c_own):
-        x.setArray(c_own)
-        return ghosts(x).copy()
-
-    def residual(c_own):
-        r = system.residual(mesh, blood, slab(c_own))[rows]
-        return r, _norm(r, comm, PETSc)
-
-    bnorm = max(_norm(system.b[rows], comm, PETSc), 1e-300)
+    R = _Balance(system, mesh, blood, gid, rows, N, comm, PETSc)
     c = c0[rows].copy()
-    r, rn = residual(c)
-    history, lin_its, cfl = [rn / bnorm], [], PTC_CFL0
+    r, rn = R(c)
+    history, lin_its, cfl = [rn / R.bnorm], [], PTC_CFL0
     t1 = time.perf_counter()
     for _ in range(ox.max_newton if steps is None else steps):
         if history[-1] <= ox.rtol:
             break
         floor = 0.1 * ox.rtol / max(history[-1], 1e-300)
-        cs = slab(c)
+        cs = R.slab(c)
         J_up = system.jacobian(blood, cs)
         T = system.limited_jacobian(mesh, blood, cs)
         J_up.data[system.diag_pos] *= 1.0 + 1.0 / cfl
@@ -117,27 +142,24 @@ def ptc_newton(system, mesh, blood, c0: np.ndarray, gid: np.ndarray, rows: np.nd
         dc = dc_v.getArray().copy()
         for o in (dc_v, A, P):
             o.destroy()
-        lam = 1.0
-        while True:  # the serial path's backtracking (halving, sufficient decrease)
-            c_new = c + lam * dc
-            r_new, rn_new = residual(c_new)
-            if rn_new <= (1 - 1e-4 * lam) * rn or lam < 1e-3:
-                break
-            lam *= 0.5
-        c, r, rn = c_new, r_new, rn_new
+        c, r, rn, lam = R.line_search(c, rn, dc)
         cfl *= PTC_GROW if lam == 1.0 else (1.0 if lam >= 0.25 else PTC_SHRINK)
-        history.append(rn / bnorm)
+        history.append(rn / R.bnorm)
         lin_its.append(int(its))
         log.info("oxygen (PETSc): Newton step %d on the limited flux, %d GMRES iterations, "
                  "step length %.3g, residual %.3e", len(lin_its), its, lam, history[-1])
     t2 = time.perf_counter()
-    ghosts.destroy()
+    R.destroy()
     if history[-1] > ox.rtol:
-        x.destroy()
         raise ConvergenceError("oxygen Newton on the limited flux (PETSc)", len(history) - 1,
                                history[-1], ox.rtol)
-    x.setArray(c)
-    return x, history, lin_its, t1 - t0, t2 - t1
+    return _vector(c, N, comm, PETSc), history, lin_its, t1 - t0, t2 - t1
+
+
+def _vector(c_own: np.ndarray, N: int, comm, PETSc):
+    x = PETSc.Vec().createMPI((len(c_own), N), comm=comm)
+    x.setArray(c_own)
+    return x
 
 
 class _StepSolver:
@@ -237,31 +259,20 @@ def deferred_correction(system, mesh, blood, c0: np.ndarray, gid: np.ndarray,
 
     ox = case.oxygen
     t0 = time.perf_counter()
-    x = PETSc.Vec().createMPI((len(rows), N), comm=comm)
-    ghosts = Ghosts(gid, x, PETSc)
-
-    def slab(c_own):
-        x.setArray(c_own)
-        return ghosts(x).copy()
-
-    def residual(c_own):
-        r = system.residual(mesh, blood, slab(c_own))[rows]
-        return r, _norm(r, comm, PETSc)
-
+    R = _Balance(system, mesh, blood, gid, rows, N, comm, PETSc)
     solver = _StepSolver(pc, case.solver.maxiter or LinearSolver.MAXITER, comm, PETSc)
     linear = not ox.red_cells
     A = csr_mat(system.jacobian(blood)[rows], gid, N, comm, PETSc) if linear else None
-    bnorm = max(_norm(system.b[rows], comm, PETSc), 1e-300)
     c = c0[rows].copy()
-    r, rn = residual(c)
-    history, lin_its, f_hist, g_hist = [rn / bnorm], [], [], []
+    r, rn = R(c)
+    history, lin_its, f_hist, g_hist = [rn / R.bnorm], [], [], []
     t1 = time.perf_counter()
     stalled = False
     try:
         while len(lin_its) < ox.max_newton and history[-1] > ox.rtol:
             floor = 0.1 * ox.rtol / max(history[-1], 1e-300)
             if not linear:
-                A = csr_mat(system.jacobian(blood, slab(c))[rows], gid, N, comm, PETSc)
+                A = csr_mat(system.jacobian(blood, R.slab(c))[rows], gid, N, comm, PETSc)
             dc, its = solver(A, -r, min(max(floor, DEFERRED_FORCING), 0.1))
             lin_its.append(int(its))
             f_hist.append(dc)
@@ -271,24 +282,17 @@ def deferred_correction(system, mesh, blood, c0: np.ndarray, gid: np.ndarray,
                 dF = np.column_stack([b - a for a, b in zip(f_hist[:-1], f_hist[1:])])
                 dG = np.column_stack([b - a for a, b in zip(g_hist[:-1], g_hist[1:])])
                 c_acc = g_hist[-1] - dG @ anderson_gamma(dF, f_hist[-1], comm, PETSc)
-                r_acc, rn_acc = residual(c_acc)
+                r_acc, rn_acc = R(c_acc)
                 if rn_acc < rn:
                     c, r, rn = c_acc, r_acc, rn_acc
-                    history.append(rn / bnorm)
+                    history.append(rn / R.bnorm)
                     log.info("oxygen (PETSc): step %d (Anderson-accelerated deferred "
                              "correction), residual %.3e", len(lin_its), history[-1])
                     continue
                 f_hist.clear()
                 g_hist.clear()
-            lam = 1.0
-            while True:  # the serial path's backtracking (halving, sufficient decrease)
-                c_new = c + lam * dc
-                r_new, rn_new = residual(c_new)
-                if rn_new <= (1 - 1e-4 * lam) * rn or lam < 1e-3:
-                    break
-                lam *= 0.5
-            c, r, rn = c_new, r_new, rn_new
-            history.append(rn / bnorm)
+            c, r, rn, lam = R.line_search(c, rn, dc)
+            history.append(rn / R.bnorm)
             log.info("oxygen (PETSc): deferred-correction step %d, step length %.3g, "
                      "residual %.3e", len(lin_its), lam, history[-1])
             if lam < STALL_STEP and history[-1] < TAIL_BELOW \
@@ -297,11 +301,10 @@ def deferred_correction(system, mesh, blood, c0: np.ndarray, gid: np.ndarray,
                 log.info("oxygen (PETSc): deferred correction stalled (step length %.3g): "
                          "Newton on the limited flux from here", lam)
                 break
-        c_slab = slab(c)
+        c_slab = R.slab(c)
     finally:
         solver.destroy()
-        ghosts.destroy()
-        x.destroy()
+        R.destroy()
     t2 = time.perf_counter()
     if stalled and history[-1] > ox.rtol:
         x, more, more_its, s1, s2 = ptc_newton(system, mesh, blood, c_slab, gid, rows, N,
@@ -311,9 +314,7 @@ def deferred_correction(system, mesh, blood, c0: np.ndarray, gid: np.ndarray,
     if history[-1] > ox.rtol:
         raise ConvergenceError("oxygen deferred correction (PETSc)", len(history) - 1,
                                history[-1], ox.rtol)
-    x = PETSc.Vec().createMPI((len(rows), N), comm=comm)
-    x.setArray(c)
-    return x, history, lin_its, t1 - t0, t2 - t1
+    return _vector(c, N, comm, PETSc), history, lin_its, t1 - t0, t2 - t1
 
 
 def snes_solve(system, mesh, blood, c0: np.ndarray, gid: np.ndarray, rows: np.ndarray,
