@@ -22,7 +22,7 @@ import numpy as np
 
 from ..errors import CaseError
 
-GHOST = 2  # layers of the neighbours' slabs each rank builds
+GHOST = 4  # layers of the neighbours' slabs each rank builds (oxygen.py: why 4)
 
 
 def petsc():

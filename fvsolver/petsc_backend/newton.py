@@ -340,7 +340,11 @@ def snes_solve(system, mesh, blood, c0: np.ndarray, gid: np.ndarray, rows: np.nd
 
     snes = PETSc.SNES().create(comm=comm)
     snes.setOptionsPrefix("fvsolver_oxygen_")
-    PETSc.Options("fvsolver_oxygen_")["snes_linesearch_type"] = "bt"
+    opts = PETSc.Options("fvsolver_oxygen_")
+    opts["snes_linesearch_type"] = "bt"
+    # no cap on the step: SNES's default (1e8) is in the units of c, molecules/m^3 ~ 1e21,
+    # and cut every Newton step of the red-cell Y-vein to 1e-15 of itself (no progress)
+    opts["snes_linesearch_maxstep"] = 1e300
     snes.setFunction(residual, f)
     snes.setJacobian(jacobian, J, J)
     snes.setType("newtonls")

@@ -6,9 +6,14 @@ its slab and of GHOST layers on either side (:meth:`~fvsolver.geometry.Geometry.
 signed distance is analytic, robots are few) and runs the serial code on it:
 :func:`~fvsolver.oxygen.mesh.build_mesh` and :func:`~fvsolver.oxygen.assembly.assemble`,
 the same vectorised stencil as the scipy path.  It keeps the rows of the control volumes
-whose cell lies in its own layers: their faces, and the wall slivers merged into them, lie
-within one layer of the slab, and the limited schemes' far neighbours within two, so GHOST
-= 2 layers hold everything a row needs.  Control volumes are numbered as the serial path
+whose cell lies in its own layers.  A row reaches the control volumes of its faces and the
+limited schemes' far neighbours, and through the wall slivers merged into control volumes
+(each into its fluid neighbour of largest aperture) further: on the 0.3 mm half Y-vein a
+row of the second rank coupled to a control volume whose cell lay 3 layers outside the
+rank's layers.  With GHOST = 2 the slab ended there, merged that sliver elsewhere, and the
+2-rank solution missed the serial balance by 8e-10 (within the 1e-8 check, so nothing had
+failed; the tests now hold the balance to 1e-10); GHOST = 3 gave the serial rows, and
+GHOST = 4 keeps a layer of margin.  Control volumes are numbered as the serial path
 numbers them (fluid cells in C order, x slowest: :class:`~.comm.LayerNumbering` with one
 kind), so the global solution is the serial one entry by entry.  The rows go into an MPIAIJ
 matrix; no rank holds another's rows.

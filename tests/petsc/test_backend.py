@@ -97,6 +97,10 @@ FLOW_CASES = {
     # ... and with its default scheme, tvd_vanalbada: deferred correction on the ranks
     "y_vein_redcells_tvd": {"geometry": {"kind": "y_vein", "half_domain": True},
                             "grid": {"spacing": 0.2e-3}},
+    # ... and upwind: SNES Newton on concentrations ~1e21 (its default step cap of 1e8 once
+    # stalled it at the first step)
+    "y_vein_redcells_upwind": {"geometry": {"kind": "y_vein", "half_domain": True},
+                               "grid": {"spacing": 0.3e-3}, "oxygen": {"scheme": "upwind"}},
 }
 
 
@@ -145,7 +149,8 @@ def test_petsc_with_flow_equals_scipy(tmp_path, name, ranks):
         assert np.abs(mine[k] - theirs[k]).max() <= 1e-6 * np.abs(theirs[k]).max(), k
     par = d["oxygen"]["petsc"]
     assert par["ranks"] == ranks and par["flow"]["iterations"] > 0
-    assert abs(par["balance_relative_error"]) < 1e-8
+    # (the serial path closes it to ~1e-12; a slab that misses a coupling does not)
+    assert abs(par["balance_relative_error"]) < 1e-10
     # the slabs share the fluid cells evenly (the Y-vein's fluid is not even along x)
     per_layer = ref.geometry.fluid_mask().sum(axis=(1, 2))
     b = par["slabs"]
