@@ -96,7 +96,6 @@ def piece_chain(geometry, slab, system, lo: int, x0: int, x1: int, phi_rows: np.
     inner = (below >= 0) & (above >= 0)
     i, j, ci = below[inner], above[inner], cond[inner]
     rows, cols, vals = [i, j, i, j], [i, j, j, i], [ci, ci, -ci, -ci]
-    f_of = np.arange(n_faces)
     k_of = np.full(n_faces, -1)
     k_of[f] = kk
     k_of = allgather(k_of.astype(float), comm, PETSc).max(axis=0).astype(np.int64)
@@ -105,7 +104,7 @@ def piece_chain(geometry, slab, system, lo: int, x0: int, x1: int, phi_rows: np.
         if conds[end].kind == "pressure":
             rows.append(piece[sel])
             cols.append(piece[sel])
-            vals.append(2.0 * cond[f_of[sel]])
+            vals.append(2.0 * cond[sel])
     T = sp.csc_matrix((np.concatenate(vals) / (h[2] ** 2 * h[0] * h[1]),
                        (np.concatenate(rows), np.concatenate(cols))), shape=(n_cells, n_cells))
     ci_, cj_, ck_ = np.unravel_index(system.cell_index, slab.grid.shape)

@@ -171,7 +171,7 @@ class _StepSolver:
     def __init__(self, pc: str, maxiter: int, comm, PETSc):
         from ..oxygen.iteration import LinearSolver
 
-        self.PETSc, self.A, self.built = PETSc, None, 0
+        self.A = None
         self.rebuild_after, self.maxiter = LinearSolver.REBUILD_AFTER, maxiter
         self.ksp = PETSc.KSP().create(comm=comm)
         self.ksp.setType("gmres")
@@ -210,7 +210,6 @@ class _StepSolver:
             self.ksp.getPC().setReusePreconditioner(False)
             self.ksp.setOperators(A, A)
             self.ksp.setFromOptions()
-            self.built += 1
         dc, more, rel = self._run(rhs, rtol, self.maxiter)
         if not (np.isfinite(rel) and rel <= 10 * rtol):
             raise ConvergenceError("oxygen GMRES (PETSc, deferred correction)", its + more,
