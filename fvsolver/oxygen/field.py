@@ -99,13 +99,20 @@ def balance_terms(mesh: OxygenMesh, system, blood, c, c_in: float, uptake: float
     outflow = float(np.sum(mesh.out_F * blood.F(c[mesh.out_cell])))
     sink = float(np.sum(system.K * c))
     inflow = dif_in + conv_in
-    # (normalised by the largest flow in or out: with a red cell held at c_in the box faces
-    # may carry less than the cell releases)
+    balance = checked_balance(inflow, outflow, uptake, sink, released, steps - 1)
+    return inflow, dif_in, outflow, sink, balance
+
+
+def checked_balance(inflow: float, outflow: float, uptake: float, sink: float,
+                    released: float, steps: int, what: str = "oxygen balance check") -> float:
+    """(inflow - outflow - uptake - sink) / scale, normalised by the largest flow in or out
+    (with a red cell held at c_in the box faces may carry less than the cell releases);
+    ConvergenceError when it exceeds BALANCE_TOL."""
     scale = max(abs(inflow), abs(outflow), abs(uptake), released, 1e-300)
-    balance = (inflow - outflow - uptake - sink) / scale
+    balance = float((inflow - outflow - uptake - sink) / scale)
     if not abs(balance) <= BALANCE_TOL:
-        raise ConvergenceError("oxygen balance check", steps - 1, abs(balance), BALANCE_TOL)
-    return inflow, dif_in, outflow, sink, float(balance)
+        raise ConvergenceError(what, steps, abs(balance), BALANCE_TOL)
+    return balance
 
 
 def make_field(geometry, mesh: OxygenMesh, system, blood, c, history, lin_its, D_eff, ox, h,

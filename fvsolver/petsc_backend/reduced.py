@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import ConvergenceError
 from .comm import allgather, allsum
 
 
@@ -73,7 +72,7 @@ def oxygen_totals(mesh, system, blood, owned, c_own, ox, n_bodies, comm, PETSc) 
     the ranks, the O2 balance from them, as the serial field's
     :func:`~fvsolver.oxygen.field.balance_terms` (ConvergenceError on every rank when it
     misses BALANCE_TOL), and c_min, c_max."""
-    from ..oxygen import BALANCE_TOL
+    from ..oxygen.field import checked_balance
 
     D = system.D_eff
     c = np.zeros(mesh.n)
@@ -91,12 +90,8 @@ def oxygen_totals(mesh, system, blood, owned, c_own, ox, n_bodies, comm, PETSc) 
     summed = allsum(np.concatenate([up, [dif_in, conv_in, outflow, sink]]), comm, PETSc)
     up, (dif_in, conv_in, outflow, sink) = summed[:-4], summed[-4:]
     inflow = dif_in + conv_in
-    # (normalised as the serial field's balance_terms)
-    scale = max(abs(inflow), abs(outflow), abs(float(up.sum())),
-                float(-up[up < 0].sum()), 1e-300)
-    balance = float((inflow - outflow - float(up.sum()) - sink) / scale)
-    if not abs(balance) <= BALANCE_TOL:
-        raise ConvergenceError("oxygen balance check (PETSc)", 1, abs(balance), BALANCE_TOL)
+    balance = checked_balance(inflow, outflow, float(up.sum()), sink,
+                              float(-up[up < 0].sum()), 1, "oxygen balance check (PETSc)")
     lo_hi = allgather([-c_own.min(initial=np.inf), c_own.max(initial=-np.inf)], comm,
                       PETSc).max(axis=0)
     return {"uptakes": [float(u) for u in up], "inflow": float(inflow),
