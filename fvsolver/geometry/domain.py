@@ -211,10 +211,11 @@ class Geometry:
         """Signed distance of the vessel alone (lumen inside the box sides, robots kept)."""
         return np.maximum(self.lumen(x, y, z), self._sides(x, y, z))
 
-    @cached_property
-    def _apertures(self) -> tuple:
-        """The face apertures of the three axes, computed once per geometry (a study's points
-        share it) from vessel_phi at the grid nodes, the corners of every face."""
+    def face_aperture_arrays(self) -> tuple:
+        """The face apertures of the three axes (:meth:`face_apertures`), from vessel_phi at
+        the grid nodes, the corners of every face.  Not kept: three box-sized arrays that
+        only the oxygen mesh needs while it is built (a study shares the mesh itself, not
+        these)."""
         x, y, z = (self.grid.nodes(a) for a in range(3))
         phi = np.broadcast_to(self.vessel_phi(x[:, None, None], y[None, :, None],
                                               z[None, None, :]),
@@ -224,7 +225,7 @@ class Geometry:
     def face_apertures(self, axis: int) -> np.ndarray:
         """Fraction of each face normal to ``axis`` inside the vessel (see
         :meth:`_face_apertures`), shape grid.face_shape(axis), read-only."""
-        return self._apertures[axis]
+        return self.face_aperture_arrays()[axis]
 
     def _face_apertures(self, axis: int, phi: np.ndarray) -> np.ndarray:
         """Fraction of each face normal to ``axis`` that lies inside the vessel, shape

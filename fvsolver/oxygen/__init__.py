@@ -58,6 +58,7 @@ def solve_oxygen(geometry, flow, case, *, callback=None, mesh=None) -> OxygenFie
                    for b in range(3))
         wall = -geometry.lumen(x, y, z)
         K = sink_rate(case.population, ox.diffusivity, case.robots.radius, wall) * mesh.volume
+        del x, y, z, wall
     system = assemble(mesh, SCHEMES[ox.scheme], D_eff, blood, ox.inlet, K, geometry.open_ends)
     fluid = np.zeros(grid.shape, bool)
     fluid.flat[mesh.cell_index] = True
@@ -68,6 +69,7 @@ def solve_oxygen(geometry, flow, case, *, callback=None, mesh=None) -> OxygenFie
     carriage = float(np.max(blood.dF(np.linspace(0.0, ox.inlet, 513)))) if ox.red_cells \
         else 1.0
     peclet = float(np.max(np.abs(mesh.F) / G)) * carriage if len(G) else 0.0
+    del G  # face-sized: not kept through the iteration
     solver = LinearSolver(fluid, ox.rtol, geometric=peclet <= 2.0)
     c0 = np.full(mesh.n, ox.inlet)
     c0[system.dead] = 0.0

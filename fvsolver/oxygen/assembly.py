@@ -88,7 +88,8 @@ class OxygenSystem:
         if self.dead.any():
             data[np.repeat(self.dead, np.diff(L.indptr))] = 0.0
             data[self.diag_pos[self.dead]] = 1.0
-        return sp.csr_matrix((data, L.indices.copy(), L.indptr.copy()), shape=L.shape)
+        # L's index arrays are shared, not copied (nothing changes a Jacobian's pattern)
+        return sp.csr_matrix((data, L.indices, L.indptr), shape=L.shape)
 
     def with_faces(self, dC: sp.csr_matrix, dL: sp.csr_matrix) -> "OxygenSystem":
         """This system with face matrices of the same mesh (:func:`face_matrix`) added to C

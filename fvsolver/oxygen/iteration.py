@@ -75,14 +75,61 @@ PTC_GROW = 4.0  # ... times this after a full step (line-search length 1)
 PTC_SHRINK = 0.5  # ... times this after a step shorter than 1/4
 
 
-def preconditioning_matrix(J_up: sp.csr_matrix, T: sp.csr_matrix) -> sp.csr_matrix:
+def preconditioning_matrix(J_up: sp.csr_matrix, T: sp.csr_matrix, *,
+                           overwrite: bool = False) -> sp.csr_matrix:
     """P = J_up + T_- + diag(T_+ 1) of the module docstring: the limited Jacobian T's
-    positive off-diagonal entries moved onto their rows' diagonals."""
-    T = T.tocoo()
-    wrong = (T.row != T.col) & (T.data > 0)
-    lumped = np.bincount(T.row[wrong], T.data[wrong], T.shape[0])
-    kept = sp.csr_matrix((T.data[~wrong], (T.row[~wrong], T.col[~wrong])), shape=T.shape)
-    return (J_up + kept + sp.diags(lumped)).tocsr()
+    positive off-diagonal entries moved onto their rows' diagonals, computed as
+
+        P = J_up + min(T, 0) + diag(max(T, 0) 1)
+
+    (a positive diagonal entry of T leaves and comes back).  ``overwrite``: T's values are
+    replaced by min(T, 0) in place (no copy of T while J_up, T and J are alive: the
+    oxygen stage's peak)."""
+    T = T.tocsr()
+    lumped = sp.csr_matrix((np.maximum(T.data, 0.0), T.indices, T.indptr),
+                           shape=T.shape) @ np.ones(T.shape[1])
+    if overwrite:
+        np.minimum(T.data, 0.0, out=T.data)
+        neg = T
+    else:
+        neg = sp.csr_matrix((np.minimum(T.data, 0.0), T.indices, T.indptr), shape=T.shape)
+    P = (J_up + neg).tocsr()
+    del neg
+    P.setdiag(P.diagonal() + lumped)  # in place: every diagonal entry is in J_up's pattern
+    return P
+
+
+def newton_matrices(J_up: sp.csr_matrix, T: sp.csr_matrix) -> tuple:
+    """J = J_up + T and P (:func:`preconditioning_matrix`) of a Newton step on the limited
+    flux; T is overwritten."""
+    J = (J_up + T).tocsr()
+    return J, preconditioning_matrix(J_up, T, overwrite=True)
+
+
+def newton_operators(J_up: sp.csr_matrix, T: sp.csr_matrix) -> tuple:
+    """P (:func:`preconditioning_matrix`) and J = J_up + T as an operator that is not
+    assembled: J = P + T_+ - diag(T_+ 1), T_+ = max(T, 0) (what P moved onto the diagonal
+    comes back), so only T_+'s few entries are kept beside P (one matrix fewer through the
+    step's GMRES: ~0.2 kB per cell of the oxygen stage's peak).  T is overwritten."""
+    from scipy.sparse.linalg import LinearOperator
+
+    T = T.tocsr()
+    n = T.shape[0]
+    keep = T.data > 0
+    rows = np.repeat(np.arange(n, dtype=T.indices.dtype), np.diff(T.indptr))
+    indptr = np.zeros(n + 1, T.indptr.dtype)
+    np.cumsum(np.bincount(rows[keep], minlength=n), out=indptr[1:])
+    del rows
+    T_plus = sp.csr_matrix((T.data[keep], T.indices[keep], indptr), shape=T.shape)
+    del keep
+    lumped = T_plus @ np.ones(n)
+    P = preconditioning_matrix(J_up, T, overwrite=True)
+
+    def matvec(v):
+        v = np.ravel(v)
+        return P @ v + T_plus @ v - lumped * v
+
+    return LinearOperator(T.shape, matvec=matvec, dtype=float), P
 
 
 class LinearSolver:
@@ -231,7 +278,7 @@ def iterate(system, mesh, blood, c0: np.ndarray, solver: LinearSolver, *, linear
             cfl = PTC_CFL0 if cfl is None else cfl
             # the pseudo-time term diag(J_up) / CFL, in place on J_up's diagonal entries
             J_up.data[system.diag_pos] *= 1.0 + 1.0 / cfl
-            J, P = (J_up + T).tocsr(), preconditioning_matrix(J_up, T)
+            J, P = newton_operators(J_up, T)
             del J_up, T  # only J and P live through the solve
             dc = solver.solve_preconditioned(J, P, -r, max(floor, min(0.1, history[-1])))
             del J, P

@@ -53,6 +53,12 @@ log = logging.getLogger(__name__)
 PROJECTION_RTOL = 1e-10  # relative residual of the flux projection's Poisson solve
 
 
+def index_dtype(n: int):
+    """The integer type of indices below n: 32-bit where it suffices (the faces' cell arrays
+    and the box-sized numberings are a large part of the oxygen stage's memory)."""
+    return np.int32 if n < 2 ** 31 else np.int64
+
+
 @dataclass(frozen=True)
 class OxygenMesh:
     cell_index: np.ndarray  # flat grid indices of the control volumes, shape (n,)
@@ -135,11 +141,11 @@ def _owners(geometry, fluid: np.ndarray, num: np.ndarray, apert) -> np.ndarray:
     """
     grid = geometry.grid
     shape = grid.shape
-    owner = np.full(grid.n_cells, -1, np.int64)
+    owner = np.full(grid.n_cells, -1, index_dtype(len(num.flat)))
     owner[fluid.ravel()] = num[fluid]
     outside = ~fluid  # narrowed below to cells whose centre is outside the vessel
     best_a = np.zeros(shape)
-    best = np.full(shape, -1, np.int64)
+    best = np.full(shape, -1, owner.dtype)
     for b in range(3):
         for s in (-1, 1):
             here = [slice(None)] * 3
@@ -168,7 +174,7 @@ def _faces(geometry, flow, fluid, num, owner, apert) -> dict:
     shape = grid.shape
     h = np.asarray(grid.spacing)
     area = grid.cell_volume / h
-    cid = np.arange(grid.n_cells).reshape(shape)
+    cid = np.arange(grid.n_cells, dtype=index_dtype(grid.n_cells)).reshape(shape)
     fluid_flat = fluid.ravel()
     box = geometry.dirichlet_box
     P, N, AX, G, F, UU, DD = [], [], [], [], [], [], []
@@ -207,7 +213,7 @@ def _faces(geometry, flow, fluid, num, owner, apert) -> dict:
         conn = (oL >= 0) & (oH >= 0) & (oL != oH) & (a > 0) & ~blocked
         P.append(oL[conn])
         N.append(oH[conn])
-        AX.append(np.full(int(conn.sum()), b))
+        AX.append(np.full(int(conn.sum()), b, np.int8))
         # far neighbours for the limited schemes: the control volumes of the grid cells one
         # step beyond the face's two cells along b (geometric, so a merged control volume's
         # several faces on one side each see their own row, and mirror images stay mirrors)
@@ -253,11 +259,12 @@ def _faces(geometry, flow, fluid, num, owner, apert) -> dict:
         parts.clear()  # the pieces go as soon as they are joined
         return out
 
-    return dict(P=cat(P, np.int64), N=cat(N, np.int64), axis=cat(AX, np.int64), g=cat(G),
-                F=cat(F), UU=cat(UU, np.int64), DD=cat(DD, np.int64),
-                robot_cell=cat(r_cell, np.int64), robot_g=cat(r_g), robot_id=cat(r_id, np.int64),
-                robot_dir=cat(r_dir, np.int64), dir_cell=cat(d_cell, np.int64), dir_g=cat(d_g),
-                dir_F=cat(d_F), dir_dir=cat(d_dir, np.int64), out_cell=cat(o_cell, np.int64),
+    idx = index_dtype(int(fluid.sum()))
+    return dict(P=cat(P, idx), N=cat(N, idx), axis=cat(AX, np.int8), g=cat(G),
+                F=cat(F), UU=cat(UU, idx), DD=cat(DD, idx),
+                robot_cell=cat(r_cell, idx), robot_g=cat(r_g), robot_id=cat(r_id, np.int64),
+                robot_dir=cat(r_dir, np.int64), dir_cell=cat(d_cell, idx), dir_g=cat(d_g),
+                dir_F=cat(d_F), dir_dir=cat(d_dir, np.int64), out_cell=cat(o_cell, idx),
                 out_F=cat(o_F))
 
 
@@ -268,11 +275,12 @@ def build_mesh(geometry, flow=None, *, project: bool = True) -> OxygenMesh:
     grid = geometry.grid
     shape = grid.shape
     fluid = geometry.fluid_mask()
-    num = np.full(shape, -1, np.int64)
-    num[fluid] = np.arange(int(fluid.sum()))
+    n_fluid = int(fluid.sum())
+    num = np.full(shape, -1, index_dtype(n_fluid))
+    num[fluid] = np.arange(n_fluid)
     cells = np.flatnonzero(fluid)
     n = len(cells)
-    apert = [geometry.face_apertures(b) for b in range(3)]
+    apert = list(geometry.face_aperture_arrays())  # box-sized: freed once the mesh is built
     owner = _owners(geometry, fluid, num, apert)
     f = _faces(geometry, flow, fluid, num, owner, apert)
     del num
@@ -286,7 +294,7 @@ def build_mesh(geometry, flow=None, *, project: bool = True) -> OxygenMesh:
     held = np.flatnonzero(owner >= 0)
     kappa = 0.5 * (apert[2][:, :, :-1].ravel()[held] + apert[2][:, :, 1:].ravel()[held])
     volume = grid.cell_volume * np.bincount(owner[held], kappa, n)
-    del owner, held, kappa
+    del owner, held, kappa, apert
     # connected components of the interior-face graph (used by the projection and the solver)
     _, component = connected_components(
         sp.coo_matrix((np.ones(len(P)), (P, N)), shape=(n, n)), directed=False)

@@ -122,6 +122,7 @@ SCHEMES = {s.name: s for s in (
 
 SMOOTH_EPS = 1e-2  # vanalbada_smooth: the limiter is linear below 1 % of the local values
 SMOOTH_FLOOR = 1e-6  # ... and below 1e-6 of the inlet value (where the values vanish)
+FACE_BLOCK = 1 << 18  # faces per block of the limiters' temporaries (:func:`face_blocks`)
 
 
 def auto_scheme(red_cells: bool, grid_aligned_flow: bool) -> str:
@@ -175,7 +176,7 @@ def _differences(q, mesh, F, q_inlet):
     return U, D, UU, ok, ghost, q[U] - qUU, q[D] - q[U]
 
 
-def _smooth_limiter(q, mesh, F, q_inlet, derivatives: bool = True):
+def _smooth_limiter(q, mesh, F, q_inlet, derivatives: bool = True, scale=None):
     """The vanalbada_smooth limiter per face (module docstring) and, if ``derivatives``,
     dphi/da, dphi/db and dphi/de times de/dq_U, de/dq_D (e depends on q_U and q_D).
 
@@ -186,7 +187,8 @@ def _smooth_limiter(q, mesh, F, q_inlet, derivatives: bool = True):
     dw/de = -t e / (2 root^3), root = sqrt(t^2 + e^2).  Face-sized temporaries are freed as
     soon as they are used (they set the oxygen stage's peak memory)."""
     U, D, UU, ok, ghost, b, a = _differences(q, mesh, F, q_inlet)
-    scale = q_inlet if q_inlet else float(np.abs(q).max(initial=0.0))
+    if scale is None:
+        scale = _limiter_scale(q, q_inlet)
     qU, qD = q[U], q[D]
     e = qU * qU
     e += qD * qD
@@ -212,41 +214,95 @@ def _smooth_limiter(q, mesh, F, q_inlet, derivatives: bool = True):
     return U, D, UU, ok, ghost, phi0, d_a, d_b, k * qU, k * qD
 
 
+def _limiter_scale(q, q_inlet) -> float:
+    """The smooth limiter's floor scale: the inlet value, else the largest |q|."""
+    return q_inlet if q_inlet else float(np.abs(q).max(initial=0.0))
+
+
+class _FaceBlock:
+    """A contiguous block of a mesh's interior faces (views, no copies): what the limiters
+    read of a mesh."""
+
+    def __init__(self, mesh, s: slice):
+        self.P, self.N = mesh.P[s], mesh.N[s]
+        self.UU_P, self.DD_N, self.inlet_face = mesh.UU_P[s], mesh.DD_N[s], mesh.inlet_face[s]
+
+
+def face_blocks(mesh, F):
+    """(slice, faces, F) per block of ``FACE_BLOCK`` interior faces.  The limiters work
+    face by face, with some twenty face-sized temporaries; by blocks those are block-sized
+    (on the whole mesh they were ~0.4 kB per cell of the oxygen stage's peak)."""
+    nf = len(mesh.P)
+    for start in range(0, nf, FACE_BLOCK):
+        s = slice(start, min(start + FACE_BLOCK, nf))
+        yield s, _FaceBlock(mesh, s), F[s]
+
+
 def limited_correction(scheme, q, mesh, F, q_inlet=None) -> np.ndarray:
     """Per interior face the scheme's limited part of the flux P -> N."""
-    if scheme.smooth:
-        *_, ok, _, phi = _smooth_limiter(q, mesh, F, q_inlet, derivatives=False)
-        return 0.5 * F * np.where(ok, phi, 0.0)
-    return tvd_correction(q, mesh, F, scheme.limiter, q_inlet)
+    out = np.empty(len(mesh.P))
+    scale = _limiter_scale(q, q_inlet)
+    for s, faces, Fs in face_blocks(mesh, F):
+        if scheme.smooth:
+            *_, ok, _, phi = _smooth_limiter(q, faces, Fs, q_inlet, derivatives=False,
+                                             scale=scale)
+            out[s] = 0.5 * Fs * np.where(ok, phi, 0.0)
+        else:
+            out[s] = tvd_correction(q, faces, Fs, scheme.limiter, q_inlet)
+    return out
 
 
 def _face_jacobian(mesh, n: int, cells, weights, ok, ghost, col_scale=None):
     """The (n, n) matrix of a face flux's derivative: the weights (w_U, w_D, w_UU) at the
     columns of the faces' cells (U, D, UU), + on row P and - on row N, on the faces ``ok``
     (the far-upwind column only where it is a cell, not the inlet ghost), each column j
-    times ``col_scale[j]`` if given (the chain rule's diag(dq/dc) on the right).  Built as
-    one preallocated triplet list with 32-bit indices: the face-sized pieces of a list of
-    parts and their joined copy were 1.5 kB per cell of the oxygen stage's peak."""
+    times ``col_scale[j]`` if given (the chain rule's diag(dq/dc) on the right).
+
+    Written straight into CSR arrays with 32-bit indices, no triplet list: one pass counts
+    each row's entries (indptr), a second places them, part by part (a row kind, a column
+    kind, an axis: within one part a control volume is the row of one face, or of a few
+    where cells were merged, which are ranked by a sort of those few); duplicates are then
+    summed in place.  A triplet list and its conversion were 0.5 kB per cell of the
+    oxygen stage's peak."""
     import scipy.sparse as sp
 
     U, D, UU = cells
-    parts = ((U, weights[0], ok), (D, weights[1], ok), (np.maximum(UU, 0), weights[2],
-                                                          ok & ~ghost))
-    counts = [int(m.sum()) for _, _, m in parts]
-    size = 2 * sum(counts)
-    idx = np.int32 if n < 2 ** 31 else np.int64
-    rows, cols, vals = np.empty(size, idx), np.empty(size, idx), np.empty(size)
-    pos = 0
-    for (col, w, m), k in zip(parts, counts):
-        c = col[m]
-        v = w[m] if col_scale is None else w[m] * col_scale[c]
-        for sign, row in ((1.0, mesh.P), (-1.0, mesh.N)):
-            rows[pos:pos + k] = row[m]
-            cols[pos:pos + k] = c
-            vals[pos:pos + k] = sign * v
-            pos += k
-        del c, v
-    return sp.csr_matrix((vals, (rows, cols)), shape=(n, n))
+    columns = ((U, weights[0], ok), (D, weights[1], ok), (UU, weights[2], ok & ~ghost))
+
+    def parts():
+        for b in range(3):
+            on_b = mesh.axis == b
+            for col, w, m in columns:
+                sel = np.flatnonzero(m & on_b)
+                for sign, row in ((1.0, mesh.P), (-1.0, mesh.N)):
+                    yield row[sel], col, w, sel, sign
+
+    per_row = np.zeros(n, np.int64)
+    for rows, *_ in parts():
+        per_row += np.bincount(rows, minlength=n)
+    idx = np.int32 if n < 2 ** 31 and per_row.sum() < 2 ** 31 else np.int64
+    indptr = np.zeros(n + 1, idx)
+    np.cumsum(per_row, out=indptr[1:])
+    indices, data = np.empty(int(indptr[-1]), idx), np.empty(int(indptr[-1]))
+    fill = indptr[:-1].astype(np.int64)  # each row's next free slot
+    for rows, col, w, sel, sign in parts():
+        k = np.bincount(rows, minlength=n)
+        pos = fill[rows]
+        again = np.flatnonzero(k[rows] > 1)  # rows with several faces in this part
+        if len(again):
+            order = again[np.argsort(rows[again], kind="stable")]
+            r = rows[order]
+            run = np.arange(len(r))
+            start = np.maximum.accumulate(np.where(np.r_[True, r[1:] != r[:-1]], run, 0))
+            pos[order] += run - start
+        c = col[sel]
+        indices[pos] = c
+        data[pos] = sign * (w[sel] if col_scale is None else w[sel] * col_scale[c])
+        fill += k
+        del k, pos, c
+    T = sp.csr_matrix((data, indices, indptr), shape=(n, n))
+    T.sum_duplicates()
+    return T
 
 
 def limited_jacobian(scheme, q, mesh, F, q_inlet=None, col_scale=None):
@@ -260,11 +316,20 @@ def limited_jacobian(scheme, q, mesh, F, q_inlet=None, col_scale=None):
     differences in the tests."""
     if not scheme.smooth:
         return tvd_jacobian(q, mesh, F, scheme.limiter, scheme.dlimiter, q_inlet, col_scale)
-    U, D, UU, ok, ghost, _, d_a, d_b, e_u, e_d = _smooth_limiter(q, mesh, F, q_inlet)
-    half = 0.5 * F
-    w_d = half * (d_a + e_d)
-    w_uu = -half * d_b
-    w_u = half * (d_b - d_a + e_u) + np.where(ghost, half * d_b, 0.0)
+    nf = len(mesh.P)
+    idx = mesh.P.dtype
+    U, D, UU = np.empty(nf, idx), np.empty(nf, idx), np.empty(nf, idx)
+    ok, ghost = np.empty(nf, bool), np.empty(nf, bool)
+    w_u, w_d, w_uu = np.empty(nf), np.empty(nf), np.empty(nf)
+    scale = _limiter_scale(q, q_inlet)
+    for s, faces, Fs in face_blocks(mesh, F):
+        U[s], D[s], UU[s], ok[s], ghost[s], _, d_a, d_b, e_u, e_d = _smooth_limiter(
+            q, faces, Fs, q_inlet, scale=scale)
+        half = 0.5 * Fs
+        w_d[s] = half * (d_a + e_d)
+        w_uu[s] = -half * d_b
+        w_u[s] = half * (d_b - d_a + e_u) + np.where(ghost[s], half * d_b, 0.0)
+        del d_a, d_b, e_u, e_d, half
     return _face_jacobian(mesh, len(q), (U, D, UU), (w_u, w_d, w_uu), ok, ghost, col_scale)
 
 

@@ -114,7 +114,7 @@ def ptc_newton(system, mesh, blood, c0: np.ndarray, gid: np.ndarray, rows: np.nd
         PTC_GROW,
         PTC_SHRINK,
         LinearSolver,
-        preconditioning_matrix,
+        newton_matrices,
     )
 
     ox = case.oxygen
@@ -132,9 +132,11 @@ def ptc_newton(system, mesh, blood, c0: np.ndarray, gid: np.ndarray, rows: np.nd
         J_up = system.jacobian(blood, cs)
         T = system.limited_jacobian(mesh, blood, cs)
         J_up.data[system.diag_pos] *= 1.0 + 1.0 / cfl
-        A = csr_mat((J_up + T).tocsr()[rows], gid, N, comm, PETSc)
-        P = csr_mat(preconditioning_matrix(J_up, T)[rows], gid, N, comm, PETSc)
+        J, P = newton_matrices(J_up, T)
         del J_up, T
+        A = csr_mat(J[rows], gid, N, comm, PETSc)
+        P = csr_mat(P[rows], gid, N, comm, PETSc)
+        del J
         tol = max(floor, min(0.1, history[-1]))
         dc_v, its, *_ = krylov(A, -r, "gmres", pc, tol, LinearSolver.NEWTON_MAXITER,
                                "oxygen GMRES (PETSc, Newton on the limited flux)", comm,

@@ -245,6 +245,40 @@ def test_limited_jacobian_matches_finite_differences():
         assert np.linalg.norm(J @ dc - fd) <= 1e-6 * np.linalg.norm(fd)
 
 
+def test_limited_jacobian_by_blocks_on_merged_cells_matches_finite_differences(monkeypatch):
+    """The same on a voxel mesh whose merged wall slivers make a control volume the row of
+    several faces of one axis (the 0.3 mm half Y-vein), with the faces taken in many small
+    blocks: the Jacobian written straight into CSR arrays and the blocked limiter agree
+    with central differences of the blocked residual."""
+    import numpy as np
+
+    import fvsolver.oxygen.schemes as schemes
+    from fvsolver import case_from_dict
+    from fvsolver.flow import solve_flow
+    from fvsolver.geometry import build_geometry
+    from fvsolver.oxygen import blood_model, build_mesh
+    from fvsolver.oxygen.assembly import assemble
+
+    monkeypatch.setattr(schemes, "FACE_BLOCK", 1000)
+    case = case_from_dict({"geometry": {"kind": "y_vein", "half_domain": True},
+                           "grid": {"spacing": 0.3e-3}})
+    geom = build_geometry(case)
+    mesh = build_mesh(geom, solve_flow(geom, case.flow))
+    assert len(mesh.P) > 3 * schemes.FACE_BLOCK
+    rows = np.bincount(mesh.P[mesh.axis == 2], minlength=mesh.n)
+    assert rows.max() > 1  # the case this test is for
+    h, blood = blood_model(geom, case.oxygen)
+    rng = np.random.default_rng(2)
+    for name in ("tvd_vanalbada", "vanalbada_smooth"):
+        system = assemble(mesh, schemes.SCHEMES[name], 1e-9, blood, 5e21, np.zeros(mesh.n),
+                          True)
+        c = 5e21 * (0.2 + 0.8 * rng.random(mesh.n))
+        dc = 1e12 * rng.standard_normal(mesh.n)
+        fd = (system.residual(mesh, blood, c + dc) - system.residual(mesh, blood, c - dc)) / 2
+        J = system.jacobian(blood, c) + system.limited_jacobian(mesh, blood, c)
+        assert np.linalg.norm(J @ dc - fd) <= 1e-6 * np.linalg.norm(fd)
+
+
 def test_newton_tail_reaches_the_deferred_correction_solution(root, monkeypatch):
     """Forced to switch at once (as it does when deferred correction stalls), Newton on the
     limited flux converges to the same discrete solution."""
@@ -356,3 +390,26 @@ def test_preconditioning_matrix_lumps_the_positive_couplings_and_keeps_row_sums(
     neg = np.where(Td < 0, Td, 0.0) - np.diag(np.diag(np.where(Td < 0, Td, 0.0)))
     expect_off = (J_up - sp.diags(J_up.diagonal())).toarray() + neg
     assert np.allclose(off, expect_off, rtol=0, atol=1e-12)
+
+
+def test_newton_operator_is_the_jacobian_it_does_not_assemble():
+    """J = P + T_+ - diag(T_+ 1) applied as an operator equals J_up + T, and P is the
+    lumped matrix of the test above."""
+    import numpy as np
+    import scipy.sparse as sp
+
+    from fvsolver.oxygen.iteration import newton_operators, preconditioning_matrix
+
+    rng = np.random.default_rng(7)
+    n = 50
+    J_up = sp.random(n, n, density=0.1, random_state=8, format="csr")
+    J_up = (-J_up + sp.diags(np.asarray(J_up.sum(axis=1)).ravel() + 1.0)).tocsr()
+    T = sp.random(n, n, density=0.2, random_state=9, format="csr")
+    T.data = rng.standard_normal(T.nnz)
+    J = (J_up + T).toarray()
+    P_ref = preconditioning_matrix(J_up, T).toarray()
+    op, P = newton_operators(J_up, T.copy())
+    assert np.allclose(P.toarray(), P_ref, rtol=0, atol=1e-13)
+    V = rng.standard_normal((n, 3))
+    for v in V.T:
+        assert np.allclose(op @ v, J @ v, rtol=0, atol=1e-12)
