@@ -367,6 +367,19 @@ def test_jacobian_on_the_shared_pattern_equals_the_sparse_sums():
             assert abs(J - ref).max() <= 1e-14 * abs(ref).max()
 
 
+def _upwind_and_limited(n: int, seed: int, density: float):
+    """A random M-matrix like J_up (off-diagonals <= 0, rows dominant) and a random limited
+    Jacobian T of either sign."""
+    import numpy as np
+    import scipy.sparse as sp
+
+    J_up = sp.random(n, n, density=0.1, random_state=seed + 1, format="csr")
+    J_up = (-J_up + sp.diags(np.asarray(J_up.sum(axis=1)).ravel() + 1.0)).tocsr()
+    T = sp.random(n, n, density=density, random_state=seed + 2, format="csr")
+    T.data = np.random.default_rng(seed).standard_normal(T.nnz)
+    return J_up, T
+
+
 def test_preconditioning_matrix_lumps_the_positive_couplings_and_keeps_row_sums():
     """P = J_up + T_- + diag(T_+ 1): T's positive off-diagonal entries move onto their rows'
     diagonals, the negative ones and the diagonal stay, and every row sum is kept."""
@@ -375,12 +388,8 @@ def test_preconditioning_matrix_lumps_the_positive_couplings_and_keeps_row_sums(
 
     from fvsolver.oxygen.iteration import preconditioning_matrix
 
-    rng = np.random.default_rng(3)
     n = 40
-    J_up = sp.random(n, n, density=0.1, random_state=4, format="csr")
-    J_up = (-J_up + sp.diags(np.asarray(J_up.sum(axis=1)).ravel() + 1.0)).tocsr()
-    T = sp.random(n, n, density=0.15, random_state=5, format="csr")
-    T.data = rng.standard_normal(T.nnz)
+    J_up, T = _upwind_and_limited(n, 3, 0.15)
     P = preconditioning_matrix(J_up, T)
     ones = np.ones(n)
     assert np.allclose(P @ ones, J_up @ ones + T @ ones, rtol=0, atol=1e-12)
@@ -396,16 +405,12 @@ def test_newton_operator_is_the_jacobian_it_does_not_assemble():
     """J = P + T_+ - diag(T_+ 1) applied as an operator equals J_up + T, and P is the
     lumped matrix of the test above."""
     import numpy as np
-    import scipy.sparse as sp
 
     from fvsolver.oxygen.iteration import newton_operators, preconditioning_matrix
 
-    rng = np.random.default_rng(7)
     n = 50
-    J_up = sp.random(n, n, density=0.1, random_state=8, format="csr")
-    J_up = (-J_up + sp.diags(np.asarray(J_up.sum(axis=1)).ravel() + 1.0)).tocsr()
-    T = sp.random(n, n, density=0.2, random_state=9, format="csr")
-    T.data = rng.standard_normal(T.nnz)
+    J_up, T = _upwind_and_limited(n, 7, 0.2)
+    rng = np.random.default_rng(7)
     J = (J_up + T).toarray()
     P_ref = preconditioning_matrix(J_up, T).toarray()
     op, P = newton_operators(J_up, T.copy())
