@@ -293,6 +293,29 @@ def capillary_grid_study(spacings=(0.25e-6, 0.2e-6, 1e-6 / 6, 0.125e-6), *,
     return out
 
 
+def robot_at_wall(dx: float, *, phi_deg: float = 0.0, standoff: float = 0.0,
+                  mean_speed: float = 1e-3) -> dict:
+    """One robot against the wall of a 20 um piece of the capillary (centre 8 um from the
+    inlet, at angle ``phi_deg`` about the axis: the same physics at every angle, only the
+    grid cuts the robot and the wall differently): its uptake / (4 pi D a) in the Stokes
+    flow at ``mean_speed`` and in still fluid."""
+    r = 3e-6 - standoff
+    p = math.radians(phi_deg)
+    raw = {"geometry": {"kind": "capillary", "length": 20e-6},
+           "robots": {"count": 1, "layout": "explicit",
+                      "centers": [[r * math.cos(p), r * math.sin(p), 8e-6]]},
+           "grid": {"spacing": dx}, "flow": {"mean_speed": mean_speed},
+           "output": {"vtk": False, "plots": False}}
+    out = {"dx": dx, "phi_deg": phi_deg}
+    for name, flow in (("flow", {"mean_speed": mean_speed}), ("still", {"model": "none"})):
+        case = case_from_dict({**raw, "flow": flow})
+        res = run_case(case).oxygen
+        out[name] = float(res.robot_uptake[0] / (4 * math.pi * case.oxygen.diffusivity
+                                                  * case.robots.radius))
+        out[name + "_balance"] = res.balance_relative_error
+    return out
+
+
 def rz_levels(n: int = 3, wall: float = 2e-6, grading: float = 1.1, coarsest: float = 0.1e-3,
               dz: float = 0.1e-3) -> list[dict]:
     """``[grid]`` tables of n axisymmetric grids, each twice as fine as the one before (wall

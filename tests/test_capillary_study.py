@@ -23,6 +23,22 @@ def test_theta_and_360_minus_theta_give_the_same_uptakes(root):
     assert a.flow.pressure_drop == pytest.approx(b.flow.pressure_drop, rel=1e-8)
 
 
+def test_the_robot_at_the_wall_turned_about_the_axis():
+    """Turned by 180 degrees, the robot at the wall is the mirror image x -> -x of the grid:
+    the same uptake with flow and in still fluid.  Turned by 90 degrees it would be the
+    image under x <-> y, which the cell merging breaks where a wall sliver on the diagonal
+    has an x and a y neighbour of equal aperture (4 per z-layer at this grid; it joins the
+    x one): 3e-5.  Any other angle cuts the robot and the wall differently: grid-phase
+    scatter, within 0.2 % at this (the default) grid (docs/capillary.md)."""
+    from fvsolver.gallery import robot_at_wall
+
+    a, b, c, d = (robot_at_wall(0.25e-6, phi_deg=phi) for phi in (0.0, 180.0, 90.0, 22.5))
+    for key in ("flow", "still"):
+        assert b[key] == pytest.approx(a[key], rel=1e-8)
+        assert c[key] == pytest.approx(a[key], rel=1e-4)
+        assert d[key] == pytest.approx(a[key], rel=2e-3)
+
+
 def test_relative_power_table_and_panels(root, tmp_path):
     from fvsolver.io.plots import panels_figure
 
