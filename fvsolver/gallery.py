@@ -294,11 +294,11 @@ def capillary_grid_study(spacings=(0.25e-6, 0.2e-6, 1e-6 / 6, 0.125e-6), *,
 
 
 def robot_at_wall(dx: float, *, phi_deg: float = 0.0, standoff: float = 0.0,
-                  mean_speed: float = 1e-3) -> dict:
+                  mean_speed: float = 1e-3, kinds=("flow", "still")) -> dict:
     """One robot against the wall of a 20 um piece of the capillary (centre 8 um from the
     inlet, at angle ``phi_deg`` about the axis: the same physics at every angle, only the
     grid cuts the robot and the wall differently): its uptake / (4 pi D a) in the Stokes
-    flow at ``mean_speed`` and in still fluid."""
+    flow at ``mean_speed`` ("flow") and in still fluid ("still"), those of ``kinds``."""
     r = 3e-6 - standoff
     p = math.radians(phi_deg)
     raw = {"geometry": {"kind": "capillary", "length": 20e-6},
@@ -308,12 +308,26 @@ def robot_at_wall(dx: float, *, phi_deg: float = 0.0, standoff: float = 0.0,
            "output": {"vtk": False, "plots": False}}
     out = {"dx": dx, "phi_deg": phi_deg}
     for name, flow in (("flow", {"mean_speed": mean_speed}), ("still", {"model": "none"})):
+        if name not in kinds:
+            continue
         case = case_from_dict({**raw, "flow": flow})
         res = run_case(case).oxygen
         out[name] = float(res.robot_uptake[0] / (4 * math.pi * case.oxygen.diffusivity
                                                   * case.robots.radius))
         out[name + "_balance"] = res.balance_relative_error
     return out
+
+
+def robot_at_wall_order(spacings=(0.25e-6, 0.125e-6, 0.0625e-6), phis=(0.0, 22.5)) -> dict:
+    """The observed order of the robot-at-the-wall uptake in still fluid on nested grids
+    (:func:`robot_at_wall`; each value the mean over the grid phases ``phis``, which damps
+    the scatter of second-order size that a single phase shows): (p, u_0) of
+    :func:`richardson` and the coarsest grid's error against u_0."""
+    u = [float(np.mean([robot_at_wall(dx, phi_deg=phi, kinds=("still",))["still"]
+                        for phi in phis])) for dx in spacings]
+    p, u0 = richardson(spacings, u)
+    return {"spacings": list(spacings), "uptake": u, "order": p, "limit": u0,
+            "error": u[0] / u0 - 1 if math.isfinite(u0) else math.nan}
 
 
 def rz_levels(n: int = 3, wall: float = 2e-6, grading: float = 1.1, coarsest: float = 0.1e-3,

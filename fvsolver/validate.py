@@ -142,6 +142,13 @@ def oxygen_checks(quick: bool) -> list[Check]:
                 "robots: " + ", ".join(f"{100 * e:+.2f}%" for e in study["error"][U])
                 + "; fit scatter up to " + f"{100 * float(np.max(study['residual'][U])):.2f}%"
                 + "; 3-grid orders " + ", ".join(f"{p:.2f}" for p in study["order"][U])))
+        wall = gallery.robot_at_wall_order()
+        p, err = wall["order"], wall["error"]
+        checks.append(Check(
+            "C1 robot at the wall, still: observed order (nested dx 0.25/0.125/0.0625 um)",
+            p, ">= 1.8", None, bool(p >= 1.8 and abs(err) < 0.01),
+            f"error at dx 0.25 um {100 * err:+.3f}% (Richardson limit; < 1 % required); "
+            "uptakes " + ", ".join(f"{u:.6f}" for u in wall["uptake"])))
     worst_bal = max(balances, key=lambda t: abs(t[1]))
     checks.append(Check("O2 balance, worst of all oxygen cases", abs(worst_bal[1]), "< 1e-8",
                         None, abs(worst_bal[1]) < 1e-8, f"worst: {worst_bal[0]}"))
