@@ -242,13 +242,16 @@ def two_spheres(dx: float, *, cell_diameter: float = 7.8e-6, gap: float = 0.5e-6
 
 
 def capillary_oxygen(dx: float, *, centers=None, mean_speed: float = 1e-3,
-                     flow_model: str = "stokes", theta_deg: float = 0.0, **oxygen) -> dict:
+                     flow_model: str = "stokes", theta_deg: float = 0.0, length=None,
+                     **oxygen) -> dict:
     """C1 (or explicit robots in the capillary): Stokes flow then plasma (or red-cell) O2."""
     from .oxygen import solve_oxygen
 
     robots = ({"count": len(centers), "layout": "explicit", "centers": centers}
               if centers is not None else {"theta_deg": theta_deg})
     case = case_from_dict({"robots": robots, "grid": {"spacing": dx},
+                           "geometry": {"kind": "capillary",
+                                        **({"length": length} if length else {})},
                            "flow": {"mean_speed": mean_speed, "model": flow_model},
                            "oxygen": oxygen, "output": {"vtk": False, "plots": False}})
     geom = build_geometry(case)
@@ -301,20 +304,16 @@ def robot_at_wall(dx: float, *, phi_deg: float = 0.0, standoff: float = 0.0,
     flow at ``mean_speed`` ("flow") and in still fluid ("still"), those of ``kinds``."""
     r = 3e-6 - standoff
     p = math.radians(phi_deg)
-    raw = {"geometry": {"kind": "capillary", "length": 20e-6},
-           "robots": {"count": 1, "layout": "explicit",
-                      "centers": [[r * math.cos(p), r * math.sin(p), 8e-6]]},
-           "grid": {"spacing": dx}, "flow": {"mean_speed": mean_speed},
-           "output": {"vtk": False, "plots": False}}
+    centre = [r * math.cos(p), r * math.sin(p), 8e-6]
     out = {"dx": dx, "phi_deg": phi_deg}
-    for name, flow in (("flow", {"mean_speed": mean_speed}), ("still", {"model": "none"})):
+    for name, model in (("flow", "stokes"), ("still", "none")):
         if name not in kinds:
             continue
-        case = case_from_dict({**raw, "flow": flow})
-        res = run_case(case).oxygen
-        out[name] = float(res.robot_uptake[0] / (4 * math.pi * case.oxygen.diffusivity
-                                                  * case.robots.radius))
-        out[name + "_balance"] = res.balance_relative_error
+        res = capillary_oxygen(dx, centers=[centre], mean_speed=mean_speed, flow_model=model,
+                               length=20e-6)
+        out[name] = float(res["uptake"][0] / (4 * math.pi * res["case"].oxygen.diffusivity
+                                               * res["case"].robots.radius))
+        out[name + "_balance"] = res["balance"]
     return out
 
 

@@ -76,7 +76,7 @@ PTC_SHRINK = 0.5  # ... times this after a step shorter than 1/4
 
 
 def preconditioning_matrix(J_up: sp.csr_matrix, T: sp.csr_matrix, *,
-                           overwrite: bool = False) -> sp.csr_matrix:
+                           overwrite: bool = False, lumped=None) -> sp.csr_matrix:
     """P = J_up + T_- + diag(T_+ 1) of the module docstring: the limited Jacobian T's
     positive off-diagonal entries moved onto their rows' diagonals, computed as
 
@@ -84,10 +84,11 @@ def preconditioning_matrix(J_up: sp.csr_matrix, T: sp.csr_matrix, *,
 
     (a positive diagonal entry of T leaves and comes back).  ``overwrite``: T's values are
     replaced by min(T, 0) in place (no copy of T while J_up, T and J are alive: the
-    oxygen stage's peak)."""
+    oxygen stage's peak).  ``lumped``: max(T, 0) 1 when the caller has it."""
     T = T.tocsr()
-    lumped = sp.csr_matrix((np.maximum(T.data, 0.0), T.indices, T.indptr),
-                           shape=T.shape) @ np.ones(T.shape[1])
+    if lumped is None:
+        lumped = sp.csr_matrix((np.maximum(T.data, 0.0), T.indices, T.indptr),
+                               shape=T.shape) @ np.ones(T.shape[1])
     if overwrite:
         np.minimum(T.data, 0.0, out=T.data)
         neg = T
@@ -123,7 +124,7 @@ def newton_operators(J_up: sp.csr_matrix, T: sp.csr_matrix) -> tuple:
     T_plus = sp.csr_matrix((T.data[keep], T.indices[keep], indptr), shape=T.shape)
     del keep
     lumped = T_plus @ np.ones(n)
-    P = preconditioning_matrix(J_up, T, overwrite=True)
+    P = preconditioning_matrix(J_up, T, overwrite=True, lumped=lumped)
 
     def matvec(v):
         v = np.ravel(v)
