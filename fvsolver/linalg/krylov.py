@@ -1,9 +1,10 @@
 """Krylov solvers with scipy's calling conventions and a stopping rule on the true residual.
 
 :func:`gmres_p` is right-preconditioned GMRES written out (the Stokes solve); :func:`krylov_solve`
-wraps scipy's GMRES and CG with a multigrid preconditioner for the oxygen stage.  Both report
-the iterations they ran and the true relative residual ||b - A x|| / ||b||, which is what the
-callers judge (a solver that stops short raises ConvergenceError there, with those numbers).
+wraps scipy's BiCGStab, GMRES and CG with a multigrid preconditioner for the oxygen stage.
+Both report the iterations they ran and the true relative residual ||b - A x|| / ||b||,
+which is what the callers judge (a solver that stops short raises ConvergenceError there,
+with those numbers).
 """
 
 from __future__ import annotations
@@ -32,13 +33,18 @@ class KrylovResult:
     residual: float  # true relative residual ||b - A x||_2 / ||b||_2
 
 
-def krylov_solve(A, b: np.ndarray, M, *, method: Literal["gmres", "cg"] = "gmres",
+def krylov_solve(A, b: np.ndarray, M, *,
+                 method: Literal["bicgstab", "gmres", "cg"] = "gmres",
                  rtol: float, maxiter: int, restart: int = 60) -> KrylovResult:
-    """Solve A x = b by scipy's GMRES (restarted every ``restart`` iterations) or CG,
-    preconditioned by M, from x = 0, stopping by scipy's test ||r|| <= rtol ||b|| or after
-    ``maxiter`` inner iterations.  Returns x, the inner iterations run and the true residual.
+    """Solve A x = b by scipy's BiCGStab, GMRES (restarted every ``restart`` iterations) or
+    CG, preconditioned by M, from x = 0, stopping by scipy's test ||r|| <= rtol ||b|| or
+    after ``maxiter`` iterations.  Returns x, the iterations run and the true residual.
+
+    Storage beside A and M: BiCGStab (van der Vorst 1992) keeps ~10 vectors whatever the
+    iteration count, and each of its iterations applies A and M twice; GMRES keeps
+    restart + 1 basis vectors and applies A and M once per iteration; CG ~5 vectors.
     """
-    from scipy.sparse.linalg import cg, gmres
+    from scipy.sparse.linalg import bicgstab, cg, gmres
 
     bn = float(np.linalg.norm(b))
     if bn == 0.0:
@@ -53,10 +59,12 @@ def krylov_solve(A, b: np.ndarray, M, *, method: Literal["gmres", "cg"] = "gmres
         x, _ = gmres(A, b, rtol=rtol, atol=0.0, restart=restart,
                      maxiter=max(1, maxiter // restart), M=M, callback=cb,
                      callback_type="pr_norm")
+    elif method == "bicgstab":
+        x, _ = bicgstab(A, b, rtol=rtol, atol=0.0, maxiter=maxiter, M=M, callback=cb)
     elif method == "cg":
         x, _ = cg(A, b, rtol=rtol, atol=0.0, maxiter=maxiter, M=M, callback=cb)
     else:
-        raise ValueError(f"method must be 'gmres' or 'cg', not {method!r}")
+        raise ValueError(f"method must be 'bicgstab', 'gmres' or 'cg', not {method!r}")
     return KrylovResult(x, count[0], float(np.linalg.norm(b - A @ x) / bn))
 
 

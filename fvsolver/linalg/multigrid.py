@@ -48,7 +48,8 @@ class VCycle:
 
     levels: [(A_0, P_0, R_0), (A_1, P_1, R_1), ...] from the finest level down (prolongation
     P_l, restriction R_l, A_{l+1} = R_l A_l P_l); coarse: the coarsest operator (solved by
-    its pseudo-inverse).
+    its pseudo-inverse).  R_l None: R_l = P_l^T, applied as the transpose of P_l's arrays
+    (no copy of them; the product costs ~30 % more than with R_l's own CSR arrays).
     """
 
     def __init__(self, levels, coarse, smoothing: str = "forward-backward"):
@@ -60,7 +61,9 @@ class VCycle:
         self.smoothing = smoothing
         self.levels = []
         for A, P, R in levels:
-            self.levels.append(tuple(sp.csr_matrix(M, dtype=float) for M in (A, P, R)))
+            A, P = sp.csr_matrix(A, dtype=float), sp.csr_matrix(P, dtype=float)
+            R = P.T if R is None else sp.csr_matrix(R, dtype=float)
+            self.levels.append((A, P, R))
         coarse = sp.csr_matrix(coarse, dtype=float)
         self.coarse_inverse = sla.pinv(coarse.toarray()) if coarse.shape[0] else np.zeros((0, 0))
         self.n = self.levels[0][0].shape[0] if self.levels else coarse.shape[0]
@@ -157,16 +160,21 @@ def geometric_hierarchy(A: sp.csr_matrix, active: np.ndarray, *, max_coarse: int
 
 
 def amg_hierarchy(A: sp.csr_matrix, active: np.ndarray | None = None, *,
-                  smoothing: str = "forward-backward"):
+                  smoothing: str = "forward-backward", coarsening: str = "RS"):
     """Multigrid V-cycle (:class:`VCycle`) for a block: geometric Galerkin multigrid when
     the block's point-grid mask ``active`` is known, else the levels of classical
     Ruge-Stueben AMG (pyamg's coarsening and interpolation).  ``smoothing``: see
     :data:`SWEEPS`; "forward-backward" costs least per digit for the Stokes blocks and the
     convection-dominated oxygen Jacobians, "symmetric" needs fewer GMRES iterations for the
-    diffusion-dominated oxygen solves (docs/solver-notes.md)."""
+    diffusion-dominated oxygen solves (docs/solver-notes.md).  ``coarsening``: pyamg's C/F
+    splitting, "RS" (classical Ruge-Stueben) or "PMIS" (De Sterck, Yang & Heys 2006: fewer
+    coarse points, smaller coarse operators; the Newton steps on the limited flux)."""
     if active is not None:
         return geometric_hierarchy(A, active, smoothing=smoothing)
     import pyamg
 
-    ml = pyamg.ruge_stuben_solver(A, max_coarse=400)
-    return VCycle([(lv.A, lv.P, lv.R) for lv in ml.levels[:-1]], ml.levels[-1].A, smoothing)
+    ml = pyamg.ruge_stuben_solver(A, max_coarse=400, CF=coarsening)
+    # R = P^T (Ruge-Stueben's Galerkin restriction) as P's transpose: the hierarchies of the
+    # oxygen stage's Newton steps are part of its peak memory; P^T's own arrays would be
+    # ~35 B per cell more on the half Y-vein (docs/solver-notes.md)
+    return VCycle([(lv.A, lv.P, None) for lv in ml.levels[:-1]], ml.levels[-1].A, smoothing)

@@ -32,7 +32,7 @@ damped steps down to 1/128: 28 steps on the 100 um half Y-vein's fraction from t
 inlet value, 22 on the 0.3 mm one's wall_avoid from the upwind solution; with it 11 and 8
 (docs/solver-notes.md).
 
-These steps are solved by GMRES on J (with the pseudo-time term) preconditioned by one
+These steps are solved by BiCGStab on J (with the pseudo-time term) preconditioned by one
 multigrid V-cycle of the M-matrix-like
 
     P = J_up + T'_- + diag(T'_+ 1),
@@ -43,13 +43,17 @@ matrix (its off-diagonals outweigh its diagonal 2.3 to 1 in a typical row; Gauss
 it diverges), J_up alone misses the limiter's couplings (GMRES needs 37-115 iterations even
 with an exact LU of J_up, against 35-63 with one of P on the 100 um half Y-vein).  It
 replaced an incomplete LU of J, whose factorisation took 5.4 s of each 5.5 s step there.
+Serially P is kept on J_up's sparsity pattern (:func:`newton_operators`: T'_-'s few entries
+outside it, the far-upwind couplings, stay out of P), and its AMG hierarchy uses PMIS
+coarsening.
 
 Inner accuracy: Newton steps are solved to the forcing term eta = min(0.1, ||R|| / ||b||)
 (Eisenstat-Walker type), tight enough to keep Newton's quadratic convergence.
 Deferred-correction steps converge only linearly, so each is solved to the fixed relative
 accuracy ``DEFERRED_FORCING``; a step that alone reaches rtol is never asked for more than
-0.1 rtol / ||R||.  Each linear solve is GMRES preconditioned by one multigrid V-cycle
-(:class:`LinearSolver`).  The stopping test is always on the true residual R(c).
+0.1 rtol / ||R||.  Each linear solve is GMRES (BiCGStab for the Newton steps on the limited
+flux) preconditioned by one multigrid V-cycle (:class:`LinearSolver`).  The stopping test
+is always on the true residual R(c).
 Measurements: docs/solver-notes.md.
 """
 
@@ -62,6 +66,10 @@ import scipy.sparse as sp
 
 from ..errors import ConvergenceError
 from ..linalg import amg_hierarchy, krylov_solve
+from .preconditioning import newton_matrices, newton_operators, preconditioning_matrix
+
+__all__ = ["Anderson", "LinearSolver", "iterate", "newton_matrices", "newton_operators",
+           "preconditioning_matrix"]
 
 log = logging.getLogger(__name__)
 
@@ -75,66 +83,8 @@ PTC_GROW = 4.0  # ... times this after a full step (line-search length 1)
 PTC_SHRINK = 0.5  # ... times this after a step shorter than 1/4
 
 
-def preconditioning_matrix(J_up: sp.csr_matrix, T: sp.csr_matrix, *,
-                           overwrite: bool = False, lumped=None) -> sp.csr_matrix:
-    """P = J_up + T_- + diag(T_+ 1) of the module docstring: the limited Jacobian T's
-    positive off-diagonal entries moved onto their rows' diagonals, computed as
-
-        P = J_up + min(T, 0) + diag(max(T, 0) 1)
-
-    (a positive diagonal entry of T leaves and comes back).  ``overwrite``: T's values are
-    replaced by min(T, 0) in place (no copy of T while J_up, T and J are alive: the
-    oxygen stage's peak).  ``lumped``: max(T, 0) 1 when the caller has it."""
-    T = T.tocsr()
-    if lumped is None:
-        lumped = sp.csr_matrix((np.maximum(T.data, 0.0), T.indices, T.indptr),
-                               shape=T.shape) @ np.ones(T.shape[1])
-    if overwrite:
-        np.minimum(T.data, 0.0, out=T.data)
-        neg = T
-    else:
-        neg = sp.csr_matrix((np.minimum(T.data, 0.0), T.indices, T.indptr), shape=T.shape)
-    P = (J_up + neg).tocsr()
-    del neg
-    P.setdiag(P.diagonal() + lumped)  # in place: every diagonal entry is in J_up's pattern
-    return P
-
-
-def newton_matrices(J_up: sp.csr_matrix, T: sp.csr_matrix) -> tuple:
-    """J = J_up + T and P (:func:`preconditioning_matrix`) of a Newton step on the limited
-    flux; T is overwritten."""
-    J = (J_up + T).tocsr()
-    return J, preconditioning_matrix(J_up, T, overwrite=True)
-
-
-def newton_operators(J_up: sp.csr_matrix, T: sp.csr_matrix) -> tuple:
-    """P (:func:`preconditioning_matrix`) and J = J_up + T as an operator that is not
-    assembled: J = P + T_+ - diag(T_+ 1), T_+ = max(T, 0) (what P moved onto the diagonal
-    comes back), so only T_+'s few entries are kept beside P (one matrix fewer through the
-    step's GMRES: ~0.2 kB per cell of the oxygen stage's peak).  T is overwritten."""
-    from scipy.sparse.linalg import LinearOperator
-
-    T = T.tocsr()
-    n = T.shape[0]
-    keep = T.data > 0
-    rows = np.repeat(np.arange(n, dtype=T.indices.dtype), np.diff(T.indptr))
-    indptr = np.zeros(n + 1, T.indptr.dtype)
-    np.cumsum(np.bincount(rows[keep], minlength=n), out=indptr[1:])
-    del rows
-    T_plus = sp.csr_matrix((T.data[keep], T.indices[keep], indptr), shape=T.shape)
-    del keep
-    lumped = T_plus @ np.ones(n)
-    P = preconditioning_matrix(J_up, T, overwrite=True, lumped=lumped)
-
-    def matvec(v):
-        v = np.ravel(v)
-        return P @ v + T_plus @ v - lumped * v
-
-    return LinearOperator(T.shape, matvec=matvec, dtype=float), P
-
-
 class LinearSolver:
-    """GMRES preconditioned by one multigrid V-cycle.
+    """GMRES or BiCGStab preconditioned by one multigrid V-cycle.
 
     Diffusion-dominated operators (max cell Peclet |F| / G <= 2) get the geometric Galerkin
     hierarchy of :mod:`fvsolver.linalg.multigrid` (cheap to build) with symmetric
@@ -144,20 +94,37 @@ class LinearSolver:
     Newton steps: a new Jacobian is first tried with it for ``REBUILD_AFTER`` iterations,
     and the hierarchy is rebuilt only if that does not reach the tolerance (the Jacobian
     changes little between late Newton steps).
+
+    Newton steps on the limited flux (:meth:`solve_preconditioned`) use BiCGStab: ~10
+    vectors of storage, against GMRES(30)'s 31 basis vectors, which were the oxygen stage's
+    peak there (0.25 kB per cell; docs/solver-notes.md).  One BiCGStab iteration applies J
+    and the V-cycle twice, so it gets half GMRES's budget of iterations.  Measured on the
+    half Y-vein (smooth limiter): the same Newton steps to the tolerance, in less time (50
+    um, full: 27 s against 34 s).  A solve BiCGStab does not finish (it has no minimisation
+    property and can break down) is repeated by GMRES(``RESTART``) with the same budget of
+    operator applications, and the fallback is logged.  The other steps keep GMRES: loose
+    deferred-correction solves (relative accuracy 0.1) with a kept hierarchy took BiCGStab
+    6-11 iterations each, and the whole solve more work than tight solves (the straight
+    vein, red cells, TVD: 193 against 85 iterations), where GMRES's minimal residual makes
+    the loose solves the cheaper (tests/oxygen).
     """
 
+    # iteration budgets of GMRES (one application of J and of the V-cycle each; the PETSc
+    # backend's GMRES reads them too); BiCGStab gets half as many iterations
     REBUILD_AFTER = 25
     MAXITER = 1200
-    # GMRES keeps RESTART + 1 Krylov vectors (8 B per cell each): 30 instead of 60 cut the
-    # oxygen stage's peak on the 50 um half Y-vein from 1.57 to 1.34 kB per fluid cell;
-    # the solves measured take at most 18 iterations (docs/solver-notes.md)
+    # the GMRES fallback keeps RESTART + 1 Krylov vectors (8 B per cell each)
     RESTART = 30
-    # Newton steps on the limited flux: GMRES stops after NEWTON_MAXITER iterations, and its
-    # step is used if it has lowered the linear residual below NEWTON_DESCENT (the early
-    # steps on the 100 um half Y-vein's fraction case stagnate at 1e-2 for 1000 iterations
-    # of GMRES(30), where the rest need 18-57)
+    # Newton steps on the limited flux: the solve stops after NEWTON_MAXITER applications,
+    # and its step is used if it has lowered the linear residual below NEWTON_DESCENT (the
+    # early steps on the 100 um half Y-vein's fraction case stagnate at 1e-2 for 1000
+    # iterations of GMRES(30), where the rest need 18-57)
     NEWTON_MAXITER = 150
     NEWTON_DESCENT = 0.5
+    # PMIS coarsening for P's hierarchy: operator complexity 1.9 against Ruge-Stueben's 2.4
+    # on the half Y-vein, the same Newton steps (50 um: full 13, fraction 11, wall_avoid 13
+    # against 14) and BiCGStab totals within 10 %, ~55 B per cell less at the peak
+    NEWTON_COARSENING = "PMIS"
 
     def __init__(self, mask, rtol, geometric: bool):
         self.mask = mask if geometric else None
@@ -165,10 +132,30 @@ class LinearSolver:
         self.M = None
         self.iterations = []
         self.builds = 0
+        self.fallbacks = 0
+
+    def _bicgstab(self, J, rhs, M, rtol: float, budget: int):
+        """BiCGStab to ``rtol`` in ``budget`` / 2 iterations; if short of it, GMRES with the
+        same budget.  Returns the result with the smaller residual and the BiCGStab
+        iterations run (a GMRES iteration counted as half of one)."""
+        res = krylov_solve(J, rhs, M, method="bicgstab", rtol=rtol, maxiter=budget // 2)
+        if np.isfinite(res.residual) and res.residual <= rtol:
+            return res, res.iterations
+        log.info("oxygen: BiCGStab stopped at relative residual %.2e after %d iterations "
+                 "(tolerance %.1e): GMRES(%d) instead", res.residual, res.iterations, rtol,
+                 self.RESTART)
+        self.fallbacks += 1
+        again = krylov_solve(J, rhs, M, method="gmres", rtol=rtol, maxiter=budget,
+                             restart=self.RESTART)
+        its = res.iterations + (again.iterations + 1) // 2
+        if not np.isfinite(again.residual) or (np.isfinite(res.residual)
+                                              and res.residual < again.residual):
+            again = res
+        return again, its
 
     def __call__(self, J: sp.csr_matrix, rhs: np.ndarray, changed: bool,
                  rtol: float | None = None) -> np.ndarray:
-        """Solve J x = rhs to ``rtol`` (default self.rtol)."""
+        """Solve J x = rhs to ``rtol`` (default self.rtol) by GMRES."""
         rtol = self.rtol if rtol is None else rtol
         if self.M is not None and changed:
             # try the kept hierarchy for a short while; rebuild if that is not enough
@@ -190,21 +177,21 @@ class LinearSolver:
             raise ConvergenceError("oxygen GMRES", res.iterations, res.residual, rtol)
         return res.x
 
-    def solve_preconditioned(self, J: sp.csr_matrix, P: sp.csr_matrix, rhs: np.ndarray,
+    def solve_preconditioned(self, J, P: sp.csr_matrix, rhs: np.ndarray,
                              rtol: float) -> np.ndarray:
-        """Solve J x = rhs to ``rtol`` by GMRES preconditioned by one V-cycle of a hierarchy
-        built for P (a fresh one per call: the Newton steps on the limited flux change P)."""
+        """Solve J x = rhs to ``rtol``, preconditioned by one V-cycle of a hierarchy built
+        for P (a fresh one per call: the Newton steps on the limited flux change P)."""
         smoothing = "symmetric" if self.mask is not None else "forward-backward"
-        M = amg_hierarchy(P, self.mask, smoothing=smoothing).aspreconditioner()
+        M = amg_hierarchy(P, self.mask, smoothing=smoothing,
+                          coarsening=self.NEWTON_COARSENING).aspreconditioner()
         self.builds += 1
-        res = krylov_solve(J, rhs, M, rtol=rtol, maxiter=self.NEWTON_MAXITER,
-                           restart=self.RESTART)
-        self.iterations.append(res.iterations)
+        res, its = self._bicgstab(J, rhs, M, rtol, self.NEWTON_MAXITER)
+        self.iterations.append(its)
         # a step short of rtol is still taken while it lowers the linearised residual by
         # NEWTON_DESCENT: then it is a descent direction of ||R|| (inexact Newton, Eisenstat &
         # Walker 1994), and the line search and the next step make up the rest
         if not np.isfinite(res.residual) or res.residual > max(10 * rtol, self.NEWTON_DESCENT):
-            raise ConvergenceError("oxygen GMRES (Newton on the limited flux)", res.iterations,
+            raise ConvergenceError("oxygen BiCGStab/GMRES (Newton on the limited flux)", its,
                                    res.residual, rtol)
         return res.x
 
@@ -274,8 +261,9 @@ def iterate(system, mesh, blood, c0: np.ndarray, solver: LinearSolver, *, linear
             break
         floor = 0.1 * rtol / max(history[-1], 1e-300)  # this step alone reaches rtol
         if tail:
-            J_up = system.jacobian(blood, c)
+            # T before J_up: T's construction is the step's largest, and J_up is not yet alive
             T = system.limited_jacobian(mesh, blood, c)
+            J_up = system.jacobian(blood, c)
             cfl = PTC_CFL0 if cfl is None else cfl
             # the pseudo-time term diag(J_up) / CFL, in place on J_up's diagonal entries
             J_up.data[system.diag_pos] *= 1.0 + 1.0 / cfl

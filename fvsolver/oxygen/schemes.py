@@ -252,22 +252,29 @@ def limited_correction(scheme, q, mesh, F, q_inlet=None) -> np.ndarray:
     return out
 
 
-def _face_jacobian(mesh, n: int, cells, weights, ok, ghost, col_scale=None):
+def _face_jacobian(mesh, n: int, faces: dict, col_scale=None):
     """The (n, n) matrix of a face flux's derivative: the weights (w_U, w_D, w_UU) at the
     columns of the faces' cells (U, D, UU), + on row P and - on row N, on the faces ``ok``
     (the far-upwind column only where it is a cell, not the inlet ghost), each column j
     times ``col_scale[j]`` if given (the chain rule's diag(dq/dc) on the right).
+    ``faces``: {"cells": (U, D, UU), "weights": (w_U, w_D, w_UU), "ok", "ghost"}, face
+    arrays that are freed (the dict emptied) once placed, before the merge.
 
     Written straight into CSR arrays with 32-bit indices, no triplet list: one pass counts
-    each row's entries (indptr), a second places them, part by part (a row kind, a column
-    kind, an axis: within one part a control volume is the row of one face, or of a few
-    where cells were merged, which are ranked by a sort of those few); duplicates are then
-    summed in place.  A triplet list and its conversion were 0.5 kB per cell of the
-    oxygen stage's peak."""
+    each row's off-diagonal entries (indptr) and sums its diagonal ones into the row's first
+    slot, a second places the others, part by part (a row kind, a column kind, an axis:
+    within one part a control volume is the row of one face, or of a few where cells were
+    merged, which are ranked by a sort of those few); duplicates are then summed in place
+    and the arrays cut to the entries left.  A triplet list and its conversion were 0.5 kB
+    per cell of the oxygen stage's peak; summing the diagonal first (each face gives two of
+    its six entries there) cut the arrays from 18 to 13 entries per cell before the merge
+    (9.5 after) on the half Y-vein."""
     import scipy.sparse as sp
 
-    U, D, UU = cells
-    columns = ((U, weights[0], ok), (D, weights[1], ok), (UU, weights[2], ok & ~ghost))
+    U, D, UU = faces["cells"]
+    w_u, w_d, w_uu = faces["weights"]
+    ok, ghost = faces["ok"], faces["ghost"]
+    columns = [(U, w_u, ok), (D, w_d, ok), (UU, w_uu, ok & ~ghost)]
 
     def parts():
         for b in range(3):
@@ -277,15 +284,27 @@ def _face_jacobian(mesh, n: int, cells, weights, ok, ghost, col_scale=None):
                 for sign, row in ((1.0, mesh.P), (-1.0, mesh.N)):
                     yield row[sel], col, w, sel, sign
 
-    per_row = np.zeros(n, np.int64)
-    for rows, *_ in parts():
-        per_row += np.bincount(rows, minlength=n)
+    # the diagonal (a face's own cell as its column: two of its four U / D entries) is
+    # summed into one slot per row, the first; only off-diagonal entries are placed
+    per_row = np.ones(n, np.int64)
+    diag = np.zeros(n)
+    for rows, col, w, sel, sign in parts():
+        on = rows == col[sel]
+        per_row += np.bincount(rows[~on], minlength=n)
+        diag += np.bincount(rows[on], sign * (w[sel[on]] if col_scale is None
+                                              else w[sel[on]] * col_scale[rows[on]]), n)
     idx = np.int32 if n < 2 ** 31 and per_row.sum() < 2 ** 31 else np.int64
     indptr = np.zeros(n + 1, idx)
     np.cumsum(per_row, out=indptr[1:])
+    del per_row
     indices, data = np.empty(int(indptr[-1]), idx), np.empty(int(indptr[-1]))
-    fill = indptr[:-1].astype(np.int64)  # each row's next free slot
+    indices[indptr[:-1]] = np.arange(n, dtype=idx)
+    data[indptr[:-1]] = diag
+    del diag
+    fill = indptr[:-1].astype(np.int64) + 1  # each row's next free slot
     for rows, col, w, sel, sign in parts():
+        off = rows != col[sel]
+        rows, sel = rows[off], sel[off]
         k = np.bincount(rows, minlength=n)
         pos = fill[rows]
         again = np.flatnonzero(k[rows] > 1)  # rows with several faces in this part
@@ -300,8 +319,16 @@ def _face_jacobian(mesh, n: int, cells, weights, ok, ghost, col_scale=None):
         data[pos] = sign * (w[sel] if col_scale is None else w[sel] * col_scale[c])
         fill += k
         del k, pos, c
+    # the face arrays go before the merge (the caller handed them over in ``faces``)
+    del fill, U, D, UU, w_u, w_d, w_uu, ok, ghost, rows, col, w, sel, off
+    columns.clear()
+    faces.clear()
     T = sp.csr_matrix((data, indices, indptr), shape=(n, n))
+    del data, indices
     T.sum_duplicates()
+    if T.data.base is not None and T.data.base.size > T.nnz:
+        # duplicates merged leave the arrays as views of the longer ones: copy them out
+        T = sp.csr_matrix((T.data.copy(), T.indices.copy(), T.indptr.copy()), shape=(n, n))
     return T
 
 
@@ -330,7 +357,9 @@ def limited_jacobian(scheme, q, mesh, F, q_inlet=None, col_scale=None):
         w_uu[s] = -half * d_b
         w_u[s] = half * (d_b - d_a + e_u) + np.where(ghost[s], half * d_b, 0.0)
         del d_a, d_b, e_u, e_d, half
-    return _face_jacobian(mesh, len(q), (U, D, UU), (w_u, w_d, w_uu), ok, ghost, col_scale)
+    faces = {"cells": (U, D, UU), "weights": (w_u, w_d, w_uu), "ok": ok, "ghost": ghost}
+    del U, D, UU, w_u, w_d, w_uu, ok, ghost  # _face_jacobian frees them when placed
+    return _face_jacobian(mesh, len(q), faces, col_scale)
 
 
 def tvd_jacobian(q: np.ndarray, mesh, F: np.ndarray, limiter, dlimiter,
@@ -350,7 +379,9 @@ def tvd_jacobian(q: np.ndarray, mesh, F: np.ndarray, limiter, dlimiter,
     w_d = half * (psi - dpsi * r)
     w_u = half * dpsi - w_d
     w_u = np.where(ghost, w_u - w_uu, w_u)
-    return _face_jacobian(mesh, len(q), (U, D, UU), (w_u, w_d, w_uu), good, ghost, col_scale)
+    faces = {"cells": (U, D, UU), "weights": (w_u, w_d, w_uu), "ok": good, "ghost": ghost}
+    del U, D, UU, w_u, w_d, w_uu, good, ghost, psi, dpsi, r
+    return _face_jacobian(mesh, len(q), faces, col_scale)
 
 
 def tvd_correction(q: np.ndarray, mesh, F: np.ndarray, limiter=van_leer,

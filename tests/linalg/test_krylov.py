@@ -93,7 +93,7 @@ def _poisson(n=400):
     return sp.diags([-e[:-1], 2 * e, -e[:-1]], [-1, 0, 1], format="csr"), np.ones(n)
 
 
-@pytest.mark.parametrize("method", ["gmres", "cg"])
+@pytest.mark.parametrize("method", ["gmres", "cg", "bicgstab"])
 def test_krylov_solve_reports_the_iterations_it_ran(method):
     from fvsolver.linalg import krylov_solve
 
@@ -103,6 +103,26 @@ def test_krylov_solve_reports_the_iterations_it_ran(method):
     assert short.residual == pytest.approx(np.linalg.norm(b - A @ short.x) / np.linalg.norm(b))
     full = krylov_solve(A, b, None, method=method, rtol=1e-10, maxiter=2000, restart=400)
     assert full.residual < 1e-9 and 7 < full.iterations <= 2000
+
+
+def test_a_bicgstab_breakdown_falls_back_to_gmres():
+    """BiCGStab breaks down on a skew-symmetric matrix (its stabilising step s.As / As.As
+    is 0: scipy returns a residual of 1e17 for n = 200); the oxygen solver's Newton steps
+    then repeat the solve by GMRES, which converges (n = 20 < its restart length)."""
+    from scipy.sparse.linalg import aslinearoperator
+
+    from fvsolver.linalg import krylov_solve
+    from fvsolver.oxygen.iteration import LinearSolver
+
+    n = 20
+    A = sp.diags([np.ones(n - 1), -np.ones(n - 1)], [1, -1], format="csr")
+    b = np.random.default_rng(0).random(n)
+    M = aslinearoperator(sp.identity(n))
+    assert not krylov_solve(A, b, M, method="bicgstab", rtol=1e-10, maxiter=75).residual < 1e-3
+    solver = LinearSolver(None, 1e-10, geometric=False)
+    res, its = solver._bicgstab(A, b, M, 1e-10, LinearSolver.NEWTON_MAXITER)
+    assert res.residual <= 1e-10 and solver.fallbacks == 1
+    assert np.linalg.norm(b - A @ res.x) <= 1e-10 * np.linalg.norm(b)
 
 
 def test_helpers_change_nothing_to_the_last_bit():

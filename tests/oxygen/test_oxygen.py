@@ -402,19 +402,28 @@ def test_preconditioning_matrix_lumps_the_positive_couplings_and_keeps_row_sums(
 
 
 def test_newton_operator_is_the_jacobian_it_does_not_assemble():
-    """J = P + T_+ - diag(T_+ 1) applied as an operator equals J_up + T, and P is the
-    lumped matrix of the test above."""
+    """J = P + T_out - diag(T_out^+ 1) applied as an operator equals J_up + T, and P, on
+    J_up's own pattern (its index arrays), is the lumped matrix of the test above but for
+    T's negative entries outside that pattern (they stay in T_out)."""
     import numpy as np
+    import scipy.sparse as sp
 
     from fvsolver.oxygen.iteration import newton_operators, preconditioning_matrix
 
     n = 50
     J_up, T = _upwind_and_limited(n, 7, 0.2)
+    J_up.sort_indices()
     rng = np.random.default_rng(7)
     J = (J_up + T).toarray()
-    P_ref = preconditioning_matrix(J_up, T).toarray()
-    op, P = newton_operators(J_up, T.copy())
-    assert np.allclose(P.toarray(), P_ref, rtol=0, atol=1e-13)
+    pattern = (abs(J_up) + sp.identity(n)).toarray() != 0
+    Td = T.toarray()
+    negative_outside = (Td < 0) & ~pattern
+    assert negative_outside.sum() > 10  # the case the test is about
+    P_ref = preconditioning_matrix(J_up, sp.csr_matrix(np.where(negative_outside, 0, Td)))
+    indices = J_up.indices
+    op, P = newton_operators(J_up.copy(), T.copy())
+    assert np.allclose(P.toarray(), P_ref.toarray(), rtol=0, atol=1e-13)
+    assert np.array_equal(P.indices, indices)
     V = rng.standard_normal((n, 3))
     for v in V.T:
         assert np.allclose(op @ v, J @ v, rtol=0, atol=1e-12)

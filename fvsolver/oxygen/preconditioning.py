@@ -1,0 +1,102 @@
+"""The matrices of a Newton step on the limited flux: the preconditioning matrix P and the
+Jacobian J = J_up + T (J_up the Jacobian without the limited part, T the limited part's),
+assembled (the PETSc backend) or applied without assembly (serially).  Why P, and how it is
+used: :mod:`.iteration`."""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+
+
+def preconditioning_matrix(J_up: sp.csr_matrix, T: sp.csr_matrix, *,
+                           overwrite: bool = False, lumped=None) -> sp.csr_matrix:
+    """P = J_up + T_- + diag(T_+ 1) of the module docstring: the limited Jacobian T's
+    positive off-diagonal entries moved onto their rows' diagonals, computed as
+
+        P = J_up + min(T, 0) + diag(max(T, 0) 1)
+
+    (a positive diagonal entry of T leaves and comes back).  ``overwrite``: T's values are
+    replaced by min(T, 0) in place (no copy of T while J_up, T and J are alive: the
+    oxygen stage's peak).  ``lumped``: max(T, 0) 1 when the caller has it."""
+    T = T.tocsr()
+    if lumped is None:
+        lumped = sp.csr_matrix((np.maximum(T.data, 0.0), T.indices, T.indptr),
+                               shape=T.shape) @ np.ones(T.shape[1])
+    if overwrite:
+        np.minimum(T.data, 0.0, out=T.data)
+        neg = T
+    else:
+        neg = sp.csr_matrix((np.minimum(T.data, 0.0), T.indices, T.indptr), shape=T.shape)
+    P = (J_up + neg).tocsr()
+    del neg
+    P.setdiag(P.diagonal() + lumped)  # in place: every diagonal entry is in J_up's pattern
+    return P
+
+
+def newton_matrices(J_up: sp.csr_matrix, T: sp.csr_matrix) -> tuple:
+    """J = J_up + T and P (:func:`preconditioning_matrix`) of a Newton step on the limited
+    flux; T is overwritten."""
+    J = (J_up + T).tocsr()
+    return J, preconditioning_matrix(J_up, T, overwrite=True)
+
+
+ROW_BLOCK = 2 ** 16  # rows per block in newton_operators (its temporaries are block-sized)
+
+
+def newton_operators(J_up: sp.csr_matrix, T: sp.csr_matrix) -> tuple:
+    """J = J_up + T as an operator that is not assembled, and a preconditioning matrix P on
+    J_up's sparsity pattern (its index arrays shared: only J_up's data array is kept, and
+    it becomes P's):
+
+        P = J_up + T_in + diag(T_out^+ 1),   J = P + T_out - diag(T_out^+ 1),
+
+    T_in the entries of T in J_up's pattern that are <= 0 or on the diagonal, T_out the
+    rest (T's positive off-diagonal entries, and its few negative ones outside the pattern:
+    the couplings of the far-upwind cells, 0.02 per row on the half Y-vein), T_out^+ its
+    positive entries.  P is :func:`preconditioning_matrix` but for those few negative
+    entries (its positive couplings lumped onto the diagonal, row sums kept), and no new
+    sparsity pattern is built: beside P only T_out's entries stay through the step's
+    Krylov solve.  J_up's indices must be sorted (L's are); J_up's data is overwritten."""
+    from scipy.sparse.linalg import LinearOperator
+
+    T = T.tocsr()
+    T.sum_duplicates()  # canonical: sorted, unique entries per row
+    if not J_up.has_sorted_indices:
+        raise ValueError("J_up needs sorted column indices per row")
+    n = T.shape[0]
+    data = J_up.data  # becomes P's
+    stay = np.zeros(T.nnz, bool)  # the entries of T_out
+    per_row = np.zeros(n, np.int64)
+    lumped = np.zeros(n)
+    for r0 in range(0, n, ROW_BLOCK):
+        r1 = min(n, r0 + ROW_BLOCK)
+        t0, t1, l0, l1 = T.indptr[r0], T.indptr[r1], J_up.indptr[r0], J_up.indptr[r1]
+        t_rows = np.repeat(np.arange(r0, r1), np.diff(T.indptr[r0:r1 + 1]))
+        l_rows = np.repeat(np.arange(r0, r1), np.diff(J_up.indptr[r0:r1 + 1]))
+        t_cols, v = T.indices[t0:t1], T.data[t0:t1]
+        l_key = l_rows * n + J_up.indices[l0:l1]
+        t_key = t_rows * n + t_cols
+        pos = np.minimum(np.searchsorted(l_key, t_key), max(len(l_key) - 1, 0))
+        found = l_key[pos] == t_key if len(l_key) else np.zeros(len(t_key), bool)
+        on_diag = t_rows == t_cols
+        into = found & ((v <= 0) | on_diag)
+        data[l0 + pos[into]] += v[into]
+        out = ~into
+        stay[t0:t1] = out
+        per_row[r0:r1] = np.bincount(t_rows[out] - r0, minlength=r1 - r0)
+        plus = out & (v > 0)  # off-diagonal: every diagonal entry is in the pattern
+        lumped[r0:r1] = np.bincount(t_rows[plus] - r0, v[plus], r1 - r0)
+        d = np.flatnonzero(l_rows == J_up.indices[l0:l1])
+        data[l0 + d] += lumped[l_rows[d]]
+    indptr = np.zeros(n + 1, T.indptr.dtype)
+    np.cumsum(per_row, out=indptr[1:])
+    T_out = sp.csr_matrix((T.data[stay], T.indices[stay], indptr), shape=T.shape)
+    del stay, per_row
+    P = J_up
+
+    def matvec(v):
+        v = np.ravel(v)
+        return P @ v + T_out @ v - lumped * v
+
+    return LinearOperator(T.shape, matvec=matvec, dtype=float), P
