@@ -171,10 +171,53 @@ def amg_hierarchy(A: sp.csr_matrix, active: np.ndarray | None = None, *,
     coarse points, smaller coarse operators; the Newton steps on the limited flux)."""
     if active is not None:
         return geometric_hierarchy(A, active, smoothing=smoothing)
-    import pyamg
+    levels, coarse = ruge_stuben_levels(A, coarsening)
+    return VCycle(levels, coarse, smoothing)
 
-    ml = pyamg.ruge_stuben_solver(A, max_coarse=400, CF=coarsening)
-    # R = P^T (Ruge-Stueben's Galerkin restriction) as P's transpose: the hierarchies of the
-    # oxygen stage's Newton steps are part of its peak memory; P^T's own arrays would be
-    # ~35 B per cell more on the half Y-vein (docs/solver-notes.md)
-    return VCycle([(lv.A, lv.P, None) for lv in ml.levels[:-1]], ml.levels[-1].A, smoothing)
+
+#: the Ruge-Stueben setup of pyamg's ruge_stuben_solver (its defaults but the splitting)
+RS_THETA = 0.25  # classical strength of connection threshold
+RS_MAX_COARSE = 400
+RS_MAX_LEVELS = 30
+PMIS_SEED = 20261217  # PMIS breaks ties by random weights: a fixed seed, the same levels
+
+
+def ruge_stuben_levels(A: sp.csr_matrix, coarsening: str = "RS"):
+    """The levels of classical AMG for A, built as pyamg's ``ruge_stuben_solver`` builds
+    them (classical strength, theta = 0.25; the C/F splitting ``coarsening``; classical
+    interpolation; Galerkin products R A P with R = P^T), from pyamg's own functions, but
+    with each level's strength matrix and splitting freed before the Galerkin product
+    (pyamg keeps them to the end of the level: ~80 B per fine cell at the oxygen stage's
+    peak) and R not kept (:class:`VCycle` applies P's transpose).  PMIS draws random
+    weights from numpy's global generator: it is seeded here (and its state restored),
+    so the same matrix gives the same levels in every run.
+
+    Returns ([(A_l, P_l, None), ...], the coarsest operator) for :class:`VCycle`."""
+    from pyamg.classical import split
+    from pyamg.classical.interpolate import classical_interpolation
+    from pyamg.strength import classical_strength_of_connection
+
+    splitters = {"RS": lambda C: split.RS(C, second_pass=False), "PMIS": split.PMIS}
+    if coarsening not in splitters:
+        raise ValueError(f"coarsening must be one of {sorted(splitters)}, not {coarsening!r}")
+    A = sp.csr_array(A)
+    levels = []
+    state = np.random.get_state()
+    np.random.seed(PMIS_SEED)
+    try:
+        while len(levels) + 1 < RS_MAX_LEVELS and A.shape[0] > RS_MAX_COARSE:
+            C = classical_strength_of_connection(A, theta=RS_THETA)
+            splitting = splitters[coarsening](C)
+            fine = int(np.sum(splitting))
+            if fine in (0, len(splitting)):
+                break
+            P = classical_interpolation(A, C, splitting)
+            del C, splitting
+            R = P.T.tocsr()
+            coarse = R @ A @ P
+            del R
+            levels.append((sp.csr_matrix(A), sp.csr_matrix(P), None))
+            A = coarse
+    finally:
+        np.random.set_state(state)
+    return levels, sp.csr_matrix(A)

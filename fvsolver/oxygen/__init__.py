@@ -60,8 +60,6 @@ def solve_oxygen(geometry, flow, case, *, callback=None, mesh=None) -> OxygenFie
         K = sink_rate(case.population, ox.diffusivity, case.robots.radius, wall) * mesh.volume
         del x, y, z, wall
     system = assemble(mesh, SCHEMES[ox.scheme], D_eff, blood, ox.inlet, K, geometry.open_ends)
-    fluid = np.zeros(grid.shape, bool)
-    fluid.flat[mesh.cell_index] = True
     G = D_eff * mesh.g
     # the Jacobian convects dq = F'(c) dc: with red cells the cell Peclet number is that of
     # the plasma times max F'(c) over [0, c_in] (~100 at the capillary's hematocrit, where
@@ -70,10 +68,15 @@ def solve_oxygen(geometry, flow, case, *, callback=None, mesh=None) -> OxygenFie
         else 1.0
     peclet = float(np.max(np.abs(mesh.F) / G)) * carriage if len(G) else 0.0
     del G  # face-sized: not kept through the iteration
-    solver = LinearSolver(fluid, ox.rtol, geometric=peclet <= 2.0)
-    c0 = np.full(mesh.n, ox.inlet)
-    c0[system.dead] = 0.0
-    c, history = iterate(system, mesh, blood, c0, solver, linear=not ox.red_cells,
-                         rtol=ox.rtol, max_steps=ox.max_newton, callback=callback)
+    fluid = None  # the box-sized mask only for the geometric hierarchy
+    if peclet <= 2.0:
+        fluid = np.zeros(grid.shape, bool)
+        fluid.flat[mesh.cell_index] = True
+    solver = LinearSolver(fluid, ox.rtol, geometric=fluid is not None)
+    del fluid
+    # the start (c_in, 0 in dead pockets) is handed over, not kept here: iterate frees it
+    c, history = iterate(system, mesh, blood, np.where(system.dead, 0.0, ox.inlet), solver,
+                         linear=not ox.red_cells, rtol=ox.rtol, max_steps=ox.max_newton,
+                         callback=callback)
     return make_field(geometry, mesh, system, blood, c, history, solver.iterations, D_eff,
                       ox, h, time.perf_counter() - t0)

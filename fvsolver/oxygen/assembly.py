@@ -23,49 +23,154 @@ scheme whose weights hold only for q = c (``linear_only``) has its convection fo
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import scipy.sparse as sp
 
-from .mesh import OxygenMesh
+from .mesh import OxygenMesh, index_dtype
 from .schemes import Scheme, limited_correction, limited_jacobian
 
 log = logging.getLogger(__name__)
 
 
+FACE_BLOCK = 2 ** 18  # interior faces per block in the face loops below
+
+
+@dataclass(frozen=True)
+class FacePattern:
+    """The sparsity pattern the interior faces give a matrix (rows P and N of every face,
+    and the whole diagonal; CSR with sorted, 32-bit column indices), with the position of
+    each diagonal entry in its data array."""
+    indptr: np.ndarray
+    indices: np.ndarray
+    diag: np.ndarray  # position of (i, i), per cell
+    longest: int  # entries in the longest row
+
+    @property
+    def n(self) -> int:
+        return len(self.indptr) - 1
+
+    @property
+    def nnz(self) -> int:
+        return len(self.indices)
+
+    def matrix(self, data: np.ndarray) -> sp.csr_matrix:
+        """The matrix with these values (the pattern's index arrays shared, not copied)."""
+        return sp.csr_matrix((data, self.indices, self.indptr), shape=(self.n, self.n))
+
+    def positions(self, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+        """Where the entries (rows[k], cols[k]), each in the pattern, sit in its data array:
+        the row's start plus the number of its columns below cols[k] (a row holds at most
+        ``longest`` entries: that many vectorised comparisons, no search and no stored map
+        from faces to positions)."""
+        start = self.indptr[rows].astype(np.int64)
+        length = self.indptr[rows + 1] - start
+        pos = start.copy()
+        for k in range(self.longest):
+            inside = k < length
+            pos += inside & (self.indices[np.where(inside, start + k, 0)] < cols)
+        return pos
+
+
+def face_pattern(mesh: OxygenMesh) -> FacePattern:
+    """:class:`FacePattern` of the mesh's interior faces (two faces joining the same pair
+    of control volumes, where cells were merged, share their entries)."""
+    n = mesh.n
+    P, N = mesh.P.astype(np.int64), mesh.N.astype(np.int64)
+    keys = np.unique(np.concatenate([P * n + N, N * n + P,
+                                     np.arange(n, dtype=np.int64) * (n + 1)]))
+    del P, N
+    idx = index_dtype(max(n, len(keys)))
+    counts = np.bincount(keys // n, minlength=n)
+    indptr = np.zeros(n + 1, idx)
+    np.cumsum(counts, out=indptr[1:])
+    indices = (keys % n).astype(idx)
+    del keys
+    pattern = FacePattern(indptr, indices, np.zeros(0, idx), int(counts.max(initial=0)))
+    cells = np.arange(n, dtype=idx)
+    return replace(pattern, diag=pattern.positions(cells, cells).astype(idx))
+
+
 @dataclass(frozen=True)
 class OxygenSystem:
-    C: sp.csr_matrix  # convection acting on q = F(c), shape (n, n)
-    L: sp.csr_matrix  # diffusion acting on c, shape (n, n)
+    """The discrete balance of the module docstring, kept as the faces' coefficients (the
+    mesh's g and F, the scheme's weights) and per-cell terms, not as matrices: R(c) and the
+    Jacobian are formed face by face (C and L as matrices: :meth:`matrices`).  The two
+    matrices' values were 0.3 kB per cell of the oxygen stage's peak beside the mesh's
+    own copy of the same face data."""
+    mesh: OxygenMesh = field(repr=False, compare=False)
+    pattern: FacePattern = field(repr=False, compare=False)
     K: np.ndarray  # sink k V per cell, shape (n,)
     b: np.ndarray  # Dirichlet data and convective inflow, shape (n,)
     dead: np.ndarray  # bool (n,): cells in pockets with no boundary data (c held at 0)
     scheme: Scheme
     q_inlet: float | None  # q(c_in) on the inlet plane (the TVD ghost value), None: no inlet
     D_eff: float  # (1 - h) D [m^2/s]
-    diag_pos: np.ndarray  # positions of the diagonal in L.data (the pattern C shares)
+    # face matrices added to C and L (:meth:`with_faces`), values on the pattern, or None
+    extra_C: np.ndarray | None = None
+    extra_L: np.ndarray | None = None
 
-    def residual(self, mesh: OxygenMesh, blood, c: np.ndarray) -> np.ndarray:
-        """R(c) of the module docstring (dead cells: R = c)."""
-        q = blood.F(c)
-        r = self.C @ q + self.L @ c + self.K * c - self.b
-        if self.scheme.limited:
-            corr = limited_correction(self.scheme, q, mesh, mesh.F, self.q_inlet)
-            r += np.bincount(mesh.P, corr, mesh.n) - np.bincount(mesh.N, corr, mesh.n)
-        r[self.dead] = c[self.dead]
-        return r
+    @property
+    def diag_L(self) -> np.ndarray:
+        """The robot and Dirichlet faces' conductances D_eff g per cell (acting on c)."""
+        m = self.mesh
+        return (np.bincount(m.robot_cell, self.D_eff * m.robot_g, m.n)
+                + np.bincount(m.dir_cell, self.D_eff * m.dir_g, m.n))
+
+    @property
+    def diag_C(self) -> np.ndarray:
+        """The outlet faces' outflow F per cell (acting on q)."""
+        return np.bincount(self.mesh.out_cell, self.mesh.out_F, self.mesh.n)
+
+    @property
+    def diag_pos(self) -> np.ndarray:
+        """Positions of the diagonal in a Jacobian's data array (:meth:`jacobian`)."""
+        return self.pattern.diag
+
+    def _blocks(self):
+        """(slice, G, a, b) per block of interior faces: D_eff g and the scheme's weights."""
+        mesh = self.mesh
+        for start in range(0, len(mesh.P), FACE_BLOCK):
+            s = slice(start, min(start + FACE_BLOCK, len(mesh.P)))
+            G = self.D_eff * mesh.g[s]
+            yield (s, G, *self.scheme.weights(G, mesh.F[s]))
+
+    def _unlimited_fluxes(self, c: np.ndarray, q: np.ndarray) -> np.ndarray:
+        """D_eff g (c_P - c_N) + a q_P - b q_N per interior face."""
+        P, N = self.mesh.P, self.mesh.N
+        J = np.empty(len(P))
+        for s, G, a, b in self._blocks():
+            Ps, Ns = P[s], N[s]
+            J[s] = G * (c[Ps] - c[Ns]) + a * q[Ps] - b * q[Ns]
+        return J
 
     def face_fluxes(self, mesh: OxygenMesh, blood, c: np.ndarray) -> np.ndarray:
         """J_f of every interior face, P -> N [c m^3/s]: the discrete flux of the module
-        docstring, the one the balance conserves."""
+        docstring, the one the balance conserves (a ``linear_only`` scheme's weights act
+        on c)."""
         q = blood.F(c)
-        G = self.D_eff * mesh.g
-        a, b = self.scheme.weights(G, mesh.F)
-        J = G * (c[mesh.P] - c[mesh.N]) + a * q[mesh.P] - b * q[mesh.N]
+        J = self._unlimited_fluxes(c, c if self.scheme.linear_only else q)
         if self.scheme.limited:
             J += limited_correction(self.scheme, q, mesh, mesh.F, self.q_inlet)
         return J
+
+    def residual(self, mesh: OxygenMesh, blood, c: np.ndarray) -> np.ndarray:
+        """R(c) of the module docstring (dead cells: R = c), face by face: R_i = the sum of
+        +-J_f over i's faces + (robot/Dirichlet conductance + k_i V_i) c_i + (outflow) q_i
+        - b_i."""
+        qc = c if self.scheme.linear_only else blood.F(c)
+        J = self.face_fluxes(mesh, blood, c)
+        n = mesh.n
+        r = np.bincount(mesh.P, J, n)
+        r -= np.bincount(mesh.N, J, n)
+        del J
+        r += (self.diag_L + self.K) * c + self.diag_C * qc - self.b
+        if self.extra_C is not None:
+            r += (self.pattern.matrix(self.extra_C) @ blood.F(c)
+                  + self.pattern.matrix(self.extra_L) @ c)
+        r[self.dead] = c[self.dead]
+        return r
 
     def limited_jacobian(self, mesh: OxygenMesh, blood, c: np.ndarray) -> sp.csr_matrix:
         """d/dc of the limited part T(q(c)): T'(q) diag(F'(c)) (:func:`.schemes.limited_jacobian`;
@@ -75,38 +180,85 @@ class OxygenSystem:
 
     def jacobian(self, blood, c: np.ndarray | None = None) -> sp.csr_matrix:
         """dR/dc without the limited part: C diag(F'(c)) + L + K (c None: plasma, F' = 1);
-        dead rows are the identity.
+        dead rows are the identity.  Formed face by face on the faces' pattern (whose index
+        arrays every Jacobian shares):
 
-        C and L share one sparsity pattern (the same faces; :func:`assemble` and
-        :meth:`with_faces` keep it), so J is one new data array on it, J_ij = C_ij F'(c_j)
-        + L_ij (+ k_i V_i on the diagonal): no intermediate sparse products or sums."""
-        L, C = self.L, self.C
-        data = L.data.copy()
-        if C.nnz:
-            data += C.data if c is None else C.data * blood.dF(c)[L.indices]
-        data[self.diag_pos] += self.K
+            J[P, N] = -(G + b F'(c_N)),   J[N, P] = -(G + a F'(c_P)),
+            J[i, i] = the sum of G + a F'(c_P) over the faces where i is P and of
+                      G + b F'(c_N) where it is N, + robot/Dirichlet conductance
+                      + outflow F'(c_i) + k_i V_i."""
+        mesh, pat = self.mesh, self.pattern
+        dF = None if (c is None or self.scheme.linear_only) else blood.dF(c)
+        data = np.zeros(pat.nnz)
+        diag = self.diag_L + self.K + (self.diag_C if dF is None else self.diag_C * dF)
+        for s, G, a, b in self._blocks():
+            Ps, Ns = mesh.P[s], mesh.N[s]
+            out_P = G + (a if dF is None else a * dF[Ps])
+            out_N = G + (b if dF is None else b * dF[Ns])
+            np.add.at(data, pat.positions(Ps, Ns), -out_N)
+            np.add.at(data, pat.positions(Ns, Ps), -out_P)
+            diag += np.bincount(Ps, out_P, len(diag))
+            diag += np.bincount(Ns, out_N, len(diag))
+        data[pat.diag] += diag
+        del diag
+        if self.extra_C is not None:
+            data += self.extra_L + (self.extra_C if dF is None
+                                    else self.extra_C * dF[pat.indices])
         if self.dead.any():
-            data[np.repeat(self.dead, np.diff(L.indptr))] = 0.0
-            data[self.diag_pos[self.dead]] = 1.0
-        # L's index arrays are shared, not copied (nothing changes a Jacobian's pattern)
-        return sp.csr_matrix((data, L.indices, L.indptr), shape=L.shape)
+            data[np.repeat(self.dead, np.diff(pat.indptr))] = 0.0
+            data[pat.diag[self.dead]] = 1.0
+        return pat.matrix(data)
+
+    def matrices(self) -> tuple[sp.csr_matrix, sp.csr_matrix]:
+        """C and L of the module docstring as matrices on the faces' pattern, with
+        :meth:`with_faces`'s (C = 0 for a ``linear_only`` scheme, whose convection is in
+        L).  Not used by the solvers (they work face by face)."""
+        mesh, pat = self.mesh, self.pattern
+        linear = self.scheme.linear_only
+        C, L = np.zeros(pat.nnz), np.zeros(pat.nnz)
+        dC = np.zeros(mesh.n) if linear else self.diag_C.copy()
+        dL = self.diag_L + self.diag_C if linear else self.diag_L.copy()
+        for s, G, a, b in self._blocks():
+            Ps, Ns = mesh.P[s], mesh.N[s]
+            parts = [(L, dL, G + a, G + b)] if linear else [(L, dL, G, G), (C, dC, a, b)]
+            pn, np_ = pat.positions(Ps, Ns), pat.positions(Ns, Ps)
+            for M, d, wa, wb in parts:
+                np.add.at(M, pn, -wb)
+                np.add.at(M, np_, -wa)
+                d += np.bincount(Ps, wa, mesh.n)
+                d += np.bincount(Ns, wb, mesh.n)
+        C[pat.diag] += dC
+        L[pat.diag] += dL
+        if self.extra_C is not None:
+            C += self.extra_C
+            L += self.extra_L
+        return pat.matrix(C), pat.matrix(L)
 
     def with_faces(self, dC: sp.csr_matrix, dL: sp.csr_matrix) -> "OxygenSystem":
         """This system with face matrices of the same mesh (:func:`face_matrix`) added to C
-        and L, on the shared pattern."""
-        C = self.C.data if self.C.nnz else 0.0
-        return replace(self, C=on_pattern(self.L, C + on_pattern(self.L, dC).data),
-                       L=on_pattern(self.L, self.L.data + on_pattern(self.L, dL).data))
+        and L (ValueError if they reach outside the faces' pattern)."""
+        def values(M, kept):
+            v = on_pattern(self.pattern, M)
+            return v if kept is None else kept + v
+
+        return replace(self, extra_C=values(dC, self.extra_C), extra_L=values(dL, self.extra_L))
 
 
-def on_pattern(L: sp.csr_matrix, M) -> sp.csr_matrix:
-    """A matrix on L's sparsity pattern (its index arrays shared): M's values, M either a
-    data array in L's order or a matrix with L's pattern (ValueError if not)."""
-    if sp.issparse(M):
-        if not (np.array_equal(M.indptr, L.indptr) and np.array_equal(M.indices, L.indices)):
-            raise ValueError("matrix does not have the system's sparsity pattern")
-        M = M.data
-    return sp.csr_matrix((M, L.indices, L.indptr), shape=L.shape)
+def on_pattern(pattern: FacePattern, M) -> np.ndarray:
+    """M's values in the data order of ``pattern`` (ValueError if M has an entry outside
+    it)."""
+    M = sp.csr_matrix(M, copy=True)
+    M.sum_duplicates()
+    n = pattern.n
+    keys = np.repeat(np.arange(n, dtype=np.int64), np.diff(M.indptr)) * n + M.indices
+    pkeys = np.repeat(np.arange(n, dtype=np.int64), np.diff(pattern.indptr)) * n \
+        + pattern.indices
+    pos = np.minimum(np.searchsorted(pkeys, keys), max(len(pkeys) - 1, 0))
+    if len(keys) and not np.array_equal(pkeys[pos], keys):
+        raise ValueError("matrix does not have the system's sparsity pattern")
+    out = np.zeros(len(pkeys))
+    out[pos] = M.data
+    return out
 
 
 def face_matrix(mesh: OxygenMesh, a, b, extra_diag) -> sp.csr_matrix:
@@ -127,20 +279,6 @@ def assemble(mesh: OxygenMesh, scheme: Scheme, D_eff: float, blood, c_bnd: float
     (a PETSc rank's slab: its ghost layers next to the neighbours' slabs), never a
     pocket."""
     n = mesh.n
-    G = D_eff * mesh.g
-    a, b = scheme.weights(G, mesh.F)
-    diag_L = (np.bincount(mesh.robot_cell, D_eff * mesh.robot_g, n)
-              + np.bincount(mesh.dir_cell, D_eff * mesh.dir_g, n))
-    diag_C = np.bincount(mesh.out_cell, mesh.out_F, n)
-    if scheme.linear_only:  # q = c: one matrix on c (one product per residual, one less matrix)
-        L = face_matrix(mesh, G + a, G + b, diag_L + diag_C)
-        C = sp.csr_matrix((n, n))
-    else:
-        L = face_matrix(mesh, G, G, diag_L)
-        C = on_pattern(L, face_matrix(mesh, a, b, diag_C))  # the same faces, one pattern
-    rows_of = np.repeat(np.arange(n), np.diff(L.indptr))
-    diag_pos = np.flatnonzero(L.indices == rows_of)
-    del rows_of
     q_bnd = float(blood.F(np.float64(c_bnd)))
     rhs = (np.bincount(mesh.dir_cell, D_eff * mesh.dir_g * mesh.dir_w * c_bnd, n)
            + np.bincount(mesh.dir_cell, mesh.dir_F, n) * q_bnd
@@ -156,5 +294,5 @@ def assemble(mesh: OxygenMesh, scheme: Scheme, D_eff: float, blood, c_bnd: float
     if dead.any():
         log.info("oxygen: %d cells in pockets without boundary data are held at c = 0",
                  int(dead.sum()))
-    return OxygenSystem(C, L, K, rhs, dead, scheme, q_bnd if open_ends else None, D_eff,
-                        diag_pos)
+    return OxygenSystem(mesh, face_pattern(mesh), K, rhs, dead, scheme,
+                        q_bnd if open_ends else None, D_eff)

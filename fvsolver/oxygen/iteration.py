@@ -249,6 +249,7 @@ def iterate(system, mesh, blood, c0: np.ndarray, solver: LinearSolver, *, linear
     deferred = system.scheme.deferred
     bnorm = max(float(np.linalg.norm(system.b)), 1e-300)
     c = c0
+    del c0  # the caller hands the start over: it goes with the first step
     r = system.residual(mesh, blood, c)
     history = [float(np.linalg.norm(r) / bnorm)]
     J_lin = system.jacobian(blood) if linear else None

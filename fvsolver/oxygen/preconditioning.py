@@ -97,6 +97,9 @@ def newton_operators(J_up: sp.csr_matrix, T: sp.csr_matrix) -> tuple:
 
     def matvec(v):
         v = np.ravel(v)
-        return P @ v + T_out @ v - lumped * v
+        out = P @ v
+        out += T_out @ v
+        out -= lumped * v
+        return out
 
     return LinearOperator(T.shape, matvec=matvec, dtype=float), P

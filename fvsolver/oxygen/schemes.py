@@ -252,77 +252,74 @@ def limited_correction(scheme, q, mesh, F, q_inlet=None) -> np.ndarray:
     return out
 
 
-def _face_jacobian(mesh, n: int, faces: dict, col_scale=None):
+def _face_jacobian(mesh, n: int, F, stencil, weights, col_scale=None):
     """The (n, n) matrix of a face flux's derivative: the weights (w_U, w_D, w_UU) at the
     columns of the faces' cells (U, D, UU), + on row P and - on row N, on the faces ``ok``
     (the far-upwind column only where it is a cell, not the inlet ghost), each column j
     times ``col_scale[j]`` if given (the chain rule's diag(dq/dc) on the right).
-    ``faces``: {"cells": (U, D, UU), "weights": (w_U, w_D, w_UU), "ok", "ghost"}, face
-    arrays that are freed (the dict emptied) once placed, before the merge.
+    ``stencil(faces, F)`` gives a block of faces' (U, D, UU, ok, ghost), ``weights(faces,
+    F)`` those and their (w_U, w_D, w_UU) (:func:`face_blocks`).
 
-    Written straight into CSR arrays with 32-bit indices, no triplet list: one pass counts
-    each row's off-diagonal entries (indptr) and sums its diagonal ones into the row's first
-    slot, a second places the others, part by part (a row kind, a column kind, an axis:
-    within one part a control volume is the row of one face, or of a few where cells were
-    merged, which are ranked by a sort of those few); duplicates are then summed in place
-    and the arrays cut to the entries left.  A triplet list and its conversion were 0.5 kB
-    per cell of the oxygen stage's peak; summing the diagonal first (each face gives two of
-    its six entries there) cut the arrays from 18 to 13 entries per cell before the merge
-    (9.5 after) on the half Y-vein."""
+    Written straight into CSR arrays with 32-bit indices, block by block of faces (no
+    face-sized array of weights or cells), with no triplet list: a first pass counts each
+    row's off-diagonal entries (indptr), a second sums the diagonal ones into the row's
+    first slot and places the others, part by part (a row kind, a column kind, an axis:
+    within one part of a block a control volume is the row of one face, or of a few where
+    cells were merged, which are ranked by a sort of those few); duplicates are then summed
+    in place and the arrays cut to the entries left.  A triplet list and its conversion
+    were 0.5 kB per cell of the oxygen stage's peak; summing the diagonal first (each face
+    gives two of its six entries there) cut the arrays from 18 to 13 entries per cell before
+    the merge (9.5 after) on the half Y-vein, and the blocks the face arrays' 0.13 kB."""
     import scipy.sparse as sp
 
-    U, D, UU = faces["cells"]
-    w_u, w_d, w_uu = faces["weights"]
-    ok, ghost = faces["ok"], faces["ghost"]
-    columns = [(U, w_u, ok), (D, w_d, ok), (UU, w_uu, ok & ~ghost)]
-
-    def parts():
+    def parts(s, faces, cells, w=(None, None, None)):
+        U, D, UU, ok, ghost = cells
+        axis = mesh.axis[s]
+        columns = ((U, w[0], ok), (D, w[1], ok), (UU, w[2], ok & ~ghost))
         for b in range(3):
-            on_b = mesh.axis == b
-            for col, w, m in columns:
+            on_b = axis == b
+            for col, wc, m in columns:
                 sel = np.flatnonzero(m & on_b)
-                for sign, row in ((1.0, mesh.P), (-1.0, mesh.N)):
-                    yield row[sel], col, w, sel, sign
+                c = col[sel]
+                for sign, row in ((1.0, faces.P), (-1.0, faces.N)):
+                    yield row[sel], c, None if wc is None else sign * wc[sel]
 
-    # the diagonal (a face's own cell as its column: two of its four U / D entries) is
-    # summed into one slot per row, the first; only off-diagonal entries are placed
-    per_row = np.ones(n, np.int64)
-    diag = np.zeros(n)
-    for rows, col, w, sel, sign in parts():
-        on = rows == col[sel]
-        per_row += np.bincount(rows[~on], minlength=n)
-        diag += np.bincount(rows[on], sign * (w[sel[on]] if col_scale is None
-                                              else w[sel[on]] * col_scale[rows[on]]), n)
+    per_row = np.ones(n, np.int64)  # the diagonal's slot
+    for s, faces, Fs in face_blocks(mesh, F):
+        for rows, cols, _ in parts(s, faces, stencil(faces, Fs)):
+            per_row += np.bincount(rows[rows != cols], minlength=n)
     idx = np.int32 if n < 2 ** 31 and per_row.sum() < 2 ** 31 else np.int64
     indptr = np.zeros(n + 1, idx)
     np.cumsum(per_row, out=indptr[1:])
     del per_row
     indices, data = np.empty(int(indptr[-1]), idx), np.empty(int(indptr[-1]))
     indices[indptr[:-1]] = np.arange(n, dtype=idx)
-    data[indptr[:-1]] = diag
-    del diag
+    diag = np.zeros(n)
     fill = indptr[:-1].astype(np.int64) + 1  # each row's next free slot
-    for rows, col, w, sel, sign in parts():
-        off = rows != col[sel]
-        rows, sel = rows[off], sel[off]
-        k = np.bincount(rows, minlength=n)
-        pos = fill[rows]
-        again = np.flatnonzero(k[rows] > 1)  # rows with several faces in this part
-        if len(again):
-            order = again[np.argsort(rows[again], kind="stable")]
-            r = rows[order]
-            run = np.arange(len(r))
-            start = np.maximum.accumulate(np.where(np.r_[True, r[1:] != r[:-1]], run, 0))
-            pos[order] += run - start
-        c = col[sel]
-        indices[pos] = c
-        data[pos] = sign * (w[sel] if col_scale is None else w[sel] * col_scale[c])
-        fill += k
-        del k, pos, c
-    # the face arrays go before the merge (the caller handed them over in ``faces``)
-    del fill, U, D, UU, w_u, w_d, w_uu, ok, ghost, rows, col, w, sel, off
-    columns.clear()
-    faces.clear()
+    for s, faces, Fs in face_blocks(mesh, F):
+        cells, w = weights(faces, Fs)
+        for rows, cols, vals in parts(s, faces, cells, w):
+            if col_scale is not None:
+                vals = vals * col_scale[cols]
+            on = rows == cols
+            diag += np.bincount(rows[on], vals[on], n)
+            off = ~on
+            rows, cols, vals = rows[off], cols[off], vals[off]
+            k = np.bincount(rows, minlength=n)
+            pos = fill[rows]
+            again = np.flatnonzero(k[rows] > 1)  # rows with several faces in this part
+            if len(again):
+                order = again[np.argsort(rows[again], kind="stable")]
+                r = rows[order]
+                run = np.arange(len(r))
+                start = np.maximum.accumulate(np.where(np.r_[True, r[1:] != r[:-1]], run, 0))
+                pos[order] += run - start
+            indices[pos] = cols
+            data[pos] = vals
+            fill += k
+        del cells, w
+    data[indptr[:-1]] = diag
+    del fill, diag
     T = sp.csr_matrix((data, indices, indptr), shape=(n, n))
     del data, indices
     T.sum_duplicates()
@@ -343,23 +340,19 @@ def limited_jacobian(scheme, q, mesh, F, q_inlet=None, col_scale=None):
     differences in the tests."""
     if not scheme.smooth:
         return tvd_jacobian(q, mesh, F, scheme.limiter, scheme.dlimiter, q_inlet, col_scale)
-    nf = len(mesh.P)
-    idx = mesh.P.dtype
-    U, D, UU = np.empty(nf, idx), np.empty(nf, idx), np.empty(nf, idx)
-    ok, ghost = np.empty(nf, bool), np.empty(nf, bool)
-    w_u, w_d, w_uu = np.empty(nf), np.empty(nf), np.empty(nf)
     scale = _limiter_scale(q, q_inlet)
-    for s, faces, Fs in face_blocks(mesh, F):
-        U[s], D[s], UU[s], ok[s], ghost[s], _, d_a, d_b, e_u, e_d = _smooth_limiter(
+
+    def stencil(faces, Fs):
+        return _differences(q, faces, Fs, q_inlet)[:5]
+
+    def weights(faces, Fs):
+        U, D, UU, ok, ghost, _, d_a, d_b, e_u, e_d = _smooth_limiter(
             q, faces, Fs, q_inlet, scale=scale)
         half = 0.5 * Fs
-        w_d[s] = half * (d_a + e_d)
-        w_uu[s] = -half * d_b
-        w_u[s] = half * (d_b - d_a + e_u) + np.where(ghost[s], half * d_b, 0.0)
-        del d_a, d_b, e_u, e_d, half
-    faces = {"cells": (U, D, UU), "weights": (w_u, w_d, w_uu), "ok": ok, "ghost": ghost}
-    del U, D, UU, w_u, w_d, w_uu, ok, ghost  # _face_jacobian frees them when placed
-    return _face_jacobian(mesh, len(q), faces, col_scale)
+        w_u = half * (d_b - d_a + e_u) + np.where(ghost, half * d_b, 0.0)
+        return (U, D, UU, ok, ghost), (w_u, half * (d_a + e_d), -half * d_b)
+
+    return _face_jacobian(mesh, len(q), F, stencil, weights, col_scale)
 
 
 def tvd_jacobian(q: np.ndarray, mesh, F: np.ndarray, limiter, dlimiter,
@@ -371,17 +364,21 @@ def tvd_jacobian(q: np.ndarray, mesh, F: np.ndarray, limiter, dlimiter,
 
     (the inlet ghost q_UU = 2 q_in - q_U folds its column into U's).  Checked against
     finite differences in the tests."""
-    U, D, UU, good, ghost, r, _ = _stencil(q, mesh, F, q_inlet)
-    psi = np.where(good, limiter(r), 0.0)
-    dpsi = np.where(good, dlimiter(r), 0.0)
-    half = 0.5 * F
-    w_uu = -half * dpsi
-    w_d = half * (psi - dpsi * r)
-    w_u = half * dpsi - w_d
-    w_u = np.where(ghost, w_u - w_uu, w_u)
-    faces = {"cells": (U, D, UU), "weights": (w_u, w_d, w_uu), "ok": good, "ghost": ghost}
-    del U, D, UU, w_u, w_d, w_uu, good, ghost, psi, dpsi, r
-    return _face_jacobian(mesh, len(q), faces, col_scale)
+    def stencil(faces, Fs):
+        return _stencil(q, faces, Fs, q_inlet)[:5]
+
+    def weights(faces, Fs):
+        U, D, UU, good, ghost, r, _ = _stencil(q, faces, Fs, q_inlet)
+        psi = np.where(good, limiter(r), 0.0)
+        dpsi = np.where(good, dlimiter(r), 0.0)
+        half = 0.5 * Fs
+        w_uu = -half * dpsi
+        w_d = half * (psi - dpsi * r)
+        w_u = half * dpsi - w_d
+        w_u = np.where(ghost, w_u - w_uu, w_u)
+        return (U, D, UU, good, ghost), (w_u, w_d, w_uu)
+
+    return _face_jacobian(mesh, len(q), F, stencil, weights, col_scale)
 
 
 def tvd_correction(q: np.ndarray, mesh, F: np.ndarray, limiter=van_leer,

@@ -330,16 +330,18 @@ def test_smooth_limiter_newton_is_bounded_and_agrees_with_the_tvd_scheme(root):
     assert np.abs(smooth.c - tvd.c).max() <= 0.05 * case.oxygen.inlet
 
 
-def test_jacobian_on_the_shared_pattern_equals_the_sparse_sums():
-    """J = C diag(F'(c)) + L + K with dead rows as the identity, built as one data array on
-    the pattern C and L share, equals the same built from sparse products and sums."""
+def test_face_by_face_system_equals_the_assembled_matrices():
+    """The system works face by face (no C and L kept): its residual and Jacobian (J = C
+    diag(F'(c)) + L + K, dead rows the identity) equal those built from C and L assembled
+    as sparse matrices from the same faces (:func:`face_matrix`, an independent path), for
+    the upwind scheme with red cells and the linear-only exponential one."""
     from dataclasses import replace
 
     import scipy.sparse as sp
 
     from fvsolver.flow import solve_flow
     from fvsolver.oxygen import blood_model
-    from fvsolver.oxygen.assembly import assemble
+    from fvsolver.oxygen.assembly import assemble, face_matrix
     from fvsolver.oxygen.mesh import build_mesh
     from fvsolver.oxygen.schemes import SCHEMES
 
@@ -350,21 +352,40 @@ def test_jacobian_on_the_shared_pattern_equals_the_sparse_sums():
                            "oxygen": {"red_cells": True, "inlet": 5e21}})
     geom = build_geometry(case)
     mesh = build_mesh(geom, solve_flow(geom, case.flow))
-    _, blood = blood_model(geom, case.oxygen)
+    _, red = blood_model(geom, case.oxygen)
+    _, plasma = blood_model(geom, replace(case.oxygen, red_cells=False))
     rng = np.random.default_rng(2)
-    system = assemble(mesh, SCHEMES["upwind"], 1e-9, blood, 5e21,
-                      1e-18 * rng.random(mesh.n), True)
-    assert np.may_share_memory(system.C.indices, system.L.indices)
+    K = 1e-18 * rng.random(mesh.n)
     dead = np.zeros(mesh.n, bool)
     dead[::7] = True
     c = 5e21 * rng.random(mesh.n)
-    for s in (system, replace(system, dead=dead)):
-        for arg in (None, c):
-            J = s.jacobian(blood, arg)
-            C = s.C if arg is None else s.C @ sp.diags(blood.dF(arg))
-            ref = sp.diags((~s.dead).astype(float)) @ (C + s.L + sp.diags(s.K)) \
-                + sp.diags(s.dead.astype(float))
-            assert abs(J - ref).max() <= 1e-14 * abs(ref).max()
+    for name, blood in (("upwind", red), ("exponential", plasma)):
+        scheme = SCHEMES[name]
+        system = assemble(mesh, scheme, 1e-9, blood, 5e21, K, True)
+        G = 1e-9 * mesh.g
+        a, b = scheme.weights(G, mesh.F)
+        if scheme.linear_only:
+            C_ref = sp.csr_matrix((mesh.n, mesh.n))
+            L_ref = face_matrix(mesh, G + a, G + b, system.diag_L + system.diag_C)
+        else:
+            C_ref = face_matrix(mesh, a, b, system.diag_C)
+            L_ref = face_matrix(mesh, G, G, system.diag_L)
+        C, L = system.matrices()
+        scale = abs(L_ref).max()
+        assert abs(C - C_ref).max() <= 1e-14 * scale and abs(L - L_ref).max() <= 1e-14 * scale
+        for s in (system, replace(system, dead=dead)):
+            keep = sp.diags((~s.dead).astype(float))
+            R = s.residual(mesh, blood, c)
+            R_ref = C_ref @ blood.F(c) + L_ref @ c + K * c - s.b
+            R_ref[s.dead] = c[s.dead]
+            assert np.abs(R - R_ref).max() <= 1e-13 * np.abs(R_ref).max()
+            for arg in (None, c):
+                J = s.jacobian(blood, arg)
+                dF = np.ones(mesh.n) if arg is None or scheme.linear_only else blood.dF(arg)
+                ref = keep @ (C_ref @ sp.diags(dF) + L_ref + sp.diags(K)) \
+                    + sp.diags(s.dead.astype(float))
+                assert abs(J - ref).max() <= 1e-14 * abs(ref).max()
+                assert np.shares_memory(J.indices, s.pattern.indices)
 
 
 def _upwind_and_limited(n: int, seed: int, density: float):
