@@ -41,11 +41,14 @@ FACE_BLOCK = 2 ** 18  # interior faces per block in the face loops below
 class FacePattern:
     """The sparsity pattern the interior faces give a matrix (rows P and N of every face,
     and the whole diagonal; CSR with sorted, 32-bit column indices), with the position of
-    each diagonal entry in its data array."""
+    each diagonal entry in its data array and, per face, the rank of its two off-diagonal
+    entries within their rows (8-bit: a position is the row's start plus the rank; 2 B per
+    face instead of two 4-byte positions)."""
     indptr: np.ndarray
     indices: np.ndarray
     diag: np.ndarray  # position of (i, i), per cell
-    longest: int  # entries in the longest row
+    rank_pn: np.ndarray  # per interior face: (P, N)'s place in row P
+    rank_np: np.ndarray  # (N, P)'s place in row N
 
     @property
     def n(self) -> int:
@@ -59,37 +62,47 @@ class FacePattern:
         """The matrix with these values (the pattern's index arrays shared, not copied)."""
         return sp.csr_matrix((data, self.indices, self.indptr), shape=(self.n, self.n))
 
-    def positions(self, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
-        """Where the entries (rows[k], cols[k]), each in the pattern, sit in its data array:
-        the row's start plus the number of its columns below cols[k] (a row holds at most
-        ``longest`` entries: that many vectorised comparisons, no search and no stored map
-        from faces to positions)."""
-        start = self.indptr[rows].astype(np.int64)
-        length = self.indptr[rows + 1] - start
-        pos = start.copy()
-        for k in range(self.longest):
-            inside = k < length
-            pos += inside & (self.indices[np.where(inside, start + k, 0)] < cols)
-        return pos
+    def face_positions(self, s: slice, P: np.ndarray, N: np.ndarray) -> tuple:
+        """Positions of the entries (P, N) and (N, P) of the faces ``s`` (P, N their cells)
+        in the data array."""
+        return (self.indptr[P] + self.rank_pn[s].astype(self.indptr.dtype),
+                self.indptr[N] + self.rank_np[s].astype(self.indptr.dtype))
+
+
+def _ranks(indptr, indices, rows, cols) -> np.ndarray:
+    """The place of each entry (rows[k], cols[k]), which is in the pattern, within its row:
+    the number of the row's columns below cols[k] (one vectorised comparison per place of
+    the longest row)."""
+    start = indptr[rows].astype(np.int64)
+    length = indptr[rows + 1] - start
+    rank = np.zeros(len(rows), np.int64)
+    for k in range(int(np.diff(indptr).max(initial=0))):
+        inside = k < length
+        rank += inside & (indices[np.where(inside, start + k, 0)] < cols)
+    return rank
 
 
 def face_pattern(mesh: OxygenMesh) -> FacePattern:
     """:class:`FacePattern` of the mesh's interior faces (two faces joining the same pair
     of control volumes, where cells were merged, share their entries)."""
     n = mesh.n
-    P, N = mesh.P.astype(np.int64), mesh.N.astype(np.int64)
-    keys = np.unique(np.concatenate([P * n + N, N * n + P,
-                                     np.arange(n, dtype=np.int64) * (n + 1)]))
-    del P, N
-    idx = index_dtype(max(n, len(keys)))
-    counts = np.bincount(keys // n, minlength=n)
-    indptr = np.zeros(n + 1, idx)
-    np.cumsum(counts, out=indptr[1:])
-    indices = (keys % n).astype(idx)
-    del keys
-    pattern = FacePattern(indptr, indices, np.zeros(0, idx), int(counts.max(initial=0)))
-    cells = np.arange(n, dtype=idx)
-    return replace(pattern, diag=pattern.positions(cells, cells).astype(idx))
+    cells = np.arange(n, dtype=mesh.P.dtype)
+    rows = np.concatenate([mesh.P, mesh.N, cells])
+    cols = np.concatenate([mesh.N, mesh.P, cells])
+    # scipy's COO -> CSR: a counting sort by row, then each row's few columns sorted and
+    # merged (a global sort or hash of the 7 n keys took 5 s at 1e6 cells)
+    M = sp.coo_matrix((np.ones(len(rows), np.int8), (rows, cols)), shape=(n, n)).tocsr()
+    del rows, cols
+    M.sum_duplicates()
+    idx = index_dtype(max(n, M.nnz))
+    indptr, indices = M.indptr.astype(idx, copy=False), M.indices.astype(idx, copy=False)
+    del M
+    longest = int(np.diff(indptr).max(initial=0))
+    rank_type = np.int8 if longest < 128 else np.int32
+    diag = (indptr[:-1] + _ranks(indptr, indices, cells, cells)).astype(idx)
+    return FacePattern(indptr, indices, diag,
+                       _ranks(indptr, indices, mesh.P, mesh.N).astype(rank_type),
+                       _ranks(indptr, indices, mesh.N, mesh.P).astype(rank_type))
 
 
 @dataclass(frozen=True)
@@ -195,8 +208,9 @@ class OxygenSystem:
             Ps, Ns = mesh.P[s], mesh.N[s]
             out_P = G + (a if dF is None else a * dF[Ps])
             out_N = G + (b if dF is None else b * dF[Ns])
-            np.add.at(data, pat.positions(Ps, Ns), -out_N)
-            np.add.at(data, pat.positions(Ns, Ps), -out_P)
+            pn, np_ = pat.face_positions(s, Ps, Ns)
+            np.add.at(data, pn, -out_N)
+            np.add.at(data, np_, -out_P)
             diag += np.bincount(Ps, out_P, len(diag))
             diag += np.bincount(Ns, out_N, len(diag))
         data[pat.diag] += diag
@@ -221,7 +235,7 @@ class OxygenSystem:
         for s, G, a, b in self._blocks():
             Ps, Ns = mesh.P[s], mesh.N[s]
             parts = [(L, dL, G + a, G + b)] if linear else [(L, dL, G, G), (C, dC, a, b)]
-            pn, np_ = pat.positions(Ps, Ns), pat.positions(Ns, Ps)
+            pn, np_ = pat.face_positions(s, Ps, Ns)
             for M, d, wa, wb in parts:
                 np.add.at(M, pn, -wb)
                 np.add.at(M, np_, -wa)
