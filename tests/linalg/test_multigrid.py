@@ -112,3 +112,41 @@ def test_prolongation_is_the_tensor_product_interpolation_on_the_active_points()
         P, coarse = prolongation(active)
         assert P.shape == ref.shape and np.array_equal(coarse.ravel(), used)
         assert abs(P - ref).max() == 0.0
+
+
+def _convection_diffusion(n=40):
+    """An upwind convection-diffusion M-matrix on an n^3 grid (nonsymmetric, as the oxygen
+    Jacobians are)."""
+    e = np.ones(n)
+    T1 = sp.diags([-1.3 * e[:-1], 2.4 * e, -1.1 * e[:-1]], [-1, 0, 1])
+    eye = sp.identity(n)
+    return (sp.kron(sp.kron(T1, eye), eye) + sp.kron(sp.kron(eye, T1), eye)
+            + sp.kron(sp.kron(eye, eye), T1)).tocsr()
+
+
+@pytest.mark.parametrize("coarsening", ["RS", "PMIS"])
+def test_ruge_stuben_levels_are_pyamgs_and_the_same_in_every_run(coarsening):
+    """ruge_stuben_levels builds pyamg's ruge_stuben_solver hierarchy (the same V-cycle to
+    the last bit, given the same random state), and PMIS's random tie-breaking is seeded:
+    the same matrix gives the same levels whatever numpy's global generator holds, which
+    it leaves as it found it."""
+    import pyamg
+
+    from fvsolver.linalg.multigrid import PMIS_SEED, ruge_stuben_levels
+
+    A = _convection_diffusion()
+    b = np.random.default_rng(1).random(A.shape[0])
+    np.random.seed(PMIS_SEED)
+    cf = ("RS", {"second_pass": False}) if coarsening == "RS" else "PMIS"
+    ml = pyamg.ruge_stuben_solver(A, max_coarse=400, CF=cf)
+    ref = VCycle([(lv.A, lv.P, None) for lv in ml.levels[:-1]], ml.levels[-1].A).matvec(b)
+    outputs = []
+    for seed in (1, 2):
+        np.random.seed(seed)
+        before = np.random.get_state()[1].copy()
+        levels, coarse = ruge_stuben_levels(A, coarsening)
+        assert np.array_equal(np.random.get_state()[1], before)
+        outputs.append(VCycle(levels, coarse).matvec(b))
+    assert len(levels) + 1 == len(ml.levels) >= 3
+    assert np.array_equal(outputs[0], outputs[1])
+    assert np.array_equal(outputs[0], ref)
