@@ -187,10 +187,11 @@ def ruge_stuben_levels(A: sp.csr_matrix, coarsening: str = "RS"):
     them (classical strength, theta = 0.25; the C/F splitting ``coarsening``; classical
     interpolation; Galerkin products R A P with R = P^T), from pyamg's own functions, but
     with each level's strength matrix and splitting freed before the Galerkin product
-    (pyamg keeps them to the end of the level: ~80 B per fine cell at the oxygen stage's
-    peak) and R not kept (:class:`VCycle` applies P's transpose).  PMIS draws random
-    weights from numpy's global generator: it is seeded here (and its state restored),
-    so the same matrix gives the same levels in every run.
+    (pyamg keeps them through it; the setup's peak memory is in pyamg's strength and
+    interpolation kernels, so this measured no change of the oxygen stage's) and R not
+    kept (:class:`VCycle` applies P's transpose).  PMIS draws random weights from numpy's
+    global generator: it is seeded here (and its state restored), so the same matrix gives
+    the same levels in every run (pyamg's own call gave different ones).
 
     Returns ([(A_l, P_l, None), ...], the coarsest operator) for :class:`VCycle`."""
     from pyamg.classical import split
@@ -208,8 +209,8 @@ def ruge_stuben_levels(A: sp.csr_matrix, coarsening: str = "RS"):
         while len(levels) + 1 < RS_MAX_LEVELS and A.shape[0] > RS_MAX_COARSE:
             C = classical_strength_of_connection(A, theta=RS_THETA)
             splitting = splitters[coarsening](C)
-            fine = int(np.sum(splitting))
-            if fine in (0, len(splitting)):
+            n_coarse = int(np.sum(splitting))  # splitting: 1 for a coarse point
+            if n_coarse in (0, len(splitting)):
                 break
             P = classical_interpolation(A, C, splitting)
             del C, splitting

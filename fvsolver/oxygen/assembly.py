@@ -158,30 +158,51 @@ class OxygenSystem:
             J[s] = G * (c[Ps] - c[Ns]) + a * q[Ps] - b * q[Ns]
         return J
 
-    def face_fluxes(self, mesh: OxygenMesh, blood, c: np.ndarray) -> np.ndarray:
-        """J_f of every interior face, P -> N [c m^3/s]: the discrete flux of the module
-        docstring, the one the balance conserves (a ``linear_only`` scheme's weights act
+    def _face_data(self, weights, diag: np.ndarray) -> np.ndarray:
+        """The data array, on the faces' pattern, of the matrix with w_P x_P - w_N x_N in
+        row P and -w_P x_P + w_N x_N in row N of every interior face, (w_P, w_N) =
+        ``weights(s, G, a, b)`` per block of faces, plus ``diag`` on the diagonal (which is
+        added to)."""
+        mesh, pat = self.mesh, self.pattern
+        data = np.zeros(pat.nnz)
+        for s, G, a, b in self._blocks():
+            w_P, w_N = weights(s, G, a, b)
+            Ps, Ns = mesh.P[s], mesh.N[s]
+            pn, np_ = pat.face_positions(s, Ps, Ns)
+            np.add.at(data, pn, -w_N)
+            np.add.at(data, np_, -w_P)
+            diag += np.bincount(Ps, w_P, len(diag))
+            diag += np.bincount(Ns, w_N, len(diag))
+        data[pat.diag] += diag
+        return data
+
+    def _fluxes(self, mesh: OxygenMesh, c: np.ndarray, q: np.ndarray) -> np.ndarray:
+        """J_f per interior face for c and q = F(c) (a ``linear_only`` scheme's weights act
         on c)."""
-        q = blood.F(c)
         J = self._unlimited_fluxes(c, c if self.scheme.linear_only else q)
         if self.scheme.limited:
             J += limited_correction(self.scheme, q, mesh, mesh.F, self.q_inlet)
         return J
 
+    def face_fluxes(self, mesh: OxygenMesh, blood, c: np.ndarray) -> np.ndarray:
+        """J_f of every interior face, P -> N [c m^3/s]: the discrete flux of the module
+        docstring, the one the balance conserves."""
+        return self._fluxes(mesh, c, blood.F(c))
+
     def residual(self, mesh: OxygenMesh, blood, c: np.ndarray) -> np.ndarray:
         """R(c) of the module docstring (dead cells: R = c), face by face: R_i = the sum of
         +-J_f over i's faces + (robot/Dirichlet conductance + k_i V_i) c_i + (outflow) q_i
         - b_i."""
-        qc = c if self.scheme.linear_only else blood.F(c)
-        J = self.face_fluxes(mesh, blood, c)
+        q = blood.F(c)
+        J = self._fluxes(mesh, c, q)
         n = mesh.n
         r = np.bincount(mesh.P, J, n)
         r -= np.bincount(mesh.N, J, n)
         del J
-        r += (self.diag_L + self.K) * c + self.diag_C * qc - self.b
+        r += (self.diag_L + self.K) * c + self.diag_C * (c if self.scheme.linear_only else q)
+        r -= self.b
         if self.extra_C is not None:
-            r += (self.pattern.matrix(self.extra_C) @ blood.F(c)
-                  + self.pattern.matrix(self.extra_L) @ c)
+            r += self.pattern.matrix(self.extra_C) @ q + self.pattern.matrix(self.extra_L) @ c
         r[self.dead] = c[self.dead]
         return r
 
@@ -200,21 +221,15 @@ class OxygenSystem:
             J[i, i] = the sum of G + a F'(c_P) over the faces where i is P and of
                       G + b F'(c_N) where it is N, + robot/Dirichlet conductance
                       + outflow F'(c_i) + k_i V_i."""
-        mesh, pat = self.mesh, self.pattern
         dF = None if (c is None or self.scheme.linear_only) else blood.dF(c)
-        data = np.zeros(pat.nnz)
+        P, N = self.mesh.P, self.mesh.N
         diag = self.diag_L + self.K + (self.diag_C if dF is None else self.diag_C * dF)
-        for s, G, a, b in self._blocks():
-            Ps, Ns = mesh.P[s], mesh.N[s]
-            out_P = G + (a if dF is None else a * dF[Ps])
-            out_N = G + (b if dF is None else b * dF[Ns])
-            pn, np_ = pat.face_positions(s, Ps, Ns)
-            np.add.at(data, pn, -out_N)
-            np.add.at(data, np_, -out_P)
-            diag += np.bincount(Ps, out_P, len(diag))
-            diag += np.bincount(Ns, out_N, len(diag))
-        data[pat.diag] += diag
-        del diag
+        if dF is None:
+            data = self._face_data(lambda s, G, a, b: (G + a, G + b), diag)
+        else:
+            data = self._face_data(lambda s, G, a, b: (G + a * dF[P[s]], G + b * dF[N[s]]),
+                                   diag)
+        pat = self.pattern
         if self.extra_C is not None:
             data += self.extra_L + (self.extra_C if dF is None
                                     else self.extra_C * dF[pat.indices])
@@ -227,26 +242,16 @@ class OxygenSystem:
         """C and L of the module docstring as matrices on the faces' pattern, with
         :meth:`with_faces`'s (C = 0 for a ``linear_only`` scheme, whose convection is in
         L).  Not used by the solvers (they work face by face)."""
-        mesh, pat = self.mesh, self.pattern
-        linear = self.scheme.linear_only
-        C, L = np.zeros(pat.nnz), np.zeros(pat.nnz)
-        dC = np.zeros(mesh.n) if linear else self.diag_C.copy()
-        dL = self.diag_L + self.diag_C if linear else self.diag_L.copy()
-        for s, G, a, b in self._blocks():
-            Ps, Ns = mesh.P[s], mesh.N[s]
-            parts = [(L, dL, G + a, G + b)] if linear else [(L, dL, G, G), (C, dC, a, b)]
-            pn, np_ = pat.face_positions(s, Ps, Ns)
-            for M, d, wa, wb in parts:
-                np.add.at(M, pn, -wb)
-                np.add.at(M, np_, -wa)
-                d += np.bincount(Ps, wa, mesh.n)
-                d += np.bincount(Ns, wb, mesh.n)
-        C[pat.diag] += dC
-        L[pat.diag] += dL
+        if self.scheme.linear_only:
+            C = np.zeros(self.pattern.nnz)
+            L = self._face_data(lambda s, G, a, b: (G + a, G + b), self.diag_L + self.diag_C)
+        else:
+            C = self._face_data(lambda s, G, a, b: (a, b), self.diag_C)
+            L = self._face_data(lambda s, G, a, b: (G, G), self.diag_L)
         if self.extra_C is not None:
             C += self.extra_C
             L += self.extra_L
-        return pat.matrix(C), pat.matrix(L)
+        return self.pattern.matrix(C), self.pattern.matrix(L)
 
     def with_faces(self, dC: sp.csr_matrix, dL: sp.csr_matrix) -> "OxygenSystem":
         """This system with face matrices of the same mesh (:func:`face_matrix`) added to C
