@@ -69,14 +69,14 @@ class FacePattern:
                 self.indptr[N] + self.rank_np[s].astype(self.indptr.dtype))
 
 
-def _ranks(indptr, indices, rows, cols) -> np.ndarray:
+def _ranks(indptr, indices, longest: int, rows, cols) -> np.ndarray:
     """The place of each entry (rows[k], cols[k]), which is in the pattern, within its row:
     the number of the row's columns below cols[k] (one vectorised comparison per place of
-    the longest row)."""
+    the ``longest`` row)."""
     start = indptr[rows].astype(np.int64)
     length = indptr[rows + 1] - start
     rank = np.zeros(len(rows), np.int64)
-    for k in range(int(np.diff(indptr).max(initial=0))):
+    for k in range(longest):
         inside = k < length
         rank += inside & (indices[np.where(inside, start + k, 0)] < cols)
     return rank
@@ -99,10 +99,10 @@ def face_pattern(mesh: OxygenMesh) -> FacePattern:
     del M
     longest = int(np.diff(indptr).max(initial=0))
     rank_type = np.int8 if longest < 128 else np.int32
-    diag = (indptr[:-1] + _ranks(indptr, indices, cells, cells)).astype(idx)
+    diag = (indptr[:-1] + _ranks(indptr, indices, longest, cells, cells)).astype(idx)
     return FacePattern(indptr, indices, diag,
-                       _ranks(indptr, indices, mesh.P, mesh.N).astype(rank_type),
-                       _ranks(indptr, indices, mesh.N, mesh.P).astype(rank_type))
+                       _ranks(indptr, indices, longest, mesh.P, mesh.N).astype(rank_type),
+                       _ranks(indptr, indices, longest, mesh.N, mesh.P).astype(rank_type))
 
 
 @dataclass(frozen=True)

@@ -134,6 +134,14 @@ class LinearSolver:
         self.builds = 0
         self.fallbacks = 0
 
+    def _preconditioner(self, A: sp.csr_matrix, coarsening: str = "RS"):
+        """One V-cycle of a new hierarchy for A (geometric with symmetric sweeps where the
+        mask is known, else Ruge-Stueben levels with forward-backward sweeps)."""
+        smoothing = "symmetric" if self.mask is not None else "forward-backward"
+        self.builds += 1
+        return amg_hierarchy(A, self.mask, smoothing=smoothing,
+                             coarsening=coarsening).aspreconditioner()
+
     def _bicgstab(self, J, rhs, M, rtol: float, budget: int):
         """BiCGStab to ``rtol`` in ``budget`` / 2 iterations; if short of it, GMRES with the
         same budget.  Returns the result with the smaller residual and the BiCGStab
@@ -165,9 +173,7 @@ class LinearSolver:
                 return res.x
             self.M = None
         if self.M is None:
-            smoothing = "symmetric" if self.mask is not None else "forward-backward"
-            self.M = amg_hierarchy(J, self.mask, smoothing=smoothing).aspreconditioner()
-            self.builds += 1
+            self.M = self._preconditioner(J)
         res = krylov_solve(J, rhs, self.M, rtol=rtol, maxiter=self.MAXITER,
                            restart=self.RESTART)
         self.iterations.append(res.iterations)
@@ -181,10 +187,7 @@ class LinearSolver:
                              rtol: float) -> np.ndarray:
         """Solve J x = rhs to ``rtol``, preconditioned by one V-cycle of a hierarchy built
         for P (a fresh one per call: the Newton steps on the limited flux change P)."""
-        smoothing = "symmetric" if self.mask is not None else "forward-backward"
-        M = amg_hierarchy(P, self.mask, smoothing=smoothing,
-                          coarsening=self.NEWTON_COARSENING).aspreconditioner()
-        self.builds += 1
+        M = self._preconditioner(P, coarsening=self.NEWTON_COARSENING)
         res, its = self._bicgstab(J, rhs, M, rtol, self.NEWTON_MAXITER)
         self.iterations.append(its)
         # a step short of rtol is still taken while it lowers the linearised residual by
