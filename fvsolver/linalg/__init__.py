@@ -1,6 +1,7 @@
 """Linear algebra: multigrid V-cycles, Krylov solvers, the Stokes saddle-point solve.
 
-    multigrid   geometric Galerkin multigrid on voxel grids, Ruge-Stueben levels, VCycle
+    multigrid   geometric Galerkin multigrid on voxel grids, VCycle
+    classical   the setup of classical (Ruge-Stueben) AMG levels from pyamg's kernels
     krylov      own right-preconditioned GMRES (true-residual stopping); scipy's GMRES / CG
     blocks      the block preconditioner and saddle-point product on both cores
     saddle      solve_saddle: GMRES + block-triangular multigrid preconditioner for Stokes

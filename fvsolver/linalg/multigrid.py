@@ -38,6 +38,8 @@ import numpy as np
 import scipy.linalg as sla
 import scipy.sparse as sp
 
+from .classical import ruge_stuben_levels
+
 #: Gauss-Seidel sweeps (before, after) the coarse correction, per smoothing name
 SWEEPS = {"forward-backward": (("forward",), ("backward",)),
           "symmetric": (("forward", "backward"), ("forward", "backward"))}
@@ -163,62 +165,14 @@ def amg_hierarchy(A: sp.csr_matrix, active: np.ndarray | None = None, *,
                   smoothing: str = "forward-backward", coarsening: str = "RS"):
     """Multigrid V-cycle (:class:`VCycle`) for a block: geometric Galerkin multigrid when
     the block's point-grid mask ``active`` is known, else the levels of classical
-    Ruge-Stueben AMG (pyamg's coarsening and interpolation).  ``smoothing``: see
+    Ruge-Stueben AMG (:mod:`.classical`).  ``smoothing``: see
     :data:`SWEEPS`; "forward-backward" costs least per digit for the Stokes blocks and the
     convection-dominated oxygen Jacobians, "symmetric" needs fewer GMRES iterations for the
-    diffusion-dominated oxygen solves (docs/solver-notes.md).  ``coarsening``: pyamg's C/F
-    splitting, "RS" (classical Ruge-Stueben) or "PMIS" (De Sterck, Yang & Heys 2006: fewer
-    coarse points, smaller coarse operators; the Newton steps on the limited flux)."""
+    diffusion-dominated oxygen solves (docs/solver-notes.md).  ``coarsening``: the C/F
+    splitting of :func:`.classical.ruge_stuben_levels`, "RS" (classical Ruge-Stueben) or
+    "PMIS" (fewer coarse points, smaller coarse operators; the Newton steps on the limited
+    flux)."""
     if active is not None:
         return geometric_hierarchy(A, active, smoothing=smoothing)
     levels, coarse = ruge_stuben_levels(A, coarsening)
     return VCycle(levels, coarse, smoothing)
-
-
-#: the Ruge-Stueben setup of pyamg's ruge_stuben_solver (its defaults but the splitting)
-RS_THETA = 0.25  # classical strength of connection threshold
-RS_MAX_COARSE = 400
-RS_MAX_LEVELS = 30
-PMIS_SEED = 20261217  # PMIS breaks ties by random weights: a fixed seed, the same levels
-
-
-def ruge_stuben_levels(A: sp.csr_matrix, coarsening: str = "RS"):
-    """The levels of classical AMG for A, built as pyamg's ``ruge_stuben_solver`` builds
-    them (classical strength, theta = 0.25; the C/F splitting ``coarsening``; classical
-    interpolation; Galerkin products R A P with R = P^T), from pyamg's own functions, but
-    with each level's strength matrix and splitting freed before the Galerkin product
-    (pyamg keeps them through it; the setup's peak memory is in pyamg's strength and
-    interpolation kernels, so this measured no change of the oxygen stage's) and R not
-    kept (:class:`VCycle` applies P's transpose).  PMIS draws random weights from numpy's
-    global generator: it is seeded here (and its state restored), so the same matrix gives
-    the same levels in every run (pyamg's own call gave different ones).
-
-    Returns ([(A_l, P_l, None), ...], the coarsest operator) for :class:`VCycle`."""
-    from pyamg.classical import split
-    from pyamg.classical.interpolate import classical_interpolation
-    from pyamg.strength import classical_strength_of_connection
-
-    splitters = {"RS": lambda C: split.RS(C, second_pass=False), "PMIS": split.PMIS}
-    if coarsening not in splitters:
-        raise ValueError(f"coarsening must be one of {sorted(splitters)}, not {coarsening!r}")
-    A = sp.csr_array(A)
-    levels = []
-    state = np.random.get_state()
-    np.random.seed(PMIS_SEED)
-    try:
-        while len(levels) + 1 < RS_MAX_LEVELS and A.shape[0] > RS_MAX_COARSE:
-            C = classical_strength_of_connection(A, theta=RS_THETA)
-            splitting = splitters[coarsening](C)
-            n_coarse = int(np.sum(splitting))  # splitting: 1 for a coarse point
-            if n_coarse in (0, len(splitting)):
-                break
-            P = classical_interpolation(A, C, splitting)
-            del C, splitting
-            R = P.T.tocsr()
-            coarse = R @ A @ P
-            del R
-            levels.append((sp.csr_matrix(A), sp.csr_matrix(P), None))
-            A = coarse
-    finally:
-        np.random.set_state(state)
-    return levels, sp.csr_matrix(A)

@@ -124,17 +124,34 @@ def _convection_diffusion(n=40):
             + sp.kron(sp.kron(eye, eye), T1)).tocsr()
 
 
+def _mixed_signs(n=30):
+    """_convection_diffusion with positive off-diagonal couplings, a row without strong
+    couplings and stored zeros (as the oxygen Newton steps' preconditioning matrices have)."""
+    A = _convection_diffusion(n).tolil()
+    rng = np.random.default_rng(3)
+    for i in rng.choice(A.shape[0], 200, replace=False):
+        A[i, (i + 2 * n) % A.shape[0]] = 0.4
+    A[5, :] = 0.0
+    A[5, 5] = 1.0
+    A = A.tocsr()
+    A.data[A.indptr[7]] = 0.0  # a stored zero
+    return A
+
+
+@pytest.mark.parametrize("matrix", [_convection_diffusion, _mixed_signs])
 @pytest.mark.parametrize("coarsening", ["RS", "PMIS"])
-def test_ruge_stuben_levels_are_pyamgs_and_the_same_in_every_run(coarsening):
-    """ruge_stuben_levels builds pyamg's ruge_stuben_solver hierarchy (the same V-cycle to
-    the last bit, given the same random state), and PMIS's random tie-breaking is seeded:
-    the same matrix gives the same levels whatever numpy's global generator holds, which
-    it leaves as it found it."""
+def test_ruge_stuben_levels_are_pyamgs_and_the_same_in_every_run(coarsening, matrix):
+    """ruge_stuben_levels builds pyamg's ruge_stuben_solver hierarchy: the same C/F
+    splitting on every level, the finest level's interpolation to the last bit, the coarse
+    operators to rounding (1e-12 of their largest entry: their rows are summed in sorted
+    order here), given the same
+    random state; and PMIS's random tie-breaking is seeded: the same matrix gives the same
+    levels whatever numpy's global generator holds, which it leaves as it found it."""
     import pyamg
 
-    from fvsolver.linalg.multigrid import PMIS_SEED, ruge_stuben_levels
+    from fvsolver.linalg.classical import PMIS_SEED, ruge_stuben_levels
 
-    A = _convection_diffusion()
+    A = matrix()
     b = np.random.default_rng(1).random(A.shape[0])
     np.random.seed(PMIS_SEED)
     cf = ("RS", {"second_pass": False}) if coarsening == "RS" else "PMIS"
@@ -148,5 +165,11 @@ def test_ruge_stuben_levels_are_pyamgs_and_the_same_in_every_run(coarsening):
         assert np.array_equal(np.random.get_state()[1], before)
         outputs.append(VCycle(levels, coarse).matvec(b))
     assert len(levels) + 1 == len(ml.levels) >= 3
+    assert abs(levels[0][1] - ml.levels[0].P).max() == 0.0
+    for (A_l, P_l, _), lv in zip(levels, ml.levels):
+        assert A_l.shape == lv.A.shape and P_l.shape == lv.P.shape
+        assert abs(A_l - lv.A).max() <= 1e-12 * abs(lv.A).max()
+        assert abs(P_l - lv.P).max() <= 1e-11 * abs(lv.P).max()
+    assert abs(coarse - ml.levels[-1].A).max() <= 1e-12 * abs(ml.levels[-1].A).max()
     assert np.array_equal(outputs[0], outputs[1])
-    assert np.array_equal(outputs[0], ref)
+    assert np.abs(outputs[0] - ref).max() <= 1e-12 * np.abs(ref).max()
