@@ -32,23 +32,13 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
+from .buffers import take_arrays
+
 #: pyamg's ruge_stuben_solver defaults (all but the C/F splitting, which the caller picks)
 RS_THETA = 0.25  # classical strength of connection threshold
 RS_MAX_COARSE = 400
 RS_MAX_LEVELS = 30
 PMIS_SEED = 20261217  # PMIS breaks ties by random weights: a fixed seed, the same levels
-
-
-def _shrunk(a: np.ndarray, size: int) -> np.ndarray:
-    """a[:size] without keeping a's longer buffer (resized in place where nothing else
-    refers to it, else copied)."""
-    if a.size == size:
-        return a
-    try:
-        a.resize(size)
-        return a
-    except ValueError:  # another reference to the buffer: copy the part kept
-        return a[:size].copy()
 
 
 def strength(A: sp.csr_matrix, theta: float = RS_THETA) -> sp.csr_matrix:
@@ -61,8 +51,11 @@ def strength(A: sp.csr_matrix, theta: float = RS_THETA) -> sp.csr_matrix:
     amg_core.classical_strength_of_connection_abs(n, theta, A.indptr, A.indices, A.data,
                                                   Sp, Sj, Sx)
     nnz = int(Sp[-1])
-    Sj, Sx = _shrunk(Sj, nnz), _shrunk(Sx, nnz)
-    return _without_zeros(Sp, Sj, Sx, A.shape)
+    Sj.resize(nnz)  # in place (realloc): nothing else refers to these arrays
+    Sx.resize(nnz)
+    S = sp.csr_matrix((Sx, Sj, Sp), shape=A.shape)
+    del Sp, Sj, Sx
+    return _without_zeros(S)
 
 
 def _kept_indptr(indptr: np.ndarray, keep: np.ndarray) -> np.ndarray:
@@ -72,16 +65,18 @@ def _kept_indptr(indptr: np.ndarray, keep: np.ndarray) -> np.ndarray:
     return kept[indptr]
 
 
-def _without_zeros(Sp, Sj, Sx, shape) -> sp.csr_matrix:
-    """The CSR matrix of these arrays with its zero entries removed (Sj, Sx in place)."""
+def _without_zeros(S: sp.csr_matrix) -> sp.csr_matrix:
+    """S with its zero entries removed, in S's own arrays (S is consumed)."""
+    Sp, Sj, Sx = take_arrays(S)
     keep = Sx != 0
-    if keep.all():
-        return sp.csr_matrix((Sx, Sj, Sp), shape=shape)
-    Sp = _kept_indptr(Sp, keep)
-    m = int(Sp[-1])
-    Sj[:m], Sx[:m] = Sj[keep], Sx[keep]
-    del keep
-    return sp.csr_matrix((_shrunk(Sx, m), _shrunk(Sj, m), Sp), shape=shape)
+    if not keep.all():
+        Sp = _kept_indptr(Sp, keep)
+        m = int(Sp[-1])
+        Sj[:m], Sx[:m] = Sj[keep], Sx[keep]
+        del keep
+        Sj.resize(m)  # in place: S handed its arrays over
+        Sx.resize(m)
+    return sp.csr_matrix((Sx, Sj, Sp), shape=S.shape)
 
 
 def _off_diagonal_pattern(S: sp.csr_matrix) -> sp.csr_matrix:
@@ -126,12 +121,12 @@ def split_pmis(S: sp.csr_matrix) -> np.ndarray:
 
 def interpolation(A: sp.csr_matrix, S: sp.csr_matrix, splitting: np.ndarray) -> sp.csr_matrix:
     """Modified classical interpolation from the C points of ``splitting`` on the strong
-    couplings S (which holds A's values; it is overwritten)."""
+    couplings S (which holds A's values; S is consumed)."""
     from pyamg import amg_core
 
     n = A.shape[0]
     amg_core.remove_strong_FF_connections(n, S.indptr, S.indices, S.data, splitting)
-    S = _without_zeros(S.indptr, S.indices, S.data, S.shape)
+    S = _without_zeros(S)
     P_indptr = np.empty_like(A.indptr)
     amg_core.rs_classical_interpolation_pass1(n, S.indptr, S.indices, splitting, P_indptr)
     nnz = int(P_indptr[-1])
@@ -142,13 +137,16 @@ def interpolation(A: sp.csr_matrix, S: sp.csr_matrix, splitting: np.ndarray) -> 
     return sp.csr_matrix((P_data, P_indices, P_indptr), shape=(n, int(np.sum(splitting))))
 
 
-def ruge_stuben_levels(A: sp.csr_matrix, coarsening: str = "RS"):
+def ruge_stuben_levels(A: sp.csr_matrix, coarsening: str = "RS", coarse_dtype=np.float64):
     """The levels of classical AMG for A (module docstring), coarsened until
     ``RS_MAX_COARSE`` points or ``RS_MAX_LEVELS`` levels, with the C/F splitting
     ``coarsening`` ("RS" or "PMIS").  PMIS's random draws are seeded with ``PMIS_SEED``
     (numpy's global state restored after), so the same matrix gives the same levels in
-    every run.  Returns ([(A_l, P_l, None), ...], the coarsest operator) for
-    :class:`~fvsolver.linalg.multigrid.VCycle` (R_l = P_l^T, applied as P_l's transpose)."""
+    every run.  ``coarse_dtype``: the precision the levels below the finest are kept in
+    (each set up in float64, then converted: float32 halves their values' storage, for a
+    preconditioner whose own accuracy is far coarser than float32's).  Returns ([(A_l,
+    P_l, None), ...], the coarsest operator) for :class:`~fvsolver.linalg.multigrid.VCycle`
+    (R_l = P_l^T, applied as P_l's transpose)."""
     splitters = {"RS": split_rs, "PMIS": split_pmis}
     if coarsening not in splitters:
         raise ValueError(f"coarsening must be one of {sorted(splitters)}, not {coarsening!r}")
@@ -167,9 +165,11 @@ def ruge_stuben_levels(A: sp.csr_matrix, coarsening: str = "RS"):
             P = interpolation(A, S, splitting)
             del S, splitting
             coarse = P.T.tocsr() @ A @ P
+            if levels:  # below the finest level: A_l and P_l in coarse_dtype
+                A, P = A.astype(coarse_dtype, copy=False), P.astype(coarse_dtype, copy=False)
             levels.append((A, P, None))
             A = sp.csr_matrix(coarse)
             A.sort_indices()
     finally:
         np.random.set_state(state)
-    return levels, A
+    return levels, A.astype(coarse_dtype, copy=False) if levels else A

@@ -1,10 +1,11 @@
 """Krylov solvers with scipy's calling conventions and a stopping rule on the true residual.
 
-:func:`gmres_p` is right-preconditioned GMRES written out (the Stokes solve); :func:`krylov_solve`
-wraps scipy's BiCGStab, GMRES and CG with a multigrid preconditioner for the oxygen stage.
-Both report the iterations they ran and the true relative residual ||b - A x|| / ||b||,
-which is what the callers judge (a solver that stops short raises ConvergenceError there,
-with those numbers).
+:func:`gmres_p` is right-preconditioned GMRES written out (the Stokes solve); :func:`bicgstab`
+is BiCGStab written out with fewer vectors than scipy's (the oxygen Newton steps);
+:func:`krylov_solve` runs it, or scipy's GMRES or CG, with a multigrid preconditioner for
+the oxygen stage.  All report the iterations they ran and the true relative residual
+||b - A x|| / ||b||, which is what the callers judge (a solver that stops short raises
+ConvergenceError there, with those numbers).
 """
 
 from __future__ import annotations
@@ -36,15 +37,16 @@ class KrylovResult:
 def krylov_solve(A, b: np.ndarray, M, *,
                  method: Literal["bicgstab", "gmres", "cg"] = "gmres",
                  rtol: float, maxiter: int, restart: int = 60) -> KrylovResult:
-    """Solve A x = b by scipy's BiCGStab, GMRES (restarted every ``restart`` iterations) or
-    CG, preconditioned by M, from x = 0, stopping by scipy's test ||r|| <= rtol ||b|| or
-    after ``maxiter`` iterations.  Returns x, the iterations run and the true residual.
+    """Solve A x = b by BiCGStab (:func:`bicgstab`), scipy's GMRES (restarted every
+    ``restart`` iterations) or CG, preconditioned by M, from x = 0, stopping by scipy's
+    test ||r|| <= rtol ||b|| or after ``maxiter`` iterations.  Returns x, the iterations
+    run and the true residual.
 
-    Storage beside A and M: BiCGStab (van der Vorst 1992) keeps ~10 vectors whatever the
-    iteration count, and each of its iterations applies A and M twice; GMRES keeps
+    Storage beside A and M: BiCGStab (:func:`bicgstab`) keeps 4 vectors besides b and up
+    to 3 transient ones, and each of its iterations applies A and M twice; GMRES keeps
     restart + 1 basis vectors and applies A and M once per iteration; CG ~5 vectors.
     """
-    from scipy.sparse.linalg import bicgstab, cg, gmres
+    from scipy.sparse.linalg import cg, gmres
 
     bn = float(np.linalg.norm(b))
     if bn == 0.0:
@@ -60,12 +62,83 @@ def krylov_solve(A, b: np.ndarray, M, *,
                      maxiter=max(1, maxiter // restart), M=M, callback=cb,
                      callback_type="pr_norm")
     elif method == "bicgstab":
-        x, _ = bicgstab(A, b, rtol=rtol, atol=0.0, maxiter=maxiter, M=M, callback=cb)
+        x, count[0] = bicgstab(A, b, M, rtol=rtol, maxiter=maxiter)
     elif method == "cg":
         x, _ = cg(A, b, rtol=rtol, atol=0.0, maxiter=maxiter, M=M, callback=cb)
     else:
         raise ValueError(f"method must be 'bicgstab', 'gmres' or 'cg', not {method!r}")
-    return KrylovResult(x, count[0], float(np.linalg.norm(b - A @ x) / bn))
+    r = A @ x
+    np.subtract(b, r, out=r)
+    return KrylovResult(x, count[0], float(np.linalg.norm(r) / bn))
+
+
+def bicgstab(A, b: np.ndarray, M, *, rtol: float, maxiter: int) -> tuple[np.ndarray, int]:
+    """BiCGStab (van der Vorst 1992), right-preconditioned by M (None: none), from x = 0:
+    scipy's ``bicgstab`` step for step (the same scalars, updates, stopping test ||r|| <
+    rtol ||b|| at the start of an iteration and after its first half, and breakdown tests:
+    the same iterates to the last bit, a test), with its vectors reused in place: x, r
+    (which is also the half step's s), p and v kept (r~ is b), the preconditioned
+    directions and t transient.  scipy's keeps ten and forms a temporary in most updates:
+    on the oxygen Newton steps (half Y-vein, 50 um) this cut their Krylov solves' peak by
+    0.025 kB per cell.  Returns x and the iterations completed (an iteration that stops at
+    its half step is not counted, as scipy's callback does not count it); on a breakdown
+    (r~.r or omega below eps^2, r~.v = 0) it returns the iterate so far, which the caller
+    judges by its residual."""
+    from scipy.sparse.linalg import aslinearoperator
+
+    A = aslinearoperator(A)
+    precondition = (lambda y: y.copy()) if M is None else aslinearoperator(M).matvec
+    atol = rtol * float(np.linalg.norm(b))
+    tiny = np.finfo(float).eps ** 2
+    x = np.zeros_like(b)
+    r = b.copy()
+    r0 = b  # the shadow residual r~ = r(0) = b, never updated (and b is not changed)
+    p = v = None
+    rho_prev = omega = alpha = None
+    for it in range(maxiter):
+        if np.linalg.norm(r) < atol:
+            return x, it
+        rho = np.dot(r0, r)
+        if abs(rho) < tiny:
+            return x, it
+        if it > 0:
+            if abs(omega) < tiny:
+                return x, it
+            beta = (rho / rho_prev) * (alpha / omega)
+            v *= omega  # p <- r + beta (p - omega v); v is recomputed below
+            p -= v
+            p *= beta
+            p += r
+        else:
+            p = r.copy()
+        del v
+        phat = precondition(p)
+        if phat is p:  # scaled in place below
+            phat = p.copy()
+        v = A.matvec(phat)
+        rv = np.dot(r0, v)
+        if rv == 0:
+            return x, it
+        alpha = rho / rv
+        r -= alpha * v  # r is now the half step's s
+        phat *= alpha
+        x += phat
+        del phat
+        if np.linalg.norm(r) < atol:
+            return x, it
+        shat = precondition(r)
+        if shat is r:
+            shat = r.copy()
+        t = A.matvec(shat)
+        omega = np.dot(t, r) / np.dot(t, t)
+        shat *= omega
+        x += shat
+        del shat
+        t *= omega
+        r -= t
+        del t
+        rho_prev = rho
+    return x, maxiter
 
 
 def gmres_p(K, b, P, *, rtol=1e-9, restart=20, maxiter=1000, callback=None):

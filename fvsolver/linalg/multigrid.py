@@ -45,13 +45,22 @@ SWEEPS = {"forward-backward": (("forward",), ("backward",)),
           "symmetric": (("forward", "backward"), ("forward", "backward"))}
 
 
+def _real(M) -> sp.csr_matrix:
+    """M as CSR in its own precision if that is float32 or float64, else in float64."""
+    dtype = M.dtype if M.dtype in (np.float32, np.float64) else np.float64
+    return sp.csr_matrix(M, dtype=dtype)
+
+
 class VCycle:
     """One multigrid V-cycle x = V b (an approximation of A^{-1} b), see the module docstring.
 
     levels: [(A_0, P_0, R_0), (A_1, P_1, R_1), ...] from the finest level down (prolongation
     P_l, restriction R_l, A_{l+1} = R_l A_l P_l); coarse: the coarsest operator (solved by
     its pseudo-inverse).  R_l None: R_l = P_l^T, applied as the transpose of P_l's arrays
-    (no copy of them; the product costs ~30 % more than with R_l's own CSR arrays).
+    (no copy of them; the product costs ~30 % more than with R_l's own CSR arrays).  Each
+    level is kept in its operator's precision, float64 or float32 (the coarse levels of
+    :func:`.classical.ruge_stuben_levels` with ``coarse_dtype``), and the vectors passed
+    between two levels are converted to the coarser one's.
     """
 
     def __init__(self, levels, coarse, smoothing: str = "forward-backward"):
@@ -63,11 +72,12 @@ class VCycle:
         self.smoothing = smoothing
         self.levels = []
         for A, P, R in levels:
-            A, P = sp.csr_matrix(A, dtype=float), sp.csr_matrix(P, dtype=float)
-            R = P.T if R is None else sp.csr_matrix(R, dtype=float)
+            A, P = _real(A), _real(P)
+            R = P.T if R is None else _real(R)
             self.levels.append((A, P, R))
-        coarse = sp.csr_matrix(coarse, dtype=float)
-        self.coarse_inverse = sla.pinv(coarse.toarray()) if coarse.shape[0] else np.zeros((0, 0))
+        coarse = _real(coarse)
+        self.coarse_inverse = (sla.pinv(coarse.toarray()) if coarse.shape[0]
+                               else np.zeros((0, 0))).astype(coarse.dtype)
         self.n = self.levels[0][0].shape[0] if self.levels else coarse.shape[0]
         self.shape = (self.n, self.n)
         self._coarse_nnz = coarse.nnz
@@ -92,7 +102,14 @@ class VCycle:
         x = np.zeros_like(b)
         for d in pre:
             self._sweep(A, x, b, d)
-        x += P @ self._cycle(level + 1, R @ (b - A @ x))
+        r = A @ x
+        np.subtract(b, r, out=r)
+        below = (self.levels[level + 1][0] if level + 1 < len(self.levels)
+                 else self.coarse_inverse).dtype
+        e = self._cycle(level + 1, (R @ r).astype(below, copy=False))
+        del r
+        x += P @ e
+        del e
         for d in post:
             self._sweep(A, x, b, d)
         return x
@@ -162,7 +179,8 @@ def geometric_hierarchy(A: sp.csr_matrix, active: np.ndarray, *, max_coarse: int
 
 
 def amg_hierarchy(A: sp.csr_matrix, active: np.ndarray | None = None, *,
-                  smoothing: str = "forward-backward", coarsening: str = "RS"):
+                  smoothing: str = "forward-backward", coarsening: str = "RS",
+                  coarse_dtype=np.float64):
     """Multigrid V-cycle (:class:`VCycle`) for a block: geometric Galerkin multigrid when
     the block's point-grid mask ``active`` is known, else the levels of classical
     Ruge-Stueben AMG (:mod:`.classical`).  ``smoothing``: see
@@ -171,8 +189,8 @@ def amg_hierarchy(A: sp.csr_matrix, active: np.ndarray | None = None, *,
     diffusion-dominated oxygen solves (docs/solver-notes.md).  ``coarsening``: the C/F
     splitting of :func:`.classical.ruge_stuben_levels`, "RS" (classical Ruge-Stueben) or
     "PMIS" (fewer coarse points, smaller coarse operators; the Newton steps on the limited
-    flux)."""
+    flux); ``coarse_dtype``: the AMG levels' precision below the finest."""
     if active is not None:
         return geometric_hierarchy(A, active, smoothing=smoothing)
-    levels, coarse = ruge_stuben_levels(A, coarsening)
+    levels, coarse = ruge_stuben_levels(A, coarsening, coarse_dtype)
     return VCycle(levels, coarse, smoothing)

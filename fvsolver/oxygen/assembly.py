@@ -29,12 +29,9 @@ import numpy as np
 import scipy.sparse as sp
 
 from .mesh import OxygenMesh, index_dtype
-from .schemes import Scheme, limited_correction, limited_jacobian
+from .schemes import FACE_BLOCK, Scheme, limited_correction, limited_jacobian
 
 log = logging.getLogger(__name__)
-
-
-FACE_BLOCK = 2 ** 18  # interior faces per block in the face loops below
 
 
 @dataclass(frozen=True)

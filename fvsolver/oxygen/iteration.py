@@ -125,6 +125,10 @@ class LinearSolver:
     # on the half Y-vein, the same Newton steps (50 um: full 13, fraction 11, wall_avoid 13
     # against 14) and BiCGStab totals within 10 %, ~55 B per cell less at the peak
     NEWTON_COARSENING = "PMIS"
+    # ... and its levels below the finest in float32 (their values' storage halved: 0.03 kB
+    # per cell of the Krylov solve's peak; the same Newton steps and iterations on the 50 um
+    # half Y-vein).  The other hierarchies, used to tighter tolerances, stay in float64.
+    NEWTON_COARSE_DTYPE = np.float32
 
     def __init__(self, mask, rtol, geometric: bool):
         self.mask = mask if geometric else None
@@ -134,13 +138,14 @@ class LinearSolver:
         self.builds = 0
         self.fallbacks = 0
 
-    def _preconditioner(self, A: sp.csr_matrix, coarsening: str = "RS"):
+    def _preconditioner(self, A: sp.csr_matrix, coarsening: str = "RS",
+                        coarse_dtype=np.float64):
         """One V-cycle of a new hierarchy for A (geometric with symmetric sweeps where the
         mask is known, else Ruge-Stueben levels with forward-backward sweeps)."""
         smoothing = "symmetric" if self.mask is not None else "forward-backward"
         self.builds += 1
-        return amg_hierarchy(A, self.mask, smoothing=smoothing,
-                             coarsening=coarsening).aspreconditioner()
+        return amg_hierarchy(A, self.mask, smoothing=smoothing, coarsening=coarsening,
+                             coarse_dtype=coarse_dtype).aspreconditioner()
 
     def _bicgstab(self, J, rhs, M, rtol: float, budget: int):
         """BiCGStab to ``rtol`` in ``budget`` / 2 iterations; if short of it, GMRES with the
@@ -187,7 +192,7 @@ class LinearSolver:
                              rtol: float) -> np.ndarray:
         """Solve J x = rhs to ``rtol``, preconditioned by one V-cycle of a hierarchy built
         for P (a fresh one per call: the Newton steps on the limited flux change P)."""
-        M = self._preconditioner(P, coarsening=self.NEWTON_COARSENING)
+        M = self._preconditioner(P, self.NEWTON_COARSENING, self.NEWTON_COARSE_DTYPE)
         res, its = self._bicgstab(J, rhs, M, rtol, self.NEWTON_MAXITER)
         self.iterations.append(its)
         # a step short of rtol is still taken while it lowers the linearised residual by

@@ -122,7 +122,7 @@ SCHEMES = {s.name: s for s in (
 
 SMOOTH_EPS = 1e-2  # vanalbada_smooth: the limiter is linear below 1 % of the local values
 SMOOTH_FLOOR = 1e-6  # ... and below 1e-6 of the inlet value (where the values vanish)
-FACE_BLOCK = 1 << 18  # faces per block of the limiters' temporaries (:func:`face_blocks`)
+FACE_BLOCK = 1 << 16  # faces per block of the face loops' temporaries (:func:`face_blocks`)
 
 
 def auto_scheme(red_cells: bool, grid_aligned_flow: bool) -> str:
@@ -269,7 +269,9 @@ def _face_jacobian(mesh, n: int, F, stencil, weights, col_scale=None):
     in place and the arrays cut to the entries left.  A triplet list and its conversion
     were 0.5 kB per cell of the oxygen stage's peak; summing the diagonal first (each face
     gives two of its six entries there) cut the arrays from 18 to 13 entries per cell before
-    the merge (9.5 after) on the half Y-vein, and the blocks the face arrays' 0.13 kB."""
+    the merge (9.75 after) on the half Y-vein, and the blocks the face arrays' 0.13 kB; the
+    merged arrays are cut to size in place (a copy of them was 0.11 kB per cell above the
+    13 entries)."""
     import scipy.sparse as sp
 
     def parts(s, faces, cells, w=(None, None, None)):
@@ -321,12 +323,12 @@ def _face_jacobian(mesh, n: int, F, stencil, weights, col_scale=None):
     data[indptr[:-1]] = diag
     del fill, diag
     T = sp.csr_matrix((data, indices, indptr), shape=(n, n))
-    del data, indices
-    T.sum_duplicates()
-    if T.data.base is not None and T.data.base.size > T.nnz:
-        # duplicates merged leave the arrays as views of the longer ones: copy them out
-        T = sp.csr_matrix((T.data.copy(), T.indices.copy(), T.indptr.copy()), shape=(n, n))
-    return T
+    T.sum_duplicates()  # in data and indices: sorted and merged into their first T.nnz
+    nnz = T.nnz
+    del T  # and the views of the merged entries it holds
+    data.resize(nnz)  # in place (realloc): nothing else refers to these arrays now
+    indices.resize(nnz)
+    return sp.csr_matrix((data, indices, indptr), shape=(n, n))
 
 
 def limited_jacobian(scheme, q, mesh, F, q_inlet=None, col_scale=None):

@@ -133,3 +133,28 @@ def test_helpers_change_nothing_to_the_last_bit():
     x2, i2 = solve_saddle(blocks, B, b, rtol=1e-10, workers=2)
     assert i1.iterations == i2.iterations
     np.testing.assert_array_equal(x1, x2)
+
+
+@pytest.mark.parametrize("rtol", [1e-2, 1e-6, 1e-10])
+def test_bicgstab_takes_scipys_steps(rtol):
+    """bicgstab (vectors reused in place) gives scipy's BiCGStab iterates to the last bit
+    and counts the iterations scipy's callback counts, with a multigrid preconditioner."""
+    import scipy.sparse.linalg as sla
+
+    from fvsolver.linalg import amg_hierarchy
+    from fvsolver.linalg.krylov import bicgstab
+
+    n = 12
+    e = np.ones(n)
+    T1 = sp.diags([-1.3 * e[:-1], 2.4 * e, -1.1 * e[:-1]], [-1, 0, 1])
+    I1 = sp.identity(n)
+    A = (sp.kron(sp.kron(T1, I1), I1) + sp.kron(sp.kron(I1, T1), I1)
+         + sp.kron(sp.kron(I1, I1), T1)).tocsr()
+    b = np.random.default_rng(2).random(A.shape[0])
+    M = amg_hierarchy(A, coarsening="PMIS").aspreconditioner()
+    count = [0]
+    ref, _ = sla.bicgstab(A, b, rtol=rtol, atol=0.0, maxiter=100, M=M,
+                          callback=lambda _: count.__setitem__(0, count[0] + 1))
+    x, its = bicgstab(A, b, M, rtol=rtol, maxiter=100)
+    assert its == count[0] > 0
+    assert np.array_equal(x, ref)

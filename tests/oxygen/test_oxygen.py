@@ -423,9 +423,11 @@ def test_preconditioning_matrix_lumps_the_positive_couplings_and_keeps_row_sums(
 
 
 def test_newton_operator_is_the_jacobian_it_does_not_assemble():
-    """J = P + T_out - diag(T_out^+ 1) applied as an operator equals J_up + T, and P, on
-    J_up's own pattern (its index arrays), is the lumped matrix of the test above but for
-    T's negative entries outside that pattern (they stay in T_out)."""
+    """J = P + T_out - diag(T_out^+ 1) applied as an operator equals J_up + T with T_out's
+    entries (T's positive off-diagonal ones and those outside J_up's pattern) rounded to
+    float32, within that rounding of J_up + T itself; and P, on J_up's own pattern (its
+    index arrays), is the lumped matrix of the test above but for T's negative entries
+    outside that pattern (they stay in T_out)."""
     import numpy as np
     import scipy.sparse as sp
 
@@ -445,6 +447,33 @@ def test_newton_operator_is_the_jacobian_it_does_not_assemble():
     op, P = newton_operators(J_up.copy(), T.copy())
     assert np.allclose(P.toarray(), P_ref.toarray(), rtol=0, atol=1e-13)
     assert np.array_equal(P.indices, indices)
+    T_out = (((Td > 0) & ~np.eye(n, dtype=bool)) | ~pattern) & (Td != 0)
+    assert T_out.sum() > 50
+    J32 = J_up.toarray() + np.where(T_out, Td.astype(np.float32).astype(float), Td)
     V = rng.standard_normal((n, 3))
     for v in V.T:
-        assert np.allclose(op @ v, J @ v, rtol=0, atol=1e-12)
+        assert np.allclose(op @ v, J32 @ v, rtol=0, atol=1e-12)
+        assert np.all(np.abs(op @ v - J @ v) <= 2.0 ** -24 * (np.abs(Td) @ np.abs(v)) + 1e-12)
+        assert np.abs(op @ v - J @ v).max() > 1e-12  # the rounding the test is about
+
+
+def test_single_precision_rows_apply_their_matrix_block_by_block():
+    """SingleRows (T_out's float32 store) adds (M - diag(d)) v for M with its values rounded
+    to float32, whatever its block of rows (empty rows and blocks included)."""
+    import numpy as np
+    import scipy.sparse as sp
+
+    from fvsolver.oxygen.preconditioning import SingleRows
+
+    n = 40
+    M = sp.random(n, n, density=0.15, format="csr", random_state=4)
+    M = sp.csr_matrix(M.toarray() * (np.arange(n) % 5 != 0)[:, None])  # empty rows
+    rng = np.random.default_rng(5)
+    v, d, base = rng.standard_normal(n), rng.standard_normal(n), rng.standard_normal(n)
+    M32 = M.toarray().astype(np.float32).astype(float)
+    for block in (1, 7, n, 2 * n):
+        S = SingleRows(M.indptr, M.indices, M.data.astype(np.float32), M.shape, block)
+        out = base.copy()
+        S.add_product(v, out, d)
+        assert np.allclose(out, base + M32 @ v - d * v, rtol=0, atol=1e-13)
+        assert S.nnz == M.nnz
