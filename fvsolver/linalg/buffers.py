@@ -4,7 +4,10 @@ The oxygen stage builds its matrices in arrays longer than their final contents
 (duplicates merged, entries moved out) and cuts them with ``ndarray.resize`` (a realloc:
 no second copy while both sizes would be alive).  numpy resizes only an array nothing else
 refers to, so the frame that cuts an array must hold the only reference to it: a matrix
-whose arrays are to be cut hands them over with :func:`take_arrays`.
+whose arrays are to be cut hands them over with :func:`take_arrays`.  Under a tracer or a
+profiler (a debugger, coverage, cProfile) the interpreter holds more references and the
+resize is refused; each call site then copies the part kept (the same results, with the
+copy's memory).
 """
 
 from __future__ import annotations

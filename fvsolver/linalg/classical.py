@@ -51,8 +51,11 @@ def strength(A: sp.csr_matrix, theta: float = RS_THETA) -> sp.csr_matrix:
     amg_core.classical_strength_of_connection_abs(n, theta, A.indptr, A.indices, A.data,
                                                   Sp, Sj, Sx)
     nnz = int(Sp[-1])
-    Sj.resize(nnz)  # in place (realloc): nothing else refers to these arrays
-    Sx.resize(nnz)
+    try:
+        Sj.resize(nnz)  # in place (realloc): nothing else refers to these arrays
+        Sx.resize(nnz)
+    except ValueError:  # a tracer or profiler refers to them (buffers)
+        Sj, Sx = Sj[:nnz].copy(), Sx[:nnz].copy()
     S = sp.csr_matrix((Sx, Sj, Sp), shape=A.shape)
     del Sp, Sj, Sx
     return _without_zeros(S)
@@ -74,8 +77,11 @@ def _without_zeros(S: sp.csr_matrix) -> sp.csr_matrix:
         m = int(Sp[-1])
         Sj[:m], Sx[:m] = Sj[keep], Sx[keep]
         del keep
-        Sj.resize(m)  # in place: S handed its arrays over
-        Sx.resize(m)
+        try:
+            Sj.resize(m)  # in place: S handed its arrays over
+            Sx.resize(m)
+        except ValueError:  # a tracer or profiler refers to them (buffers)
+            Sj, Sx = Sj[:m].copy(), Sx[:m].copy()
     return sp.csr_matrix((Sx, Sj, Sp), shape=S.shape)
 
 

@@ -106,7 +106,8 @@ class VCycle:
         np.subtract(b, r, out=r)
         below = (self.levels[level + 1][0] if level + 1 < len(self.levels)
                  else self.coarse_inverse).dtype
-        e = self._cycle(level + 1, (R @ r).astype(below, copy=False))
+        r = (R @ r).astype(below, copy=False)  # the fine residual freed before descending
+        e = self._cycle(level + 1, r)
         del r
         x += P @ e
         del e

@@ -29,7 +29,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .mesh import OxygenMesh, index_dtype
-from .schemes import FACE_BLOCK, Scheme, limited_correction, limited_jacobian
+from .schemes import FACE_BLOCK, Scheme, add_counts, limited_correction, limited_jacobian
 
 log = logging.getLogger(__name__)
 
@@ -168,8 +168,8 @@ class OxygenSystem:
             pn, np_ = pat.face_positions(s, Ps, Ns)
             np.add.at(data, pn, -w_N)
             np.add.at(data, np_, -w_P)
-            diag += np.bincount(Ps, w_P, len(diag))
-            diag += np.bincount(Ns, w_N, len(diag))
+            add_counts(diag, Ps, w_P)
+            add_counts(diag, Ns, w_N)
         data[pat.diag] += diag
         return data
 

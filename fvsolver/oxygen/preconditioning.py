@@ -128,7 +128,7 @@ def newton_operators(J_up: sp.csr_matrix, T: sp.csr_matrix) -> tuple:
     try:
         t_ind.resize(kept)  # in place (realloc): T handed its arrays over
         t_val.resize(kept)
-    except ValueError:  # T's arrays were views of other arrays (a T not built here)
+    except ValueError:  # views of other arrays (a T not built here), or a tracer (buffers)
         t_ind, t_val = t_ind[:kept].copy(), t_val[:kept].copy()
     values = t_val.astype(np.float32)
     del t_val

@@ -228,6 +228,16 @@ class _FaceBlock:
         self.UU_P, self.DD_N, self.inlet_face = mesh.UU_P[s], mesh.DD_N[s], mesh.inlet_face[s]
 
 
+def add_counts(out: np.ndarray, idx: np.ndarray, weights: np.ndarray | None = None):
+    """out[i] += the number of entries idx == i (or the sum of their weights), over the
+    range of cells idx spans: the face loops work block by block, and a bincount over all
+    cells per block made the limited Jacobian's time grow with the number of blocks."""
+    if len(idx):
+        lo = int(idx.min())
+        counts = np.bincount(idx - lo, weights)
+        out[lo:lo + len(counts)] += counts
+
+
 def face_blocks(mesh, F):
     """(slice, faces, F) per block of ``FACE_BLOCK`` interior faces.  The limiters work
     face by face, with some twenty face-sized temporaries; by blocks those are block-sized
@@ -289,7 +299,7 @@ def _face_jacobian(mesh, n: int, F, stencil, weights, col_scale=None):
     per_row = np.ones(n, np.int64)  # the diagonal's slot
     for s, faces, Fs in face_blocks(mesh, F):
         for rows, cols, _ in parts(s, faces, stencil(faces, Fs)):
-            per_row += np.bincount(rows[rows != cols], minlength=n)
+            add_counts(per_row, rows[rows != cols])
     idx = np.int32 if n < 2 ** 31 and per_row.sum() < 2 ** 31 else np.int64
     indptr = np.zeros(n + 1, idx)
     np.cumsum(per_row, out=indptr[1:])
@@ -304,12 +314,15 @@ def _face_jacobian(mesh, n: int, F, stencil, weights, col_scale=None):
             if col_scale is not None:
                 vals = vals * col_scale[cols]
             on = rows == cols
-            diag += np.bincount(rows[on], vals[on], n)
+            add_counts(diag, rows[on], vals[on])
             off = ~on
             rows, cols, vals = rows[off], cols[off], vals[off]
-            k = np.bincount(rows, minlength=n)
+            if not len(rows):
+                continue
+            lo = int(rows.min())  # the part's rows span [lo, lo + len(k))
+            k = np.bincount(rows - lo)
             pos = fill[rows]
-            again = np.flatnonzero(k[rows] > 1)  # rows with several faces in this part
+            again = np.flatnonzero(k[rows - lo] > 1)  # rows with several faces in this part
             if len(again):
                 order = again[np.argsort(rows[again], kind="stable")]
                 r = rows[order]
@@ -318,7 +331,7 @@ def _face_jacobian(mesh, n: int, F, stencil, weights, col_scale=None):
                 pos[order] += run - start
             indices[pos] = cols
             data[pos] = vals
-            fill += k
+            fill[lo:lo + len(k)] += k
         del cells, w
     data[indptr[:-1]] = diag
     del fill, diag
@@ -326,8 +339,11 @@ def _face_jacobian(mesh, n: int, F, stencil, weights, col_scale=None):
     T.sum_duplicates()  # in data and indices: sorted and merged into their first T.nnz
     nnz = T.nnz
     del T  # and the views of the merged entries it holds
-    data.resize(nnz)  # in place (realloc): nothing else refers to these arrays now
-    indices.resize(nnz)
+    try:
+        data.resize(nnz)  # in place (realloc): nothing else refers to these arrays now
+        indices.resize(nnz)
+    except ValueError:  # a tracer or profiler refers to them (fvsolver.linalg.buffers)
+        data, indices = data[:nnz].copy(), indices[:nnz].copy()
     return sp.csr_matrix((data, indices, indptr), shape=(n, n))
 
 

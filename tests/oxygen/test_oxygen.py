@@ -477,3 +477,48 @@ def test_single_precision_rows_apply_their_matrix_block_by_block():
         S.add_product(v, out, d)
         assert np.allclose(out, base + M32 @ v - d * v, rtol=0, atol=1e-13)
         assert S.nnz == M.nnz
+
+
+def test_matrices_cut_in_place_are_the_same_under_a_tracer():
+    """The limited Jacobian, the Newton operators and the AMG levels cut their arrays in
+    place (ndarray.resize); under a tracer (a debugger, coverage) numpy refuses the resize
+    and they copy instead: the same matrices either way."""
+    import sys
+
+    import numpy as np
+
+    from fvsolver import case_from_dict
+    from fvsolver.axisymmetric import build_rz, poiseuille_rz, rz_mesh
+    from fvsolver.linalg.classical import ruge_stuben_levels
+    from fvsolver.oxygen import blood_model
+    from fvsolver.oxygen.assembly import assemble
+    from fvsolver.oxygen.iteration import newton_operators
+    from fvsolver.oxygen.schemes import SCHEMES
+
+    case = case_from_dict({"geometry": {"kind": "straight_vein", "length": 2e-3},
+                           "grid": {"mode": "axisymmetric", "spacing": 0.05e-3}})
+    geo = build_rz(case)
+    mesh = rz_mesh(geo, poiseuille_rz(geo, case.flow))
+    h, blood = blood_model(geo, case.oxygen)
+    system = assemble(mesh, SCHEMES["vanalbada_smooth"], 1e-9, blood, 5e21, np.zeros(mesh.n),
+                      True)
+    c = 5e21 * (0.2 + 0.8 * np.random.default_rng(3).random(mesh.n))
+    v = np.random.default_rng(4).standard_normal(mesh.n)
+
+    def build():
+        T = system.limited_jacobian(mesh, blood, c)
+        T_dense = T.toarray()
+        J, P = newton_operators(system.jacobian(blood, c), T)
+        levels, coarse = ruge_stuben_levels(P, "PMIS")
+        return T_dense, J @ v, P.toarray(), [L[0].toarray() for L in levels], coarse.toarray()
+
+    plain = build()
+    sys.settrace(lambda frame, event, arg: None)
+    try:
+        traced = build()
+    finally:
+        sys.settrace(None)
+    assert len(plain[3]) == len(traced[3]) >= 2
+    for a, b in zip(plain[:3] + (plain[4],), traced[:3] + (traced[4],)):
+        assert np.array_equal(a, b)
+    assert all(np.array_equal(a, b) for a, b in zip(plain[3], traced[3]))
