@@ -28,8 +28,9 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 import scipy.sparse as sp
 
+from .faceblocks import add_counts, face_blocks
 from .mesh import OxygenMesh, index_dtype
-from .schemes import FACE_BLOCK, Scheme, add_counts, limited_correction, limited_jacobian
+from .schemes import Scheme, limited_correction, limited_jacobian
 
 log = logging.getLogger(__name__)
 
@@ -141,10 +142,9 @@ class OxygenSystem:
     def _blocks(self):
         """(slice, G, a, b) per block of interior faces: D_eff g and the scheme's weights."""
         mesh = self.mesh
-        for start in range(0, len(mesh.P), FACE_BLOCK):
-            s = slice(start, min(start + FACE_BLOCK, len(mesh.P)))
+        for s, _, F in face_blocks(mesh, mesh.F):
             G = self.D_eff * mesh.g[s]
-            yield (s, G, *self.scheme.weights(G, mesh.F[s]))
+            yield (s, G, *self.scheme.weights(G, F))
 
     def _unlimited_fluxes(self, c: np.ndarray, q: np.ndarray) -> np.ndarray:
         """D_eff g (c_P - c_N) + a q_P - b q_N per interior face."""

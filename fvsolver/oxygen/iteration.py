@@ -95,9 +95,10 @@ class LinearSolver:
     and the hierarchy is rebuilt only if that does not reach the tolerance (the Jacobian
     changes little between late Newton steps).
 
-    Newton steps on the limited flux (:meth:`solve_preconditioned`) use BiCGStab: ~10
-    vectors of storage, against GMRES(30)'s 31 basis vectors, which were the oxygen stage's
-    peak there (0.25 kB per cell; docs/solver-notes.md).  One BiCGStab iteration applies J
+    Newton steps on the limited flux (:meth:`solve_preconditioned`) use BiCGStab
+    (:func:`fvsolver.linalg.krylov.bicgstab`: 4 vectors besides the right-hand side and up
+    to 3 transient ones), against GMRES(30)'s 31 basis vectors, which were the oxygen
+    stage's peak there (0.25 kB per cell; docs/solver-notes.md).  One BiCGStab iteration applies J
     and the V-cycle twice, so it gets half GMRES's budget of iterations.  Measured on the
     half Y-vein (smooth limiter): the same Newton steps to the tolerance, in less time (50
     um, full: 27 s against 34 s).  A solve BiCGStab does not finish (it has no minimisation

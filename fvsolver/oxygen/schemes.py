@@ -43,6 +43,8 @@ from typing import Callable
 
 import numpy as np
 
+from .faceblocks import add_counts, face_blocks
+
 
 def bernoulli(x: np.ndarray) -> np.ndarray:
     """B(x) = x / (e^x - 1), with B(0) = 1, evaluated without overflow or cancellation."""
@@ -122,7 +124,6 @@ SCHEMES = {s.name: s for s in (
 
 SMOOTH_EPS = 1e-2  # vanalbada_smooth: the limiter is linear below 1 % of the local values
 SMOOTH_FLOOR = 1e-6  # ... and below 1e-6 of the inlet value (where the values vanish)
-FACE_BLOCK = 1 << 16  # faces per block of the face loops' temporaries (:func:`face_blocks`)
 
 
 def auto_scheme(red_cells: bool, grid_aligned_flow: bool) -> str:
@@ -217,35 +218,6 @@ def _smooth_limiter(q, mesh, F, q_inlet, derivatives: bool = True, scale=None):
 def _limiter_scale(q, q_inlet) -> float:
     """The smooth limiter's floor scale: the inlet value, else the largest |q|."""
     return q_inlet if q_inlet else float(np.abs(q).max(initial=0.0))
-
-
-class _FaceBlock:
-    """A contiguous block of a mesh's interior faces (views, no copies): what the limiters
-    read of a mesh."""
-
-    def __init__(self, mesh, s: slice):
-        self.P, self.N = mesh.P[s], mesh.N[s]
-        self.UU_P, self.DD_N, self.inlet_face = mesh.UU_P[s], mesh.DD_N[s], mesh.inlet_face[s]
-
-
-def add_counts(out: np.ndarray, idx: np.ndarray, weights: np.ndarray | None = None):
-    """out[i] += the number of entries idx == i (or the sum of their weights), over the
-    range of cells idx spans: the face loops work block by block, and a bincount over all
-    cells per block made the limited Jacobian's time grow with the number of blocks."""
-    if len(idx):
-        lo = int(idx.min())
-        counts = np.bincount(idx - lo, weights)
-        out[lo:lo + len(counts)] += counts
-
-
-def face_blocks(mesh, F):
-    """(slice, faces, F) per block of ``FACE_BLOCK`` interior faces.  The limiters work
-    face by face, with some twenty face-sized temporaries; by blocks those are block-sized
-    (on the whole mesh they were ~0.4 kB per cell of the oxygen stage's peak)."""
-    nf = len(mesh.P)
-    for start in range(0, nf, FACE_BLOCK):
-        s = slice(start, min(start + FACE_BLOCK, nf))
-        yield s, _FaceBlock(mesh, s), F[s]
 
 
 def limited_correction(scheme, q, mesh, F, q_inlet=None) -> np.ndarray:

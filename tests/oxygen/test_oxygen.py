@@ -252,6 +252,7 @@ def test_limited_jacobian_by_blocks_on_merged_cells_matches_finite_differences(m
     with central differences of the blocked residual."""
     import numpy as np
 
+    import fvsolver.oxygen.faceblocks as faceblocks
     import fvsolver.oxygen.schemes as schemes
     from fvsolver import case_from_dict
     from fvsolver.flow import solve_flow
@@ -259,12 +260,12 @@ def test_limited_jacobian_by_blocks_on_merged_cells_matches_finite_differences(m
     from fvsolver.oxygen import blood_model, build_mesh
     from fvsolver.oxygen.assembly import assemble
 
-    monkeypatch.setattr(schemes, "FACE_BLOCK", 1000)
+    monkeypatch.setattr(faceblocks, "FACE_BLOCK", 1000)
     case = case_from_dict({"geometry": {"kind": "y_vein", "half_domain": True},
                            "grid": {"spacing": 0.3e-3}})
     geom = build_geometry(case)
     mesh = build_mesh(geom, solve_flow(geom, case.flow))
-    assert len(mesh.P) > 3 * schemes.FACE_BLOCK
+    assert len(mesh.P) > 3 * faceblocks.FACE_BLOCK
     rows = np.bincount(mesh.P[mesh.axis == 2], minlength=mesh.n)
     assert rows.max() > 1  # the case this test is for
     h, blood = blood_model(geom, case.oxygen)
