@@ -44,10 +44,10 @@ PMIS_SEED = 20261217  # PMIS breaks ties by random weights: a fixed seed, the sa
 def strength(A: sp.csr_matrix, theta: float = RS_THETA) -> sp.csr_matrix:
     """The strong entries of A and its diagonal, with A's values, zeros dropped (module
     docstring)."""
-    n = A.shape[0]
-    Sp, Sj, Sx = np.empty_like(A.indptr), np.empty_like(A.indices), np.empty_like(A.data)
     from pyamg import amg_core
 
+    n = A.shape[0]
+    Sp, Sj, Sx = np.empty_like(A.indptr), np.empty_like(A.indices), np.empty_like(A.data)
     amg_core.classical_strength_of_connection_abs(n, theta, A.indptr, A.indices, A.data,
                                                   Sp, Sj, Sx)
     nnz = int(Sp[-1])

@@ -85,9 +85,10 @@ def newton_operators(J_up: sp.csr_matrix, T: sp.csr_matrix) -> tuple:
     Krylov solve, moved to the front of T's own arrays row block by row block and cut to
     size there (no second copy of them while T is alive), their values then kept in
     float32 (:class:`SingleRows`; 0.024 kB per cell of the Krylov solve's peak): J is
-    applied with T_out's entries rounded to 2^-24 of themselves, an inexact Newton
-    Jacobian whose error is 1e-5 of the step's forcing term at the tightest (the residual
-    the iteration judges is exact).  J_up's indices must be sorted (L's are); J_up's data
+    applied with T_out's entries rounded to 2^-24 = 6e-8 of themselves, an inexact Newton
+    Jacobian: the forcing terms of :mod:`.iteration` are never below sqrt(0.1 rtol) (3e-6
+    at rtol = 1e-10), so the rounding is at most 2 % of the tightest (and the residual the
+    iteration judges is exact).  J_up's indices must be sorted (L's are); J_up's data
     is overwritten, and T is consumed (its arrays become T_out's)."""
     from scipy.sparse.linalg import LinearOperator
 
