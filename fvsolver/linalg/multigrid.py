@@ -78,6 +78,8 @@ class VCycle:
         coarse = _real(coarse)
         self.coarse_inverse = (sla.pinv(coarse.toarray()) if coarse.shape[0]
                                else np.zeros((0, 0))).astype(coarse.dtype)
+        # the precision of each level's vectors, the coarsest's last
+        self._dtypes = [A.dtype for A, _, _ in self.levels] + [coarse.dtype]
         self.n = self.levels[0][0].shape[0] if self.levels else coarse.shape[0]
         self.shape = (self.n, self.n)
         self._coarse_nnz = coarse.nnz
@@ -104,9 +106,8 @@ class VCycle:
             self._sweep(A, x, b, d)
         r = A @ x
         np.subtract(b, r, out=r)
-        below = (self.levels[level + 1][0] if level + 1 < len(self.levels)
-                 else self.coarse_inverse).dtype
-        r = (R @ r).astype(below, copy=False)  # the fine residual freed before descending
+        # restricted to the next level's precision; the fine residual freed before descending
+        r = (R @ r).astype(self._dtypes[level + 1], copy=False)
         e = self._cycle(level + 1, r)
         del r
         x += P @ e
