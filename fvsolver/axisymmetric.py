@@ -180,7 +180,11 @@ def dispersion_matrix(mesh: OxygenMesh, geo: TubeRZ, flow: PoiseuilleRZ, k: floa
 
 class DirectSolver:
     """Sparse LU for the 2-D systems of this mode (the iteration's linear-solver interface);
-    the factorisation is kept while the matrix is unchanged."""
+    the factorisation is kept while the matrix is unchanged.  The face stencils make the
+    matrices structurally symmetric: minimum degree on A^T + A with SuperLU's symmetric mode
+    (diagonal pivots unless one is below 0.01 of its column's largest) halves the
+    factorisation's time and fill against its default COLAMD (measured: 19840 unknowns of
+    a wall-layer strip, 0.043 s against 0.086 s; 7.8e5 against 1.36e6 entries)."""
 
     def __init__(self):
         self.lu = None
@@ -188,7 +192,8 @@ class DirectSolver:
 
     def __call__(self, J, rhs, changed: bool, rtol: float | None = None) -> np.ndarray:
         if self.lu is None or changed:
-            self.lu = spla.splu(J.tocsc())
+            self.lu = spla.splu(J.tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.01,
+                                options={"SymmetricMode": True})
         self.iterations.append(1)
         return self.lu.solve(rhs)
 

@@ -28,6 +28,7 @@ from .oxygen.schemes import SCHEMES
 from .params import parse_sweep, rows, section, sweep_points
 from .sections import (  # noqa: F401  (the section classes are part of this module's API)
     SECTIONS,
+    WALL_LAYER_DEPTH,
     FlowConfig,
     GridConfig,
     OptimizeConfig,
@@ -36,6 +37,7 @@ from .sections import (  # noqa: F401  (the section classes are part of this mod
     PopulationConfig,
     RobotsConfig,
     SolverConfig,
+    WallLayerConfig,
 )
 
 log = logging.getLogger(__name__)
@@ -59,6 +61,7 @@ class Case:
     sweep: tuple = ()  # ((dotted_key, (values...)), ...)
     optimize: OptimizeConfig | None = None  # the [optimize] table, if any
     solver: SolverConfig = SolverConfig()  # [solver]: the linear-algebra backend
+    wall_layer: WallLayerConfig = WallLayerConfig()  # [wall_layer]: fvsolver.walllayer
 
     def to_dict(self) -> dict:
         d = {"name": self.name, "geometry": {"kind": self.geometry.kind,
@@ -67,6 +70,8 @@ class Case:
         d["sweep"] = {k: list(v) for k, v in self.sweep}
         if self.solver != SolverConfig():  # only when set, as [optimize]
             d["solver"] = asdict(self.solver)
+        if self.wall_layer != WallLayerConfig():  # only when set: other cases' hashes stay
+            d["wall_layer"] = asdict(self.wall_layer)
         if self.optimize is not None:  # only when set: other cases' hashes stay as they were
             d["optimize"] = asdict(self.optimize)
             d["optimize"]["variables"] = {k: [lo, hi] for k, lo, hi in self.optimize.variables}
@@ -112,9 +117,9 @@ def _build(raw: dict, explicit: dict) -> Case:
         raise CaseError("loop", "this is a circulation-loop case: run it with `fvsolver loop`")
     for key in raw:
         if key not in SECTIONS and key not in ("name", "sweep", "optimize", "include",
-                                               "geometry", "solver"):
+                                               "geometry", "solver", "wall_layer"):
             raise CaseError(key, "unknown key (known: name, include, sweep, optimize, "
-                            f"solver, geometry, {', '.join(SECTIONS)})")
+                            f"solver, wall_layer, geometry, {', '.join(SECTIONS)})")
     geo = raw.get("geometry", {})
     if not isinstance(geo, dict):
         raise CaseError("geometry", "must be a table")
@@ -130,7 +135,8 @@ def _build(raw: dict, explicit: dict) -> Case:
                        ignore=("kind",), what=f" for kind {vessel.kind!r}")
     sections = {s: section(s, cls, raw.get(s, {})) for s, cls in SECTIONS.items()}
     case = Case(name=name, geometry=geometry, **sections,
-                solver=section("solver", SolverConfig, raw.get("solver", {})))
+                solver=section("solver", SolverConfig, raw.get("solver", {})),
+                wall_layer=section("wall_layer", WallLayerConfig, raw.get("wall_layer", {})))
     if case.oxygen.inlet_from:
         case = replace(case, oxygen=replace(case.oxygen, inlet=_loop_inlet(case)))
     _check_consistency(case)
@@ -228,6 +234,10 @@ def _check_consistency(case: Case) -> None:
         raise CaseError("robots.gaps", f"has {len(r.gaps)} gaps but robots.count = {r.count} "
                         f"needs {r.count - 1}")
     case.geometry.check(case)
+    wl = case.wall_layer
+    if wl.wall_spacing >= 0.1 * (wl.depth or WALL_LAYER_DEPTH):
+        raise CaseError("wall_layer.wall_spacing", f"{wl.wall_spacing:g} m: must be below a "
+                        f"tenth of wall_layer.depth ({wl.depth or WALL_LAYER_DEPTH:g} m)")
     if case.flow.model == "poiseuille" and not case.geometry.straight_tube:
         raise CaseError("flow.model", "'poiseuille' is exact only for straight tubes")
     if case.grid.mode == "axisymmetric":
@@ -367,6 +377,8 @@ def parameter_table() -> str:
     for name, cls in SECTIONS.items():
         lines += [f"| `{key}` | {_cell(d)} | {doc} |" for key, d, doc in rows(name, cls)]
     lines += [f"| `{key}` | {_cell(d)} | {doc} |" for key, d, doc in rows("solver", SolverConfig)]
+    lines += [f"| `{key}` | {_cell(d)} | {doc} |"
+              for key, d, doc in rows("wall_layer", WallLayerConfig)]
     lines += [f"| `{key}` | {_cell(d)} | {doc} (`fvsolver optimize`) |"
               for key, d, doc in rows("optimize", OptimizeConfig)]
     lines += ["", "Kind-specific defaults (applied under the keys a case sets):", ""]

@@ -12,7 +12,7 @@ import time
 from dataclasses import replace
 from typing import Callable
 
-from . import axisymmetric
+from . import axisymmetric, walllayer
 from .case import Case
 from .flow import solve_flow
 from .geometry import Geometry, build_geometry
@@ -126,7 +126,14 @@ def run_case(case: Case, *, progress: Progress | None = None, given: tuple | Non
         kw = {} if rz else {"mesh": mesh}
         oxygen = solve(geometry, flow, case, callback=cb, **kw)
     t3 = time.perf_counter()
-    timing = {"geometry": seconds[0], "flow": seconds[1], "oxygen": t3 - t2, "total": t3 - t0}
+    timing = {"geometry": seconds[0], "flow": seconds[1], "oxygen": t3 - t2}
+    if oxygen is not None and not rz and walllayer.wanted(case, geometry, flow):
+        layer = walllayer.solve_wall_layer(geometry, flow, oxygen.concentration, case)
+        if layer is not None:
+            oxygen = replace(oxygen, wall_layer=layer)
+            timing["wall_layer"] = layer.seconds
+        t3 = time.perf_counter()
+    timing["total"] = t3 - t0
     if petsc:
         return PetscSummary(case, geometry, flow, None, timing, peak_memory_bytes(), stats,
                             piece, gathered)

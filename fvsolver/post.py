@@ -105,13 +105,18 @@ def oxygen_summary(geometry, flow, ox) -> dict:
         if geometry.wall_line is not None:
             s, cw = wall_line(geometry, ox.concentration)
             profiles["wall"] = {"s": s.tolist(), "c": cw.tolist()}
-    return oxygen_dict(geometry, ox.relative, ox.robot_uptake, ox.robot_power, {
+        if ox.wall_layer is not None:
+            profiles["wall_layer"] = ox.wall_layer.profile()
+    out = oxygen_dict(geometry, ox.relative, ox.robot_uptake, ox.robot_power, {
         "inflow": ox.inflow, "inflow_diffusive": ox.inflow_diffusive, "outflow": ox.outflow,
         "total_uptake": ox.total_uptake, "volumetric_sink": ox.sink_total,
         "balance_relative_error": ox.balance_relative_error,
         "c_min": float(ox.c.min()), "c_max": float(ox.c.max()), "hematocrit": ox.hematocrit,
         "scheme": ox.scheme, "newton_residuals": list(ox.newton_residuals),
         "linear_iterations": list(ox.linear_iterations)}, profiles)
+    if ox.wall_layer is not None:
+        out["wall_layer"] = ox.wall_layer.summary()
+    return out
 
 
 def oxygen_dict(geometry, relative: bool, uptake, power, values: dict,

@@ -133,6 +133,25 @@ class GridConfig:
     grading: float = param(1.1, _grading, "axisymmetric: growth of radial widths inward")
 
 
+WALL_LAYER_DEPTH = 3e-4  # wall_layer.depth = 0 (auto): at least this [m]
+
+
+@dataclass(frozen=True)
+class WallLayerConfig:
+    """[wall_layer]: the wall profile of voxel vein runs resolved on a fine strip along the
+    wall line, with the 3-D solution as its outer value (:mod:`fvsolver.walllayer`)."""
+
+    enabled: bool = param(True, None, "solve the wall layer of voxel runs of vessels with a "
+                          "wall profile and no resolved robots (profiles.wall_layer)")
+    depth: float = param(0.0, nonnegative, "the strip's extent from the wall [m], where the "
+                         "3-D solution is its outer value; 0: auto, max(0.3 mm, 2 voxel "
+                         "edges)")
+    wall_spacing: float = param(1e-6, positive, "the strip's wall cell width [m]")
+    grading: float = param(1.05, _grading, "growth of the strip's cell widths away from the "
+                           "wall")
+    spacing: float = param(5e-5, positive, "the strip's cell length along the wall [m]")
+
+
 BACKENDS = ("scipy", "petsc")
 PETSC_PCS = ("auto", "gamg", "hypre")
 

@@ -11,9 +11,9 @@ from fvsolver.geometry import VESSELS
 # convection schemes), so it follows them; the stages read a case duck-typed and never
 # import case.py.
 STAGES = ["errors", "params", "grid", "geometry", "linalg", "flow", "oxygen", "sections",
-          "case", "resources", "post", "io", "axisymmetric", "petsc_backend", "summary", "pipeline",
-          "study_files", "study", "placement", "optimize", "loop", "gallery", "validate",
-          "bench", "cli"]
+          "case", "resources", "post", "io", "axisymmetric", "walllayer", "petsc_backend",
+          "summary", "pipeline", "study_files", "study", "placement", "optimize", "loop",
+          "gallery", "validate", "bench", "cli"]
 PKG = pathlib.Path(fvsolver.__file__).parent
 
 

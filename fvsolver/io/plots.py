@@ -160,14 +160,20 @@ def relative_power_layout_figure(rows: list[dict], layout: str, path: str | Path
 
 
 def wall_profile_figure(runs, path: str | Path, title: str = "") -> Path:
-    """c along the wall line (solid) and the cup-mixed mean (dashed) along the vessel, for
-    each (label, summary dict) of ``runs`` (the content of summary.json)."""
+    """c along the wall line and the cup-mixed mean (dashed) along the vessel, for each
+    (label, summary dict) of ``runs`` (the content of summary.json).  The wall is the wall
+    layer's (solid, :mod:`fvsolver.walllayer`) where the run has one, with the voxels' own
+    wall samples dotted beside it; else the voxels' (solid)."""
     plt = _plt()
     fig, ax = plt.subplots(figsize=(7, 4))
     for label, d in runs:
         prof = d["oxygen"]["profiles"]
-        line, = ax.plot(np.asarray(prof["wall"]["s"]) * 1e3, prof["wall"]["c"],
-                        label=f"wall, {label}")
+        layer = prof.get("wall_layer")
+        wall = layer or prof["wall"]
+        line, = ax.plot(np.asarray(wall["s"]) * 1e3, wall["c"], label=f"wall, {label}")
+        if layer is not None:
+            ax.plot(np.asarray(prof["wall"]["s"]) * 1e3, prof["wall"]["c"], ":", lw=1,
+                    color=line.get_color(), label=f"wall on the voxels, {label}")
         ax.plot(np.asarray(prof["cup_mixed"]["s"]) * 1e3, prof["cup_mixed"]["c"], "--",
                 color=line.get_color(), label=f"cup-mixed, {label}")
     ax.set_xlabel("distance along the vessel [mm]")

@@ -46,6 +46,7 @@ class OxygenField:
     linear_iterations: tuple
     scheme: str
     flux: np.ndarray  # (n, 3): cell-centred O2 flux density u F(c) - D_eff grad c [c m/s]
+    wall_layer: object = None  # fvsolver.walllayer.WallLayer of a vein run, or None
 
     def flux_grid(self) -> np.ndarray:
         """The O2 flux density on the grid, shape grid.shape + (3,), NaN off the fluid."""

@@ -1,0 +1,195 @@
+"""The wall layer: the wall profile of a voxel vein solve, resolved on a fine strip along the
+wall line.
+
+With red cells in equilibrium the depleted layer at a vein's wall is ~15 um thick, far
+below the voxels a 3-D vein fits in (25-100 um).  Everything outside that layer converges
+on those voxels (the cup-mixed means to ~1 %); the layer does not.  But the layer is thin
+against every other length of the problem (vessel radius 1-1.25 mm, the mm over which the
+flow and the core's concentration change along the wall), so across it oxygen obeys the
+same balance in two coordinates: arc length s along the wall line and distance n from the
+wall, in the line's plane (the mirror plane y = 0 of the veins, where by symmetry the
+velocity has no y component and c no y gradient).  This module solves that balance on a
+strip 0 < n < depth along the whole line, on a grid graded from ``wall_spacing`` at the
+wall, with the 3-D solution as its outer boundary value:
+
+    strip    X(s, n) = x_w(s) + n nu(s):  x_w the wall point on the true surface (the
+             outermost root of the lumen's signed distance on the plane, by bisection),
+             nu the inward normal (the tangent's angle averaged over a window of one depth,
+             so that the strip stays one-to-one across the junction's kink)
+    width    the strip's lateral width at n is w = 1 - kappa_t n per unit width at the wall,
+             kappa_t = d^2 phi / dy^2 at the wall point (the lumen's curvature across the
+             plane: 1 / R for a tube of radius R): the strip is the wedge of a ring, exact
+             for a straight tube (where this is the axisymmetric mode on R - depth < r < R)
+    cells    quadrilaterals of the mapped (s, n) lattice: 2-D area by the shoelace formula
+             times w at the cell's mid-depth; faces: segment length times w; conductance
+             g = A / |x_P - x_N| between the mapped cell centres (the lattice is orthogonal
+             up to the smoothing of nu)
+    flow     tangential velocity u_t = a(s) n + b(s) n^2, fitted by least squares to the
+             3-D velocity's tangential component at n = 1.5h ... 5h (h the voxel edge; a tube's
+             Poiseuille profile is exactly this quadratic, and the fit stays clear of the
+             voxels the wall cuts); s-face fluxes F_s = integral of u_t w dn (exact for the
+             polynomials); n-face fluxes from continuity, cell by cell outward from the
+             wall (F_n = 0 there), so the strip's flow is exactly divergence-free
+    outer    n = depth: Dirichlet c_out(s), the 3-D concentration at X(s, depth)
+             (bilinear in the plane, the mirror row for a half domain), and the convective
+             exchange with the core: inflow carries F(c_out), outflow F(c_P)
+    inlet    s = 0: c_in at half a cell upstream with the convective inflow, as the 3-D
+             inlet; outlet s = end: pure outflow; wall n = 0: no flux
+    sinks    the case's distributed robots at distance n from the wall (the ring average
+             of :func:`~fvsolver.oxygen.blood.ring_consumption_fraction`)
+
+The balance, its Jacobian, the convection schemes and the deferred-correction iteration are
+the voxel mode's own (the strip is an :class:`~fvsolver.oxygen.mesh.OxygenMesh`); systems of
+~1e4 unknowns are solved by sparse LU.  The wall value is extrapolated to n = 0 from the
+two wall cells with zero normal gradient (:func:`fvsolver.post.wall_value`).
+
+What it neglects, against the 3-D balance on the plane: diffusion along the wall across
+the plane (c varies over the vessel's circumference, ~mm, against the layer's ~15 um) and
+the flow's spreading across the plane, which the strip's continuity puts into u_n (zero
+along straight sections, where the profile is a tube's; near the junction a local
+approximation).  docs/veins.md measures both: against the converged axisymmetric solution
+of the straight vein, and against the 3-D voxel solve of a Y-vein whose layer the voxels
+resolve (plasma only).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from ..axisymmetric import DirectSolver
+from ..errors import CaseError
+from ..oxygen import blood_model
+from ..oxygen.assembly import assemble
+from ..oxygen.blood import full_sink_rate, ring_consumption_fraction
+from ..oxygen.field import checked_balance
+from ..oxygen.iteration import iterate
+from ..oxygen.schemes import SCHEMES
+from ..post import wall_value
+from ..sections import WALL_LAYER_DEPTH
+from .path import WallPath, plane_interpolator, wall_path, wall_points
+from .strip import StripGrid, fit_distances, strip_grid, strip_mesh, velocity_fit
+
+__all__ = ["WallLayer", "WallPath", "StripGrid", "solve_wall_layer", "wanted", "wall_path",
+           "wall_points", "strip_grid", "strip_mesh", "velocity_fit"]
+
+log = logging.getLogger(__name__)
+
+SCHEME = "tvd_vanalbada"  # second order along s, bounded: the axisymmetric mode's
+AUTO_DEPTH_VOXELS = 2  # wall_layer.depth = 0: max(WALL_LAYER_DEPTH, this many voxel edges)
+
+
+@dataclass(frozen=True)
+class WallLayer:
+    """The strip's solution: wall value ``c_wall`` per s-cell at arc length ``s``, the
+    outer value ``c_out`` it was given, ``c`` (nk, ni), its balance and steps."""
+
+    s: np.ndarray
+    c_wall: np.ndarray
+    c_out: np.ndarray
+    c: np.ndarray
+    n: np.ndarray
+    balance_relative_error: float
+    steps: int
+    seconds: float
+
+    depth: float
+
+    def profile(self) -> dict:
+        """summary.json's ``oxygen.profiles.wall_layer``: c at the wall against s [m]."""
+        return {"s": self.s.tolist(), "c": self.c_wall.tolist()}
+
+    def summary(self) -> dict:
+        """summary.json's ``oxygen.wall_layer``: the strip and its solve."""
+        return {"depth": self.depth, "cells": list(self.c.shape),
+                "wall_spacing": float(self.n[1] - self.n[0]),
+                "deferred_correction_steps": self.steps,
+                "balance_relative_error": self.balance_relative_error,
+                "outer_c_min": float(self.c_out.min()), "seconds": self.seconds}
+
+
+def wanted(case, geometry, flow) -> bool:
+    """Whether a voxel run of ``case`` solves its wall layer: ``wall_layer.enabled``, a
+    vessel that draws a wall profile, flow, open ends, no resolved robots (the strip holds
+    none)."""
+    return (case.wall_layer.enabled and flow is not None and geometry.open_ends
+            and geometry.wall_line is not None and not geometry.robots
+            and "wall_profile" in geometry.vessel.figures)
+
+
+def solve_wall_layer(geometry, flow, c3d: np.ndarray, case, **override) -> WallLayer | None:
+    """The wall layer of the module docstring for the 3-D solution ``c3d`` (box-shaped),
+    with the case's ``[wall_layer]`` settings (``override``: depth, wall_spacing, grading,
+    spacing instead).  None (with a warning) when the automatic depth, 3 voxel edges,
+    exceeds half the vessel's radius: the grid is too coarse for a strip."""
+    t0 = time.perf_counter()
+    ox = case.oxygen
+    cfg = replace(case.wall_layer, **override)
+    h = max(geometry.grid.spacing)
+    depth = cfg.depth or max(WALL_LAYER_DEPTH, AUTO_DEPTH_VOXELS * h)
+    wall_spacing, grading, ds = cfg.wall_spacing, cfg.grading, cfg.spacing
+    sg = strip_grid(geometry, depth, wall_spacing, grading, ds)
+    radius = 1.0 / sg.path.kappa_t.max()
+    what = None
+    if depth > 0.5 * radius:
+        what = (f"wall_layer.depth {depth:g} m (auto: {AUTO_DEPTH_VOXELS} voxel edges) is "
+                f"more than half the vessel's radius {radius:g} m")
+    elif len(fit_distances(h, radius)) < 3:
+        what = (f"the velocity fit needs 2.5 voxel edges ({2.5 * h:g} m) within half the "
+                f"vessel's radius {radius:g} m")
+    if what is not None:
+        if cfg.depth:
+            raise CaseError("wall_layer.depth", what)
+        log.warning("wall layer skipped: %s; the grid is too coarse for it", what)
+        return None
+    a, b = velocity_fit(geometry, flow, sg.path)
+    p = sg.path
+    X_out = 0.5 * (p.x[1:] + p.x[:-1]) + depth * 0.5 * (p.nu[1:] + p.nu[:-1])
+    c_out = plane_interpolator(geometry, lambda j: c3d[:, j, :])(X_out)
+    bad = ~np.isfinite(c_out)
+    if bad.any():
+        s_bad = 0.5 * (p.s[1:] + p.s[:-1])[bad]
+        raise CaseError("wall_layer.depth", f"{depth:g} m: at s = {s_bad.min():.4g}"
+                        f"-{s_bad.max():.4g} m the strip's outer edge lies within a voxel of "
+                        f"the wall (the 3-D value there needs depth >~ 2 voxel edges, "
+                        f"{2 * max(geometry.grid.spacing):g} m); set a larger depth or "
+                        "wall_layer.enabled = false")
+    mesh, extra = strip_mesh(sg, a, b, c_out / ox.inlet)
+    nk, ni = sg.shape
+    h, blood = blood_model(geometry, ox)
+    D_eff = (1 - h) * ox.diffusivity
+    K = np.zeros(mesh.n)
+    pop = case.population
+    if pop.count > 0:
+        R_t = 1.0 / np.maximum(0.5 * (p.kappa_t[1:] + p.kappa_t[:-1]), 1e-9)
+        frac = np.stack([ring_consumption_fraction(pop.strategy, R - sg.n[1:], R - sg.n[:-1],
+                                                   R, pop.wall_distance, pop.fraction)
+                         for R in R_t])
+        K = full_sink_rate(pop, ox.diffusivity, case.robots.radius) * frac.ravel() \
+            * mesh.volume
+    system = assemble(mesh, SCHEMES[SCHEME], D_eff, blood, ox.inlet, K, True)
+    q_core = blood.F(c_out)
+    outer_in = np.zeros(mesh.n)
+    outer_in[np.arange(nk) * ni + ni - 1] = extra["inflow"] * q_core
+    system = replace(system, b=system.b + outer_in)
+    c, history = iterate(system, mesh, blood, np.full(mesh.n, ox.inlet), DirectSolver(),
+                         linear=not ox.red_cells, rtol=ox.rtol, max_steps=ox.max_newton)
+    # the balance: inlet and outer Dirichlet diffusion, the inlet's and the core's inflow
+    dif_in = float(np.sum(D_eff * mesh.dir_g * (mesh.dir_w * ox.inlet - c[mesh.dir_cell])))
+    conv_in = float(np.sum(mesh.dir_F)) * float(blood.F(np.float64(ox.inlet))) \
+        + float(outer_in.sum())
+    outflow = float(np.sum(mesh.out_F * blood.F(c[mesh.out_cell])))
+    sink = float(np.sum(system.K * c))
+    balance = checked_balance(dif_in + conv_in, outflow, 0.0, sink, 0.0, len(history) - 1,
+                              "wall layer balance check")
+    cc = c.reshape(nk, ni)
+    d = extra["nc"]
+    wall = wall_value(cc[:, 0], cc[:, 1], d[0], d[1]) if ni > 1 else cc[:, 0]
+    s = 0.5 * (p.s[1:] + p.s[:-1])
+    seconds = time.perf_counter() - t0
+    log.info("wall layer: %d x %d cells, depth %.3g m, %d steps, balance %.1e, %.1f s",
+             nk, ni, depth, len(history) - 1, balance, seconds)
+    return WallLayer(s, wall, c_out, cc, sg.n, balance, len(history) - 1, seconds, depth)
