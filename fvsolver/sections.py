@@ -149,7 +149,7 @@ class WallLayerConfig:
     wall_spacing: float = param(1e-6, positive, "the strip's wall cell width [m]")
     grading: float = param(1.05, _grading, "growth of the strip's cell widths away from the "
                            "wall")
-    spacing: float = param(5e-5, positive, "the strip's cell length along the wall [m]")
+    spacing: float = param(2.5e-5, positive, "the strip's cell length along the wall [m]")
 
 
 BACKENDS = ("scipy", "petsc")

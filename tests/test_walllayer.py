@@ -53,24 +53,25 @@ def test_velocity_fit_recovers_the_poiseuille_profile():
     case = _voxel_vein(5e-5, oxygen={"enabled": False})
     s = run_case(case)
     sg = strip_grid(s.geometry, 3e-4, 2e-6, 1.1, 1e-4)
-    a, b = velocity_fit(s.geometry, s.flow, sg.path)
-    # bilinear interpolation of the cell velocities: O(h^2 / (n R)) = 0.3 % at n = 2h
-    assert a == pytest.approx(4 * U / R, rel=1e-2)
-    assert b == pytest.approx(-2 * U / R ** 2, rel=5e-2)
+    a, b = velocity_fit(s.geometry, s.flow, sg.path, 3e-4)
+    # the face velocities are the exact profile's: the fit is exact up to the transverse
+    # curvature's finite difference (1e-6 relative in kappa_t)
+    assert a == pytest.approx(4 * U / R, rel=1e-7)
+    assert b == pytest.approx(-2 * U / R ** 2, rel=1e-7)
 
 
 def test_wall_layer_of_a_coarse_voxel_solve_is_the_converged_wall():
     """50 um voxels put the ~15 um depleted layer in one cell (their own wall value is
-    twice too high); the wall layer on them is the axisymmetric mode's converged wall value
-    (its grid twice as fine as the shipped one) to 2 %."""
+    2.7 times too high); the wall layer on them, with their Stokes flow, is the axisymmetric
+    mode's converged wall value (its grid twice as fine as the shipped one) to 1 %."""
     rz = run_case(case_from_dict({**VEIN, "grid": rz_levels(2)[1]})).to_dict()
     wall = rz["oxygen"]["profiles"]["wall"]
     ref = np.interp(Z, wall["s"], wall["c"])
-    d = run_case(_voxel_vein(5e-5)).to_dict()
+    d = run_case(_voxel_vein(5e-5, flow={"model": "stokes"})).to_dict()
     prof = d["oxygen"]["profiles"]
     layer = np.interp(Z, prof["wall_layer"]["s"], prof["wall_layer"]["c"])
     voxel = np.interp(Z, prof["wall"]["s"], prof["wall"]["c"])
-    assert np.abs(layer / ref - 1).max() < 0.02
+    assert np.abs(layer / ref - 1).max() < 0.01
     assert np.abs(voxel / ref - 1).max() > 0.5
     info = d["oxygen"]["wall_layer"]
     assert info["depth"] == 3e-4 and info["balance_relative_error"] < 1e-10

@@ -25,11 +25,12 @@ wall, with the 3-D solution as its outer boundary value:
              g = A / |x_P - x_N| between the mapped cell centres (the lattice is orthogonal
              up to the smoothing of nu)
     flow     tangential velocity u_t = a(s) n + b(s) n^2, fitted by least squares to the
-             3-D velocity's tangential component at n = 1.5h ... 5h (h the voxel edge; a tube's
-             Poiseuille profile is exactly this quadratic, and the fit stays clear of the
-             voxels the wall cuts); s-face fluxes F_s = integral of u_t w dn (exact for the
-             polynomials); n-face fluxes from continuity, cell by cell outward from the
-             wall (F_n = 0 there), so the strip's flow is exactly divergence-free
+             Stokes face velocities of the plane's grid rows from 0.5 to 5 voxel edges (or
+             the depth) off the wall (:func:`~fvsolver.walllayer.strip.velocity_fit`; a
+             tube's Poiseuille profile is exactly this quadratic); s-face fluxes
+             F_s = integral of u_t w dn (exact for the polynomials); n-face fluxes from
+             continuity, cell by cell outward from the wall (F_n = 0 there), so the strip's
+             flow is exactly divergence-free
     outer    n = depth: Dirichlet c_out(s), the 3-D concentration at X(s, depth)
              (bilinear in the plane, the mirror row for a half domain), and the convective
              exchange with the core: inflow carries F(c_out), outflow F(c_P)
@@ -71,7 +72,7 @@ from ..oxygen.schemes import SCHEMES
 from ..post import wall_value
 from ..sections import WALL_LAYER_DEPTH
 from .path import WallPath, plane_interpolator, wall_path, wall_points
-from .strip import StripGrid, fit_distances, strip_grid, strip_mesh, velocity_fit
+from .strip import StripGrid, fit_range, strip_grid, strip_mesh, velocity_fit
 
 __all__ = ["WallLayer", "WallPath", "StripGrid", "solve_wall_layer", "wanted", "wall_path",
            "wall_points", "strip_grid", "strip_mesh", "velocity_fit"]
@@ -137,7 +138,7 @@ def solve_wall_layer(geometry, flow, c3d: np.ndarray, case, **override) -> WallL
     if depth > 0.5 * radius:
         what = (f"wall_layer.depth {depth:g} m (auto: {AUTO_DEPTH_VOXELS} voxel edges) is "
                 f"more than half the vessel's radius {radius:g} m")
-    elif len(fit_distances(h, radius)) < 3:
+    elif fit_range(h, depth, radius)[1] < 2.5 * h:
         what = (f"the velocity fit needs 2.5 voxel edges ({2.5 * h:g} m) within half the "
                 f"vessel's radius {radius:g} m")
     if what is not None:
@@ -145,7 +146,7 @@ def solve_wall_layer(geometry, flow, c3d: np.ndarray, case, **override) -> WallL
             raise CaseError("wall_layer.depth", what)
         log.warning("wall layer skipped: %s; the grid is too coarse for it", what)
         return None
-    a, b = velocity_fit(geometry, flow, sg.path)
+    a, b = velocity_fit(geometry, flow, sg.path, depth)
     p = sg.path
     X_out = 0.5 * (p.x[1:] + p.x[:-1]) + depth * 0.5 * (p.nu[1:] + p.nu[:-1])
     c_out = plane_interpolator(geometry, lambda j: c3d[:, j, :])(X_out)

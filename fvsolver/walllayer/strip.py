@@ -6,56 +6,89 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from ..errors import CaseError
 from ..grid import radial_faces
 from ..oxygen.mesh import OxygenMesh
-from .path import WallPath, plane_interpolator, wall_path
+from .path import WallPath, plane_rows, wall_path
 
-FIT_RANGE = (1.5, 5.0)  # the velocity fit's distances from the wall, in voxel edges
-
-
-def _cell_component(flow, b: int):
-    """Grid row j -> the cell-centred velocity component b on it (the mean of each cell's
-    two faces along b; :meth:`~fvsolver.flow.FlowField.cell_velocity` for one row)."""
-    uf = flow.velocity_faces[b]
-    if b == 1:
-        raise ValueError("the plane's tangential velocity has no y component")
-    lo = [slice(None)] * 2
-    hi = [slice(None)] * 2
-    lo[b // 2], hi[b // 2] = slice(0, -1), slice(1, None)
-    return lambda j: 0.5 * (uf[:, j, :][tuple(lo)] + uf[:, j, :][tuple(hi)])
+FIT_FROM = 0.5  # the velocity fit's faces from this many voxel edges off the wall ...
+FIT_TO = 5.0  # ... to this many, or to the strip's depth + one voxel edge if that is more
+FIT_WINDOW = 2.0  # ... counted at every wall point within this many voxel edges along s
 
 
-def fit_distances(h: float, radius: float) -> np.ndarray:
-    """The velocity fit's distances from the wall: FIT_RANGE voxel edges in steps of half a
-    voxel, at most half the smallest ``radius``."""
-    ns = h * np.arange(FIT_RANGE[0], FIT_RANGE[1] + 0.25, 0.5)
-    return ns[ns <= 0.5 * radius * (1 + 1e-9)]
+def fit_range(h: float, depth: float, radius: float) -> tuple[float, float]:
+    """(nearest, farthest) distance from the wall of the velocity fit's faces: FIT_FROM to
+    max(FIT_TO voxel edges, depth + h), at most half the smallest ``radius``."""
+    return FIT_FROM * h, min(max(FIT_TO * h, depth + h), 0.5 * radius)
 
 
-def velocity_fit(geometry, flow, path: WallPath) -> tuple[np.ndarray, np.ndarray]:
-    """(a, b) per s-face of u_t = a n + b n^2 (module docstring), least squares in u_t / n
-    over the samples (at most half the smallest radius from the wall) whose stencils are
-    all fluid; faces without two such samples take their neighbours' fit."""
-    ux = plane_interpolator(geometry, _cell_component(flow, 0))
-    uz = plane_interpolator(geometry, _cell_component(flow, 2))
-    ns = fit_distances(max(geometry.grid.spacing), 1.0 / path.kappa_t.max())
+def velocity_fit(geometry, flow, path: WallPath, depth: float
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """(a, b) per s-face of u_t = a n + b n^2 (module docstring) by least squares on the
+    Stokes face velocities themselves, in the strip's own coordinates:
+
+        u_f = (t_k . e_f)(a_k n_f + b_k n_f^2),   n_f = R - sqrt((R - d_f)^2 + y_f^2),
+        d_f = (x_f - x_w(s_k)) . nu_k,  R = 1 / kappa_t(s_k)  (the face's distance from the
+        wall: d_f in the plane, exact for a tube when the row lies y_f off the plane),
+
+    for the faces f (normal e_f = x or z) of the plane's grid rows whose centres lie between
+    the fit range's distances from the wall, each at the wall point k whose normal passes
+    nearest to it (the strip's lattice, so also where the normals fan out at the junction's
+    kink), the normal equations of the faces within FIT_WINDOW voxel edges along s summed.
+    A tube's Poiseuille profile is this quadratic exactly.  Interpolated velocities bias
+    the fit at first order, as its samples sit a fixed number of voxels from the wall
+    (bilinear error h^2 u'' / 8 over n ~ h), measured on the Y-vein's inclined branch with
+    cell-centred values: a wall shear 2.8 %, 1.6 %, 0.8 % low at 100, 50, 25 um; with the
+    faces 8.506 and 8.511 /s at 100 and 50 um where the flow is developed.  Wall points
+    without samples take their neighbours' fit."""
+    g = geometry.grid
+    h = max(g.spacing)
+    lo, hi = fit_range(h, depth, 1.0 / path.kappa_t.max())
     m = len(path.s)
-    pts = path.x[:, None, :] + ns[None, :, None] * path.nu[:, None, :]
-    flat = pts.reshape(-1, 2)
-    ut = (ux(flat) * np.repeat(path.t[:, 0], len(ns))
-          + uz(flat) * np.repeat(path.t[:, 1], len(ns))).reshape(m, len(ns))
-    a, b = np.full(m, np.nan), np.full(m, np.nan)
-    for k in range(m):
-        good = np.isfinite(ut[k])
-        if good.sum() >= 2:
-            b[k], a[k] = np.polyfit(ns[good], ut[k, good] / ns[good], 1)
-    have = np.isfinite(a)
-    if not have.any():
-        raise CaseError("wall_layer.depth", "no fluid at the velocity fit's distances from "
-                        "the wall (1.5-5 voxels): the vessel is too narrow for its grid")
+    levels = np.arange(0.0, hi + 0.5 * h, 0.25 * h)
+    lattice = (path.x[:, None, :] + levels[None, :, None] * path.nu[:, None, :]).reshape(-1, 2)
+    tree = cKDTree(lattice)
+    reach = max(h, path.s[1] - path.s[0])  # the lattice's largest spacing
+    sums = np.zeros((m, 5))  # w^2 n^2, w^2 n^3, w^2 n^4, w u n, w u n^2 per wall point
+    for j, _ in plane_rows(geometry):
+        y = g.centers(1)[j]
+        for b in (0, 2):
+            uf = flow.velocity_faces[b][:, j, :]
+            xs = g.origin[0] + g.spacing[0] * np.arange(uf.shape[0]) if b == 0 \
+                else g.centers(0)
+            zs = g.origin[2] + g.spacing[2] * np.arange(uf.shape[1]) if b == 2 \
+                else g.centers(2)
+            X, Z = np.meshgrid(xs, zs, indexing="ij")
+            dist = -geometry.lumen(X, np.full_like(X, y), Z)
+            sel = (dist >= lo) & (dist <= hi)
+            p = np.column_stack([X[sel], Z[sel]])
+            gap, near = tree.query(p)
+            k = near // len(levels)
+            nn = np.einsum("ij,ij->i", p - path.x[k], path.nu[k])
+            # faces on the strip's lattice only (not another wall's, nearest to it from afar)
+            on = (gap <= reach) & (nn >= lo) & (nn <= hi)
+            k, nn, w, u = k[on], nn[on], path.t[k[on], b // 2], uf[sel][on]
+            # the row lies y off the plane: its distance from the wall, across which the
+            # profile varies, is R - sqrt((R - n)^2 + y^2) with R = 1 / kappa_t (a tube's)
+            R_t = 1.0 / path.kappa_t[k]
+            nn = R_t - np.sqrt((R_t - nn) ** 2 + y * y)
+            for col, v in enumerate((w * w * nn ** 2, w * w * nn ** 3, w * w * nn ** 4,
+                                     w * u * nn, w * u * nn ** 2)):
+                sums[:, col] += np.bincount(k, v, m)
+    half = max(1, int(np.ceil(FIT_WINDOW * h / (path.s[1] - path.s[0]))))
+    cum = np.vstack([np.zeros((1, 5)), np.cumsum(sums, axis=0)])
     idx = np.arange(m)
+    W = cum[np.minimum(idx + half + 1, m)] - cum[np.maximum(idx - half, 0)]
+    det = W[:, 0] * W[:, 2] - W[:, 1] ** 2
+    have = det > 1e-9 * np.maximum(W[:, 0] * W[:, 2], 1e-300)
+    if not have.any():
+        raise CaseError("wall_layer.depth", f"no Stokes faces between {lo:g} and {hi:g} m "
+                        "from the wall: the vessel is too narrow for its grid")
+    det = np.where(have, det, 1.0)
+    a = (W[:, 3] * W[:, 2] - W[:, 4] * W[:, 1]) / det
+    b = (W[:, 0] * W[:, 4] - W[:, 1] * W[:, 3]) / det
     return np.interp(idx, idx[have], a[have]), np.interp(idx, idx[have], b[have])
 
 
