@@ -41,7 +41,8 @@ wall, with the 3-D solution as its outer boundary value:
 
 The balance, its Jacobian, the convection schemes and the deferred-correction iteration are
 the voxel mode's own (the strip is an :class:`~fvsolver.oxygen.mesh.OxygenMesh`); systems of
-~1e4 unknowns are solved by sparse LU.  The wall value is extrapolated to n = 0 from the
+3.6e4 (the Y-vein's 16 mm line) to 9.1e4 unknowns (the straight vein's 40 mm) are
+solved by sparse LU.  The wall value is extrapolated to n = 0 from the
 two wall cells with zero normal gradient (:func:`fvsolver.post.wall_value`).
 
 What it neglects, against the 3-D balance on the plane: diffusion along the wall across
@@ -96,7 +97,6 @@ class WallLayer:
     balance_relative_error: float
     steps: int
     seconds: float
-
     depth: float
 
     def profile(self) -> dict:
@@ -112,6 +112,21 @@ class WallLayer:
                 "outer_c_min": float(self.c_out.min()), "seconds": self.seconds}
 
 
+def _sinks(case, sg: StripGrid, mesh) -> np.ndarray:
+    """k V per strip cell: the case's distributed robots at distance n from the wall, each
+    cell's share of the wall_avoid step integrated over its ring (R = 1 / kappa_t)."""
+    pop = case.population
+    if pop.count <= 0:
+        return np.zeros(mesh.n)
+    kap = sg.path.kappa_t
+    R_t = 1.0 / np.maximum(0.5 * (kap[1:] + kap[:-1]), 1e-9)
+    frac = np.stack([ring_consumption_fraction(pop.strategy, R - sg.n[1:], R - sg.n[:-1], R,
+                                               pop.wall_distance, pop.fraction)
+                     for R in R_t])
+    return full_sink_rate(pop, case.oxygen.diffusivity, case.robots.radius) * frac.ravel() \
+        * mesh.volume
+
+
 def wanted(case, geometry, flow) -> bool:
     """Whether a voxel run of ``case`` solves its wall layer: ``wall_layer.enabled``, a
     vessel that draws a wall profile, flow, open ends, no resolved robots (the strip holds
@@ -124,8 +139,9 @@ def wanted(case, geometry, flow) -> bool:
 def solve_wall_layer(geometry, flow, c3d: np.ndarray, case, **override) -> WallLayer | None:
     """The wall layer of the module docstring for the 3-D solution ``c3d`` (box-shaped),
     with the case's ``[wall_layer]`` settings (``override``: depth, wall_spacing, grading,
-    spacing instead).  None (with a warning) when the automatic depth, 3 voxel edges,
-    exceeds half the vessel's radius: the grid is too coarse for a strip."""
+    spacing instead).  None (with a warning) when the grid is too coarse for a strip: the
+    automatic depth (2 voxel edges or more) beyond half the vessel's radius, or fewer than
+    2.5 voxel edges there for the velocity fit; a depth the case sets is then refused."""
     t0 = time.perf_counter()
     ox = case.oxygen
     cfg = replace(case.wall_layer, **override)
@@ -160,21 +176,13 @@ def solve_wall_layer(geometry, flow, c3d: np.ndarray, case, **override) -> WallL
                         "wall_layer.enabled = false")
     mesh, extra = strip_mesh(sg, a, b, c_out / ox.inlet)
     nk, ni = sg.shape
-    h, blood = blood_model(geometry, ox)
-    D_eff = (1 - h) * ox.diffusivity
-    K = np.zeros(mesh.n)
-    pop = case.population
-    if pop.count > 0:
-        R_t = 1.0 / np.maximum(0.5 * (p.kappa_t[1:] + p.kappa_t[:-1]), 1e-9)
-        frac = np.stack([ring_consumption_fraction(pop.strategy, R - sg.n[1:], R - sg.n[:-1],
-                                                   R, pop.wall_distance, pop.fraction)
-                         for R in R_t])
-        K = full_sink_rate(pop, ox.diffusivity, case.robots.radius) * frac.ravel() \
-            * mesh.volume
-    system = assemble(mesh, SCHEMES[SCHEME], D_eff, blood, ox.inlet, K, True)
-    q_core = blood.F(c_out)
+    hct, blood = blood_model(geometry, ox)
+    D_eff = (1 - hct) * ox.diffusivity
+    system = assemble(mesh, SCHEMES[SCHEME], D_eff, blood, ox.inlet,
+                      _sinks(case, sg, mesh), True)
+    # the core's convective inflow through the outer edge carries F(c_out)
     outer_in = np.zeros(mesh.n)
-    outer_in[np.arange(nk) * ni + ni - 1] = extra["inflow"] * q_core
+    outer_in[np.arange(nk) * ni + ni - 1] = extra["inflow"] * blood.F(c_out)
     system = replace(system, b=system.b + outer_in)
     c, history = iterate(system, mesh, blood, np.full(mesh.n, ox.inlet), DirectSolver(),
                          linear=not ox.red_cells, rtol=ox.rtol, max_steps=ox.max_newton)
@@ -183,9 +191,8 @@ def solve_wall_layer(geometry, flow, c3d: np.ndarray, case, **override) -> WallL
     conv_in = float(np.sum(mesh.dir_F)) * float(blood.F(np.float64(ox.inlet))) \
         + float(outer_in.sum())
     outflow = float(np.sum(mesh.out_F * blood.F(c[mesh.out_cell])))
-    sink = float(np.sum(system.K * c))
-    balance = checked_balance(dif_in + conv_in, outflow, 0.0, sink, 0.0, len(history) - 1,
-                              "wall layer balance check")
+    balance = checked_balance(dif_in + conv_in, outflow, 0.0, float(np.sum(system.K * c)),
+                              0.0, len(history) - 1, "wall layer balance check")
     cc = c.reshape(nk, ni)
     d = extra["nc"]
     wall = wall_value(cc[:, 0], cc[:, 1], d[0], d[1]) if ni > 1 else cc[:, 0]

@@ -118,9 +118,10 @@ def _poly_flux(a, b, kappa, n0, n1):
 
 
 def strip_mesh(sg: StripGrid, a, b, c_out_rel: np.ndarray) -> tuple[OxygenMesh, dict]:
-    """The strip as an OxygenMesh (cell k ns + i, k along s, i from the wall), and the outer
+    """The strip as an OxygenMesh (cell k ni + i, k along s, i from the wall), and the outer
     faces' convective exchange (module docstring).  ``c_out_rel``: c_out / c_in per s-cell.
-    Returns (mesh, extra) with extra["inflow"] the outer faces' inflow F per s-cell."""
+    Returns (mesh, extra): extra["inflow"] the outer faces' inflow F per s-cell, extra["nc"]
+    the cells' mid-depths n_i."""
     p = sg.path
     nk, ni = sg.shape
     n = sg.n
@@ -181,4 +182,4 @@ def strip_mesh(sg: StripGrid, a, b, c_out_rel: np.ndarray) -> tuple[OxygenMesh, 
         UU_P=np.concatenate([UU_n, UU_s]), DD_N=np.concatenate([DD_n, DD_s]),
         inlet_face=np.concatenate([np.zeros(len(P_n), bool), k_s == 0]),
         component=np.zeros(nk * ni, np.int64), shape=(nk, ni))
-    return mesh, {"inflow": inflow, "centres": C, "w_c": w_c, "nc": nc}
+    return mesh, {"inflow": inflow, "nc": nc}
