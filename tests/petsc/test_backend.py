@@ -142,6 +142,9 @@ def test_petsc_with_flow_equals_scipy(tmp_path, name, ranks):
     assert np.allclose([rb["power"] for rb in d["oxygen"]["robots"]],
                        ref.oxygen.robot_power, rtol=1e-6, atol=0)
     mine, theirs = _profile_values(d), _profile_values(ref_d)
+    # the wall layer (fvsolver.walllayer) is the scipy backend's only (docs/interface.md)
+    assert "wall_layer" not in mine and "wall_layer" not in d["oxygen"]
+    theirs.pop("wall_layer", None)
     assert mine.keys() == theirs.keys()
     assert mine or not name.startswith("y_vein")
     for k in mine:  # to 1e-6 of the profile's scale (the far tail of a depleted vein is
