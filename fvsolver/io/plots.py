@@ -165,7 +165,7 @@ def wall_profile_figure(runs, path: str | Path, title: str = "") -> Path:
     layer's (solid, :mod:`fvsolver.walllayer`) where the run has one, with the voxels' own
     wall samples dotted beside it; else the voxels' (solid)."""
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(7, 4))
+    fig, ax = plt.subplots(figsize=(9.5, 4))
     for label, d in runs:
         prof = d["oxygen"]["profiles"]
         layer = prof.get("wall_layer")
@@ -179,7 +179,7 @@ def wall_profile_figure(runs, path: str | Path, title: str = "") -> Path:
     ax.set_xlabel("distance along the vessel [mm]")
     ax.set_ylabel("plasma O2 [molecules/m^3]")
     ax.set_title(title)
-    ax.legend(fontsize=7)
+    ax.legend(fontsize=7, bbox_to_anchor=(1.02, 1.0), loc="upper left")
     ax.grid(alpha=0.3)
     return _save(plt, fig, path)
 
