@@ -90,17 +90,20 @@ def cell_flux(mesh: OxygenMesh, system, blood, c: np.ndarray, c_in: float,
 
 
 def balance_terms(mesh: OxygenMesh, system, blood, c, c_in: float, uptake: float,
-                  steps: int, released: float = 0.0) -> tuple[float, float, float, float, float]:
+                  steps: int, released: float = 0.0, carried_in: float = 0.0,
+                  what: str = "oxygen balance check"
+                  ) -> tuple[float, float, float, float, float]:
     """(inflow, its diffusive part, outflow, volumetric sink, relative balance error) of a
     converged ``c`` with robot uptake ``uptake``; ConvergenceError when the balance error
     exceeds BALANCE_TOL (the scheme is conservative: a converged solution closes it to
-    ~1e-11)."""
+    ~1e-11).  ``carried_in``: convective inflow besides the Dirichlet faces' F(c_in) (the
+    wall layer's from the core)."""
     dif_in = float(np.sum(system.D_eff * mesh.dir_g * (mesh.dir_w * c_in - c[mesh.dir_cell])))
-    conv_in = float(np.sum(mesh.dir_F)) * float(blood.F(np.float64(c_in)))
+    conv_in = float(np.sum(mesh.dir_F)) * float(blood.F(np.float64(c_in))) + carried_in
     outflow = float(np.sum(mesh.out_F * blood.F(c[mesh.out_cell])))
     sink = float(np.sum(system.K * c))
     inflow = dif_in + conv_in
-    balance = checked_balance(inflow, outflow, uptake, sink, released, steps - 1)
+    balance = checked_balance(inflow, outflow, uptake, sink, released, steps - 1, what)
     return inflow, dif_in, outflow, sink, balance
 
 

@@ -67,7 +67,7 @@ from ..errors import CaseError
 from ..oxygen import blood_model
 from ..oxygen.assembly import assemble
 from ..oxygen.blood import full_sink_rate, ring_consumption_fraction
-from ..oxygen.field import checked_balance
+from ..oxygen.field import balance_terms
 from ..oxygen.iteration import iterate
 from ..oxygen.schemes import SCHEMES
 from ..post import wall_value
@@ -187,12 +187,9 @@ def solve_wall_layer(geometry, flow, c3d: np.ndarray, case, **override) -> WallL
     c, history = iterate(system, mesh, blood, np.full(mesh.n, ox.inlet), DirectSolver(),
                          linear=not ox.red_cells, rtol=ox.rtol, max_steps=ox.max_newton)
     # the balance: inlet and outer Dirichlet diffusion, the inlet's and the core's inflow
-    dif_in = float(np.sum(D_eff * mesh.dir_g * (mesh.dir_w * ox.inlet - c[mesh.dir_cell])))
-    conv_in = float(np.sum(mesh.dir_F)) * float(blood.F(np.float64(ox.inlet))) \
-        + float(outer_in.sum())
-    outflow = float(np.sum(mesh.out_F * blood.F(c[mesh.out_cell])))
-    balance = checked_balance(dif_in + conv_in, outflow, 0.0, float(np.sum(system.K * c)),
-                              0.0, len(history) - 1, "wall layer balance check")
+    balance = balance_terms(mesh, system, blood, c, ox.inlet, 0.0, len(history),
+                            carried_in=float(outer_in.sum()),
+                            what="wall layer balance check")[-1]
     cc = c.reshape(nk, ni)
     d = extra["nc"]
     wall = wall_value(cc[:, 0], cc[:, 1], d[0], d[1]) if ni > 1 else cc[:, 0]
