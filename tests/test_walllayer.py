@@ -138,3 +138,17 @@ def test_bad_wall_layer_settings_are_refused(root, over, key):
                          {"grid.spacing": 2e-4, "geometry.half_domain": True, **over})
         run_case(case)
     assert err.value.key == key
+
+
+def test_wall_layer_of_the_full_y_vein_is_the_half_domains(root):
+    """The full domain's grid has a row of centres on y = 0 and the half domain's a mirror
+    row beside it: their wall layers agree (at 200 um, 0.2 %; with the zero-weight row below
+    the plane in the full domain's velocity fit they differed by 2 %)."""
+    walls = []
+    for half in (True, False):
+        d = run_case(load_case(root / "cases" / "y_vein.toml",
+                               {"grid.spacing": 2e-4, "geometry.half_domain": half,
+                                "output.vtk": False, "output.plots": False})).to_dict()
+        prof = d["oxygen"]["profiles"]["wall_layer"]
+        walls.append(np.interp([2e-3, 5e-3], prof["s"], prof["c"]))
+    assert np.abs(walls[1] / walls[0] - 1).max() < 0.01

@@ -165,7 +165,7 @@ def solve_wall_layer(geometry, flow, c3d: np.ndarray, case, **override) -> WallL
     a, b = velocity_fit(geometry, flow, sg.path, depth)
     p = sg.path
     X_out = 0.5 * (p.x[1:] + p.x[:-1]) + depth * 0.5 * (p.nu[1:] + p.nu[:-1])
-    c_out = plane_interpolator(geometry, lambda j: c3d[:, j, :])(X_out)
+    c_out = plane_interpolator(geometry, c3d)(X_out)
     bad = ~np.isfinite(c_out)
     if bad.any():
         s_bad = 0.5 * (p.s[1:] + p.s[:-1])[bad]
@@ -174,7 +174,7 @@ def solve_wall_layer(geometry, flow, c3d: np.ndarray, case, **override) -> WallL
                         f"the wall (the 3-D value there needs depth >~ 2 voxel edges, "
                         f"{2 * max(geometry.grid.spacing):g} m); set a larger depth or "
                         "wall_layer.enabled = false")
-    mesh, extra = strip_mesh(sg, a, b, c_out / ox.inlet)
+    mesh, inflow = strip_mesh(sg, a, b, c_out / ox.inlet)
     nk, ni = sg.shape
     hct, blood = blood_model(geometry, ox)
     D_eff = (1 - hct) * ox.diffusivity
@@ -182,7 +182,7 @@ def solve_wall_layer(geometry, flow, c3d: np.ndarray, case, **override) -> WallL
                       _sinks(case, sg, mesh), True)
     # the core's convective inflow through the outer edge carries F(c_out)
     outer_in = np.zeros(mesh.n)
-    outer_in[np.arange(nk) * ni + ni - 1] = extra["inflow"] * blood.F(c_out)
+    outer_in[np.arange(nk) * ni + ni - 1] = inflow * blood.F(c_out)
     system = replace(system, b=system.b + outer_in)
     c, history = iterate(system, mesh, blood, np.full(mesh.n, ox.inlet), DirectSolver(),
                          linear=not ox.red_cells, rtol=ox.rtol, max_steps=ox.max_newton)
@@ -191,7 +191,7 @@ def solve_wall_layer(geometry, flow, c3d: np.ndarray, case, **override) -> WallL
                             carried_in=float(outer_in.sum()),
                             what="wall layer balance check")[-1]
     cc = c.reshape(nk, ni)
-    d = extra["nc"]
+    d = sg.centres
     wall = wall_value(cc[:, 0], cc[:, 1], d[0], d[1]) if ni > 1 else cc[:, 0]
     s = 0.5 * (p.s[1:] + p.s[:-1])
     seconds = time.perf_counter() - t0

@@ -12,6 +12,7 @@ from scipy.interpolate import RegularGridInterpolator
 from ..errors import CaseError
 
 BISECTION_STEPS = 60
+ZCHUNK = 256  # heights per lattice of wall_points
 
 
 @dataclass(frozen=True)
@@ -34,26 +35,31 @@ def _plane_phi(geometry, x, z):
 
 def wall_points(geometry, z: np.ndarray) -> np.ndarray:
     """x of the wall on the plane y = 0 at heights ``z``: the outermost root of the lumen's
-    signed distance on the wall line's side, bracketed on a lattice of a quarter voxel and
-    bisected to rounding."""
+    signed distance on the wall line's side, bracketed on a lattice of one voxel edge and
+    bisected to rounding.  Heights go ZCHUNK at a time: the lattice of a 25 um Y-vein at
+    every height at once held 1.1 GB (a quarter-voxel lattice, measured)."""
     side = geometry.wall_line.side
     grid = geometry.grid
     h = grid.spacing[0]
-    lo, hi = grid.origin[0] - h, grid.upper[0] + h
-    xs = np.arange(lo, hi + 0.25 * h, 0.25 * h)
+    xs = np.arange(grid.origin[0] - h, grid.upper[0] + 1.5 * h, h)
     if side < 0:
         xs = xs[::-1]
-    phi = _plane_phi(geometry, xs[None, :] + 0 * z[:, None], z[:, None] + 0 * xs[None, :])
-    inside = phi < 0
-    if not inside.any(axis=1).all():
-        raise CaseError("wall_layer", "the wall line leaves the vessel on the plane y = 0")
-    last = inside.shape[1] - 1 - np.argmax(inside[:, ::-1], axis=1)  # outermost inside
-    a, b = xs[last], xs[np.minimum(last + 1, len(xs) - 1)]
-    for _ in range(BISECTION_STEPS):
-        m = 0.5 * (a + b)
-        inn = _plane_phi(geometry, m, z) < 0
-        a, b = np.where(inn, m, a), np.where(inn, b, m)
-    return 0.5 * (a + b)
+    out = np.empty(len(z))
+    for start in range(0, len(z), ZCHUNK):
+        zc = z[start:start + ZCHUNK]
+        inside = _plane_phi(geometry, np.broadcast_to(xs, (len(zc), len(xs))),
+                            np.broadcast_to(zc[:, None], (len(zc), len(xs)))) < 0
+        if not inside.any(axis=1).all():
+            raise CaseError("wall_layer", "the wall line leaves the vessel on the plane "
+                            "y = 0")
+        last = inside.shape[1] - 1 - np.argmax(inside[:, ::-1], axis=1)  # outermost inside
+        a, b = xs[last], xs[np.minimum(last + 1, len(xs) - 1)]
+        for _ in range(BISECTION_STEPS):
+            m = 0.5 * (a + b)
+            inn = _plane_phi(geometry, m, zc) < 0
+            a, b = np.where(inn, m, a), np.where(inn, b, m)
+        out[start:start + ZCHUNK] = 0.5 * (a + b)
+    return out
 
 
 def _smoothed(v: np.ndarray, width: int) -> np.ndarray:
@@ -98,23 +104,22 @@ def wall_path(geometry, ds: float, smooth: float) -> WallPath:
 def plane_rows(geometry) -> list[tuple[int, float]]:
     """The grid rows j (with weights) whose linear combination is the plane y = 0: the
     mirror row of a half domain (its value at y = 0 equals the row's to O(dy^2) by the
-    symmetry), else the two rows about y = 0."""
+    symmetry), else the two rows about y = 0 (one, when a row's centres lie on it)."""
     if geometry.mirror_y:
         return [(0, 1.0)]
     yc = geometry.grid.centers(1)
     j = int(np.clip(np.searchsorted(yc, 0.0) - 1, 0, len(yc) - 2))
     wy = (0.0 - yc[j]) / (yc[j + 1] - yc[j])
-    return [(j, 1.0 - wy), (j + 1, wy)]
+    return [(r, w) for r, w in ((j, 1.0 - wy), (j + 1, wy)) if w > 0]
 
 
-def plane_interpolator(geometry, row):
-    """f(points (k, 2) of (x, z)) bilinear in the plane y = 0 of the cell-centred values
-    ``row(j)`` (the (nx, nz) values of grid row j), NaN where the stencil holds a cell
-    outside the fluid."""
+def plane_interpolator(geometry, values: np.ndarray):
+    """f(points (k, 2) of (x, z)) bilinear in the plane y = 0 of the cell-centred box array
+    ``values``, NaN where the stencil holds a cell outside the fluid."""
     grid = geometry.grid
     fluid = geometry.fluid_mask()
     rows = plane_rows(geometry)
-    plane = sum(w * row(j) for j, w in rows)
+    plane = sum(w * values[:, j, :] for j, w in rows)
     ok = np.logical_and.reduce([fluid[:, j, :] for j, _ in rows])
     xc, zc = grid.centers(0), grid.centers(2)
     f = RegularGridInterpolator((xc, zc), np.where(ok, plane, 0.0), bounds_error=False,

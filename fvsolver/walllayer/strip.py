@@ -103,6 +103,11 @@ class StripGrid:
     def shape(self) -> tuple[int, int]:
         return len(self.path.s) - 1, len(self.n) - 1
 
+    @property
+    def centres(self) -> np.ndarray:
+        """The cells' mid-depths n_i."""
+        return 0.5 * (self.n[1:] + self.n[:-1])
+
 
 def strip_grid(geometry, depth: float, wall_spacing: float, grading: float, ds: float
                ) -> StripGrid:
@@ -117,17 +122,17 @@ def _poly_flux(a, b, kappa, n0, n1):
     return prim(n1) - prim(n0)
 
 
-def strip_mesh(sg: StripGrid, a, b, c_out_rel: np.ndarray) -> tuple[OxygenMesh, dict]:
+def strip_mesh(sg: StripGrid, a, b, c_out_rel: np.ndarray
+               ) -> tuple[OxygenMesh, np.ndarray]:
     """The strip as an OxygenMesh (cell k ni + i, k along s, i from the wall), and the outer
     faces' convective exchange (module docstring).  ``c_out_rel``: c_out / c_in per s-cell.
-    Returns (mesh, extra): extra["inflow"] the outer faces' inflow F per s-cell, extra["nc"]
-    the cells' mid-depths n_i."""
+    Returns (mesh, the outer faces' inflow F per s-cell)."""
     p = sg.path
     nk, ni = sg.shape
     n = sg.n
     X = p.x[:, None, :] + n[None, :, None] * p.nu[:, None, :]  # corners (nk+1, ni+1, 2)
     kap_c = 0.5 * (p.kappa_t[1:] + p.kappa_t[:-1])  # per s-cell
-    nc = 0.5 * (n[1:] + n[:-1])
+    nc = sg.centres
     w_c = 1 - kap_c[:, None] * nc[None, :]
     # shoelace area of each quadrilateral (corners in order)
     q = [X[:-1, :-1], X[1:, :-1], X[1:, 1:], X[:-1, 1:]]
@@ -182,4 +187,4 @@ def strip_mesh(sg: StripGrid, a, b, c_out_rel: np.ndarray) -> tuple[OxygenMesh, 
         UU_P=np.concatenate([UU_n, UU_s]), DD_N=np.concatenate([DD_n, DD_s]),
         inlet_face=np.concatenate([np.zeros(len(P_n), bool), k_s == 0]),
         component=np.zeros(nk * ni, np.int64), shape=(nk, ni))
-    return mesh, {"inflow": inflow, "nc": nc}
+    return mesh, inflow
