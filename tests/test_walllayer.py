@@ -36,7 +36,7 @@ def test_strip_of_a_straight_tube_is_the_wedge_of_its_outer_rings():
     assert p.kappa_t == pytest.approx(1 / R, rel=1e-6)
     a = np.full(len(p.s), 4 * U / R)  # u = 2U(1 - r^2/R^2) = 2U(2n/R - n^2/R^2)
     b = np.full(len(p.s), -2 * U / R ** 2)
-    mesh, _ = strip_mesh(sg, a, b, np.ones(sg.shape[0]))
+    mesh = strip_mesh(sg, a, b, np.ones(sg.shape[0]))
     length = p.s[-1]
     assert mesh.volume.sum() == pytest.approx(length * (depth - depth ** 2 / (2 * R)),
                                               rel=1e-5)  # the kappa_t fit: 1e-6

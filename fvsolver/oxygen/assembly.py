@@ -29,7 +29,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .faceblocks import add_counts, face_blocks
-from .mesh import OxygenMesh, index_dtype
+from .mesh import OxygenMesh, dir_inflow, index_dtype
 from .schemes import Scheme, limited_correction, limited_jacobian
 
 log = logging.getLogger(__name__)
@@ -297,7 +297,7 @@ def assemble(mesh: OxygenMesh, scheme: Scheme, D_eff: float, blood, c_bnd: float
     n = mesh.n
     q_bnd = float(blood.F(np.float64(c_bnd)))
     rhs = (np.bincount(mesh.dir_cell, D_eff * mesh.dir_g * mesh.dir_w * c_bnd, n)
-           + np.bincount(mesh.dir_cell, mesh.dir_F, n) * q_bnd
+           + np.bincount(mesh.dir_cell, dir_inflow(mesh, blood, c_bnd), n)
            + np.bincount(mesh.robot_cell, D_eff * mesh.robot_g * mesh.robot_c * c_bnd, n))
     # pockets with no boundary data have a singular operator: fix c = 0 there
     labels = mesh.component

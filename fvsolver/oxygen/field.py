@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import ConvergenceError
-from .mesh import OxygenMesh
+from .mesh import OxygenMesh, dir_inflow
 
 log = logging.getLogger(__name__)
 
@@ -77,7 +77,7 @@ def cell_flux(mesh: OxygenMesh, system, blood, c: np.ndarray, c_in: float,
     J_r = r_sign * D * mesh.robot_g * (c[mesh.robot_cell] - mesh.robot_c * c_in)
     d_ax, d_sign = np.abs(mesh.dir_dir) - 1, np.sign(mesh.dir_dir)
     J_d = -d_sign * (D * mesh.dir_g * (mesh.dir_w * c_in - c[mesh.dir_cell])
-                     + mesh.dir_F * float(blood.F(np.float64(c_in))))
+                     + dir_inflow(mesh, blood, c_in))
     # every face once, with its cell(s), its axis and its flux along +e_axis
     cell = np.concatenate([mesh.P, mesh.N, mesh.robot_cell, mesh.dir_cell, mesh.out_cell])
     axis = np.concatenate([mesh.axis, mesh.axis, r_ax, d_ax, np.full(len(mesh.out_cell), 2)])
@@ -90,16 +90,14 @@ def cell_flux(mesh: OxygenMesh, system, blood, c: np.ndarray, c_in: float,
 
 
 def balance_terms(mesh: OxygenMesh, system, blood, c, c_in: float, uptake: float,
-                  steps: int, released: float = 0.0, carried_in: float = 0.0,
-                  what: str = "oxygen balance check"
+                  steps: int, released: float = 0.0, what: str = "oxygen balance check"
                   ) -> tuple[float, float, float, float, float]:
     """(inflow, its diffusive part, outflow, volumetric sink, relative balance error) of a
     converged ``c`` with robot uptake ``uptake``; ConvergenceError when the balance error
     exceeds BALANCE_TOL (the scheme is conservative: a converged solution closes it to
-    ~1e-11).  ``carried_in``: convective inflow besides the Dirichlet faces' F(c_in) (the
-    wall layer's from the core)."""
+    ~1e-11)."""
     dif_in = float(np.sum(system.D_eff * mesh.dir_g * (mesh.dir_w * c_in - c[mesh.dir_cell])))
-    conv_in = float(np.sum(mesh.dir_F)) * float(blood.F(np.float64(c_in))) + carried_in
+    conv_in = float(np.sum(dir_inflow(mesh, blood, c_in)))
     outflow = float(np.sum(mesh.out_F * blood.F(c[mesh.out_cell])))
     sink = float(np.sum(system.K * c))
     inflow = dif_in + conv_in

@@ -75,7 +75,8 @@ class OxygenMesh:
     dir_cell: np.ndarray  # box/inlet Dirichlet faces: cell
     dir_g: np.ndarray  # A/(h/2)
     dir_F: np.ndarray  # convective inflow through the face [m^3/s] (0 for box faces)
-    dir_w: np.ndarray  # the face's Dirichlet value relative to c_bnd (1 but for exact data)
+    dir_w: np.ndarray  # the face's Dirichlet value relative to c_bnd (1 but for exact data);
+    # the inflow carries the O2 of that value, F(dir_w c_bnd) (dir_inflow)
     out_cell: np.ndarray  # outlet faces: cell
     out_F: np.ndarray  # outflow [m^3/s]
     robot_dir: np.ndarray  # robot faces: outward normal of the cell's face, s (b + 1)
@@ -99,6 +100,13 @@ class OxygenMesh:
         if k == 1.0:
             return self
         return replace(self, F=k * self.F, dir_F=k * self.dir_F, out_F=k * self.out_F)
+
+
+def dir_inflow(mesh: OxygenMesh, blood, c_bnd: float) -> np.ndarray:
+    """Per Dirichlet face, the O2 its convective inflow carries [molecules/s or relative]:
+    dir_F F(dir_w c_bnd), the carriage of the face's own value (c_in on an inlet; a wall
+    layer's outer faces hold the core's value, :mod:`fvsolver.walllayer`)."""
+    return mesh.dir_F * blood.F(mesh.dir_w * c_bnd)
 
 
 def _robot_at(geometry, x: np.ndarray) -> np.ndarray:

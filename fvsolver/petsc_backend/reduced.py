@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..oxygen.mesh import dir_inflow
 from .comm import allgather, allsum
 
 
@@ -84,7 +85,7 @@ def oxygen_totals(mesh, system, blood, owned, c_own, ox, n_bodies, comm, PETSc) 
     on_d, on_o = owned[mesh.dir_cell], owned[mesh.out_cell]
     dif_in = float(np.sum(D * mesh.dir_g[on_d]
                           * (mesh.dir_w[on_d] * ox.inlet - c[mesh.dir_cell[on_d]])))
-    conv_in = float(np.sum(mesh.dir_F[on_d])) * float(blood.F(np.float64(ox.inlet)))
+    conv_in = float(np.sum(dir_inflow(mesh, blood, ox.inlet)[on_d]))
     outflow = float(np.sum(mesh.out_F[on_o] * blood.F(c[mesh.out_cell[on_o]])))
     sink = float(np.sum((system.K * c)[owned]))
     summed = allsum(np.concatenate([up, [dif_in, conv_in, outflow, sink]]), comm, PETSc)

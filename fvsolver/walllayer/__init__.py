@@ -174,21 +174,15 @@ def solve_wall_layer(geometry, flow, c3d: np.ndarray, case, **override) -> WallL
                         f"the wall (the 3-D value there needs depth >~ 2 voxel edges, "
                         f"{2 * max(geometry.grid.spacing):g} m); set a larger depth or "
                         "wall_layer.enabled = false")
-    mesh, inflow = strip_mesh(sg, a, b, c_out / ox.inlet)
+    mesh = strip_mesh(sg, a, b, c_out / ox.inlet)
     nk, ni = sg.shape
     hct, blood = blood_model(geometry, ox)
     D_eff = (1 - hct) * ox.diffusivity
     system = assemble(mesh, SCHEMES[SCHEME], D_eff, blood, ox.inlet,
                       _sinks(case, sg, mesh), True)
-    # the core's convective inflow through the outer edge carries F(c_out)
-    outer_in = np.zeros(mesh.n)
-    outer_in[np.arange(nk) * ni + ni - 1] = inflow * blood.F(c_out)
-    system = replace(system, b=system.b + outer_in)
     c, history = iterate(system, mesh, blood, np.full(mesh.n, ox.inlet), DirectSolver(),
                          linear=not ox.red_cells, rtol=ox.rtol, max_steps=ox.max_newton)
-    # the balance: inlet and outer Dirichlet diffusion, the inlet's and the core's inflow
     balance = balance_terms(mesh, system, blood, c, ox.inlet, 0.0, len(history),
-                            carried_in=float(outer_in.sum()),
                             what="wall layer balance check")[-1]
     cc = c.reshape(nk, ni)
     d = sg.centres

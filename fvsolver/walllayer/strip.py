@@ -122,11 +122,11 @@ def _poly_flux(a, b, kappa, n0, n1):
     return prim(n1) - prim(n0)
 
 
-def strip_mesh(sg: StripGrid, a, b, c_out_rel: np.ndarray
-               ) -> tuple[OxygenMesh, np.ndarray]:
+def strip_mesh(sg: StripGrid, a, b, c_out_rel: np.ndarray) -> OxygenMesh:
     """The strip as an OxygenMesh (cell k ni + i, k along s, i from the wall), and the outer
     faces' convective exchange (module docstring).  ``c_out_rel``: c_out / c_in per s-cell.
-    Returns (mesh, the outer faces' inflow F per s-cell)."""
+    The outer faces are Dirichlet faces at c_out whose inflow (dir_F) carries F(c_out); where
+    the strip's flow leaves through them they are also outlet faces."""
     p = sg.path
     nk, ni = sg.shape
     n = sg.n
@@ -169,7 +169,7 @@ def strip_mesh(sg: StripGrid, a, b, c_out_rel: np.ndarray
     leaves = F_outer > 0
     dir_cell = np.concatenate([ids[0], ids[:, -1]])
     dir_g = np.concatenate([A_s[0] / d_in, A_n[:, -1] / d_out])
-    dir_F = np.concatenate([F_s[0], np.zeros(nk)])
+    dir_F = np.concatenate([F_s[0], inflow])
     dir_w = np.concatenate([np.ones(ni), c_out_rel])
     out_cell = np.concatenate([ids[-1], ids[leaves, -1]])
     out_F = np.concatenate([F_s[-1], F_outer[leaves]])
@@ -187,4 +187,4 @@ def strip_mesh(sg: StripGrid, a, b, c_out_rel: np.ndarray
         UU_P=np.concatenate([UU_n, UU_s]), DD_N=np.concatenate([DD_n, DD_s]),
         inlet_face=np.concatenate([np.zeros(len(P_n), bool), k_s == 0]),
         component=np.zeros(nk * ni, np.int64), shape=(nk, ni))
-    return mesh, inflow
+    return mesh
