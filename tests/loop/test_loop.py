@@ -63,6 +63,23 @@ def test_conserves_oxygen_and_ignores_the_integration(over):
         assert b.at(30.0) == pytest.approx(a.at(30.0), rel=1e-6, abs=1e-9 * 7e22)
 
 
+@pytest.mark.parametrize("over", [{}, {"loop.transit": "cell"}])
+def test_more_robots_never_leave_more_oxygen(over):
+    """Robots only take oxygen: c(t) falls with the robot number at every sample, so no robot
+    number can end the loop above the no-robot curve (the bound of docs/loop.md on the
+    table's 1e10 minimum: with the stated tissue it is the no-robot return, 332 pW)."""
+    result = run_loop(_case(**over))
+    curves = result.circulating  # 0, 1e10, 1e11, 1e12 robots, on the same time samples
+    for fewer, more in zip(curves[:-1], curves[1:]):
+        assert np.array_equal(fewer.t, more.t)
+        assert np.all(more.c <= fewer.c * (1 + 1e-12))
+        assert more.c[-1] < fewer.c[-1]
+    k1 = 0.5 * (4e-18 / 6) * 4 * math.pi * 2e-9 * 1e-6  # robot power per unit c
+    bound = k1 * curves[0].c[-1]
+    assert bound == pytest.approx(332.2e-12, rel=1e-3)
+    assert all(tr.minimum_power < bound for tr in curves[1:])
+
+
 def test_circuit_adds_up_to_the_period():
     case = _case()
     lp = case.loop
