@@ -13,12 +13,13 @@ from .pipeline import point_name
 from .summary import profile_title
 
 
-def _slices(finished, named, folder: Path) -> list:
+def _slices(finished, folder: Path) -> list:
+    """[(point, slice)] of the finished points whose slice.npz exists."""
     out = []
-    for p, (name, _) in zip(finished, named):
+    for p in finished:
         if (folder / p.slice_file).exists():
             with np.load(folder / p.slice_file) as z:
-                out.append((name, dict(z)))
+                out.append((p, dict(z)))
     return out
 
 
@@ -35,7 +36,7 @@ def vein_files(out: Path, case, finished, runs, folder: Path, first) -> list[Pat
     if not case.output.plots:
         return written
     written.append(wall_profile_figure(named, out / "wall_profile.png", title=title))
-    slices = _slices(finished, named, folder)
+    slices = [(point_name(p.values), sl) for p, sl in _slices(finished, folder)]
     if slices:
         written.append(slices_figure(slices, out / "concentration_slices.png", title))
     return written
@@ -86,7 +87,7 @@ def capillary_files(out: Path, case, finished, runs, folder: Path,
 def cell_robot_files(out: Path, case, finished, runs, folder: Path) -> list[Path]:
     """uptake_vs_gap.csv (per point: gap, robot uptake, the same over 4 pi D a c_in, the
     cell's release) and, with plots, uptake_vs_gap.png and concentration_slices.png."""
-    from .io.plots import gap_uptake_figure, slices_figure
+    from .io.plots import cell_robot_figure, gap_uptake_figure
     from .oxygen import isolated_uptake
 
     rows = []
@@ -102,8 +103,8 @@ def cell_robot_files(out: Path, case, finished, runs, folder: Path) -> list[Path
     if not case.output.plots:
         return written
     written.append(gap_uptake_figure(rows, out / "uptake_vs_gap.png", case.name))
-    named = [(point_name(v), d) for v, d in runs]
-    slices = _slices(finished, named, folder)
+    slices = [(p.case.geometry.gap, sl) for p, sl in _slices(finished, folder)]
     if slices:
-        written.append(slices_figure(slices, out / "concentration_slices.png", case.name))
+        title = f"{case.name}: O2 around an absorbing robot beside a red cell"
+        written.append(cell_robot_figure(slices, out / "concentration_slices.png", title))
     return written

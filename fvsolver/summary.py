@@ -93,13 +93,19 @@ class Summary:
         g, ox = self.geometry, self.oxygen
         j = g.grid.nearest(1)
         flux = ox.flux_grid()[:, j, :, :]
-        return {"x": g.grid.centers(0), "z": g.grid.centers(2), "y": g.grid.centers(1)[j],
-                "c": ox.concentration[:, j, :], "flux_z": flux[..., 2],
-                "flux_x": flux[..., 0], "fluid": g.fluid_mask()[:, j, :],
-                # the spheres, drawn as discs (a shaped body shows as the hole in the fluid)
-                "robot_centers": np.array([r.center for r in g.robots
-                                           if r.shape is None]).reshape(-1, 3),
-                "robot_radii": np.array([r.radius for r in g.robots if r.shape is None])}
+        x, y, z = g.grid.centers(0), g.grid.centers(1)[j], g.grid.centers(2)
+        out = {"x": x, "z": z, "y": y,
+               "c": ox.concentration[:, j, :], "flux_z": flux[..., 2],
+               "flux_x": flux[..., 0], "fluid": g.fluid_mask()[:, j, :],
+               # the spheres, drawn as discs
+               "robot_centers": np.array([r.center for r in g.robots
+                                          if r.shape is None]).reshape(-1, 3),
+               "robot_radii": np.array([r.radius for r in g.robots if r.shape is None])}
+        shaped = [r.shape for r in g.robots if r.shape is not None]
+        if shaped:  # a red cell: its signed level on the plane, for its true outline
+            X, Z = np.meshgrid(x, z, indexing="ij")
+            out["solid_level"] = np.min([f(X, np.full_like(X, y), Z) for f in shaped], axis=0)
+        return out
 
     def write(self, out_dir: str | Path, *, force: bool = False) -> list[Path]:
         """Write summary.json, fields.vti (output.vtk), surface.stl (output.stl) and figures

@@ -70,7 +70,7 @@ def flow_figure(summary, path: str | Path) -> Path:
     return _save(plt, fig, path)
 
 
-def _draw_slice(plt, ax, sl: dict, title: str):
+def _draw_slice(plt, ax, sl: dict, title: str, *, stream_color="w"):
     """One concentration panel from a :meth:`~fvsolver.summary.Summary.plane_slice`: c on
     the plane with the streamlines of the in-plane O2 flux and the robots it cuts."""
     x, z, y = sl["x"], sl["z"], float(sl["y"])
@@ -84,7 +84,8 @@ def _draw_slice(plt, ax, sl: dict, title: str):
         # plain white curves as the paper draws them; arrowheads (one patch per line) were
         # measured to cost 3x the lines themselves (0.91 + 0.36 s against 0.27 + 0.10 s to
         # draw and save one capillary panel)
-        ax.streamplot(z * scale, x * scale, fz, fx, color="w", linewidth=0.5, density=1.0,
+        ax.streamplot(z * scale, x * scale, fz, fx, color=stream_color, linewidth=0.5,
+                      density=1.0,
                       num_arrows=0)
     except ValueError:  # non-uniform axes from rounding: skip the streamlines
         pass
@@ -299,6 +300,50 @@ def slices_figure(slices: list, path: str | Path, title: str = "") -> Path:
             ax.set_ylabel("")  # side by side: one axis label, on the left panel
     fig.suptitle(title)
     fig.colorbar(im, ax=axes, label="plasma O2 [molecules/m^3]", shrink=0.8)
+    return _save_untight(plt, fig, path)
+
+
+def cell_robot_figure(slices: list, path: str | Path, title: str = "") -> Path:
+    """[(gap, slice)] of a cell-robot study: the paper's figure "cell robot concentration"
+    for each gap, side by side on one scale (c relative to the cell's surface, 0 at the
+    robot), the red cell filled red inside its true outline (the zero contour of its level
+    function, ``solid_level`` of the slice), the robot grey, the flux lines from the cell
+    and the far field to the robot; every panel the same square window around the pair
+    (its solids and 2.5 um about them)."""
+    plt = _plt()
+    n = len(slices)
+    fig, axes = plt.subplots(1, n, squeeze=False, figsize=(3.2 * n + 1.2, 4.4),
+                             layout="constrained")
+    lo, hi = np.full(2, np.inf), np.full(2, -np.inf)
+    for _, sl in slices:  # the window: every panel's solids, robots included
+        x, z = np.meshgrid(sl["x"], sl["z"], indexing="ij")
+        solid = ~sl["fluid"]
+        lo = np.minimum(lo, [z[solid].min(), x[solid].min()])
+        hi = np.maximum(hi, [z[solid].max(), x[solid].max()])
+    mid, half = (lo + hi) / 2, (hi - lo).max() / 2 + 2.5e-6  # a square window
+    lo, hi = (mid - half) * 1e6, (mid + half) * 1e6
+    im = None
+    for i, (ax, (gap, sl)) in enumerate(zip(axes[0], slices)):
+        # solid voxels take their body's value (cell 1, robot 0), so the voxels the smooth
+        # outlines drawn over them leave uncovered blend with the plasma beside them
+        level = sl.get("solid_level", np.full(sl["c"].shape, np.inf))
+        x, z = np.meshgrid(sl["x"], sl["z"], indexing="ij")
+        robot = np.full(level.shape, np.inf)
+        for cen, r in zip(sl["robot_centers"], sl["robot_radii"]):
+            robot = np.minimum(robot, np.hypot(x - cen[0], z - cen[2]) - r)
+        shown = np.where(sl["fluid"], sl["c"], np.where(robot < level, 0.0, 1.0))
+        im = _draw_slice(plt, ax, {**sl, "c": shown, "fluid": np.ones_like(sl["fluid"]),
+                                   "c_scale": 1.0}, f"gap {gap * 1e6:g} um",
+                         stream_color="#3b8fd9")
+        if "solid_level" in sl:
+            ax.contourf(sl["z"] * 1e6, sl["x"] * 1e6, level, levels=[-np.inf, 0.0],
+                        colors=["#b3261e"])
+        ax.set(xlim=(lo[0], hi[0]), ylim=(lo[1], hi[1]))
+        if i > 0:
+            ax.set_ylabel("")
+    fig.suptitle(title)
+    fig.colorbar(im, ax=axes, label="O2 relative to the cell's surface, c / c_cell",
+                 shrink=0.8)
     return _save_untight(plt, fig, path)
 
 
