@@ -214,9 +214,11 @@ def _print_loop(case, result) -> None:
 
     print(f"{case.name}: circulation loop, {case.loop.period:g} s, transit {case.loop.transit}"
           f", {result.seconds:.2f} s")
-    print(f"  {'robots':>8}  {'average':>17}  {'minimum':>17}  {'dissipation':>15}"
-          "   (paper in brackets)")
-    for row in result.scenario_rows():
+    rows = result.scenario_rows()
+    note = ("   (paper in brackets)" if any("paper" in r for r in rows) else
+            "   (not the paper's parameters: its table is not shown)")
+    print(f"  {'robots':>8}  {'average':>17}  {'minimum':>17}  {'dissipation':>15}{note}")
+    for row in rows:
         paper = row.get("paper", {})
         avg = f"{pw(row['average_power'])} ({pw(paper['average_power'])})" if paper else pw(
             row["average_power"])

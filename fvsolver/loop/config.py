@@ -34,6 +34,8 @@ from ..sections import OxygenConfig
 OXYGEN_KEYS = ("diffusivity", "c_max", "c_half", "hill_n", "hematocrit_systemic",
                "energy_per_glucose", "efficiency")
 PLACEMENTS = ("circulating", "capillaries")
+# [loop] keys whose values come from the paper's parameter table
+PAPER_LOOP_KEYS = ("robot_radius", "blood_volume", "c_lung", "capillary_diameter")
 
 
 def _counts(key, value):
@@ -102,6 +104,17 @@ class LoopCase:
         if self.sweep:
             d["sweep"] = {k: list(v) for k, v in self.sweep}
         return d
+
+    @property
+    def has_paper_parameters(self) -> bool:
+        """True when every value of the paper's parameter table (its table "parameters":
+        radii, hematocrit, blood volume, tissue, energy, red cells, D, c_lung) is the
+        paper's, so its table "power" is the one to compare with.  The choices the paper
+        leaves open (period, transit times, clock, venous ratio) may differ."""
+        ox, ox0 = asdict(self.oxygen), asdict(OxygenConfig())
+        lp, lp0 = self.loop, LoopConfig()
+        return (self.tissue == TissueConfig() and all(ox[k] == ox0[k] for k in OXYGEN_KEYS)
+                and all(getattr(lp, k) == getattr(lp0, k) for k in PAPER_LOOP_KEYS))
 
     def with_overrides(self, overrides: dict[str, Any]) -> "LoopCase":
         """The case with dotted-key overrides applied (re-validated), without its sweep."""

@@ -137,7 +137,7 @@ def _power_row(case, tr: Trajectory) -> dict:
            "c_capillary_exit": tr.at(tr.capillary_span[1]),
            "oxygen_lost": tr.lost, "balance_relative_error": tr.balance_relative_error}
     paper = PAPER_POWER.get(tr.scenario.robots)
-    if paper and tr.scenario.placement == "circulating":
+    if paper and tr.scenario.placement == "circulating" and case.has_paper_parameters:
         row["paper"] = {"average_power": paper[0], "minimum_power": paper[1],
                         "dissipation": paper[2]}
     return row

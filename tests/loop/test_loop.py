@@ -127,6 +127,16 @@ def test_bad_loop_keys_are_refused_by_name():
         loop_case_from_dict({"tissue": {"radius": 1e-6}})
 
 
+@pytest.mark.parametrize("over, compared", [({}, True), ({"loop.transit": "cell"}, True),
+                                             ({"oxygen.hematocrit_systemic": 0.25}, False),
+                                             ({"tissue.power_max": 1.6e3}, False)])
+def test_the_papers_table_sits_only_beside_its_own_parameters(over, compared):
+    """Table "power" is for the paper's parameter table; an open choice (the clock) keeps
+    the comparison, another hematocrit or tissue drops it."""
+    rows = run_loop(_case(**over)).scenario_rows()
+    assert all(("paper" in r) == compared for r in rows)
+
+
 def _cli(*args, cwd):
     return subprocess.run([sys.executable, "-m", "fvsolver", *args], cwd=cwd,
                           capture_output=True, text=True, timeout=300)
