@@ -128,7 +128,8 @@ def run_case(case: Case, *, progress: Progress | None = None, given: tuple | Non
     t3 = time.perf_counter()
     timing = {"geometry": seconds[0], "flow": seconds[1], "oxygen": t3 - t2}
     if oxygen is not None and not rz and walllayer.wanted(case, geometry, flow):
-        layer = walllayer.solve_wall_layer(geometry, flow, oxygen.concentration, case)
+        layer = walllayer.solve_wall_layer(
+            geometry, walllayer.plane_data(geometry, flow, oxygen.concentration), case)
         if layer is not None:
             oxygen = replace(oxygen, wall_layer=layer)
             timing["wall_layer"] = layer.seconds

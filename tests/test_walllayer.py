@@ -10,7 +10,7 @@ import pytest
 from fvsolver import CaseError, case_from_dict, load_case, run_case
 from fvsolver.gallery import rz_levels
 from fvsolver.geometry import build_geometry
-from fvsolver.walllayer import strip_grid, strip_mesh, velocity_fit
+from fvsolver.walllayer import plane_data, strip_grid, strip_mesh, velocity_fit
 
 R, U = 1e-3, 2.5e-3  # the straight vein's radius and mean speed
 VEIN = {"geometry": {"kind": "straight_vein", "length": 3e-3},
@@ -53,7 +53,8 @@ def test_velocity_fit_recovers_the_poiseuille_profile():
     case = _voxel_vein(5e-5, oxygen={"enabled": False})
     s = run_case(case)
     sg = strip_grid(s.geometry, 3e-4, 2e-6, 1.1, 1e-4)
-    a, b = velocity_fit(s.geometry, s.flow, sg.path, 3e-4)
+    plane = plane_data(s.geometry, s.flow, np.zeros(s.geometry.grid.shape))
+    a, b = velocity_fit(s.geometry, plane, sg.path, 3e-4)
     # the face velocities are the exact profile's: the fit is exact up to the transverse
     # curvature's finite difference (1e-6 relative in kappa_t)
     assert a == pytest.approx(4 * U / R, rel=1e-7)

@@ -72,11 +72,11 @@ from ..oxygen.iteration import iterate
 from ..oxygen.schemes import SCHEMES
 from ..post import wall_value
 from ..sections import WALL_LAYER_DEPTH
-from .path import WallPath, plane_interpolator, wall_path, wall_points
+from .path import PlaneData, WallPath, plane_data, plane_interpolator, wall_path, wall_points
 from .strip import StripGrid, fit_range, strip_grid, strip_mesh, velocity_fit
 
-__all__ = ["WallLayer", "WallPath", "StripGrid", "solve_wall_layer", "wanted", "wall_path",
-           "wall_points", "strip_grid", "strip_mesh", "velocity_fit"]
+__all__ = ["PlaneData", "WallLayer", "WallPath", "StripGrid", "plane_data", "solve_wall_layer",
+           "wanted", "wall_path", "wall_points", "strip_grid", "strip_mesh", "velocity_fit"]
 
 log = logging.getLogger(__name__)
 
@@ -136,9 +136,10 @@ def wanted(case, geometry, flow) -> bool:
             and "wall_profile" in geometry.vessel.figures)
 
 
-def solve_wall_layer(geometry, flow, c3d: np.ndarray, case, **override) -> WallLayer | None:
-    """The wall layer of the module docstring for the 3-D solution ``c3d`` (box-shaped),
-    with the case's ``[wall_layer]`` settings (``override``: depth, wall_spacing, grading,
+def solve_wall_layer(geometry, plane: PlaneData, case, **override) -> WallLayer | None:
+    """The wall layer of the module docstring for the 3-D solution read on its plane
+    (``plane``, :func:`~.path.plane_data` of the box arrays, or the PETSc backend's), with
+    the case's ``[wall_layer]`` settings (``override``: depth, wall_spacing, grading,
     spacing instead).  None (with a warning) when the grid is too coarse for a strip: the
     automatic depth (2 voxel edges or more) beyond half the vessel's radius, or fewer than
     2.5 voxel edges there for the velocity fit; a depth the case sets is then refused."""
@@ -162,10 +163,10 @@ def solve_wall_layer(geometry, flow, c3d: np.ndarray, case, **override) -> WallL
             raise CaseError("wall_layer.depth", what)
         log.warning("wall layer skipped: %s; the grid is too coarse for it", what)
         return None
-    a, b = velocity_fit(geometry, flow, sg.path, depth)
+    a, b = velocity_fit(geometry, plane, sg.path, depth)
     p = sg.path
     X_out = 0.5 * (p.x[1:] + p.x[:-1]) + depth * 0.5 * (p.nu[1:] + p.nu[:-1])
-    c_out = plane_interpolator(geometry, c3d)(X_out)
+    c_out = plane_interpolator(geometry, plane)(X_out)
     bad = ~np.isfinite(c_out)
     if bad.any():
         s_bad = 0.5 * (p.s[1:] + p.s[:-1])[bad]

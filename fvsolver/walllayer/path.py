@@ -113,14 +113,39 @@ def plane_rows(geometry) -> list[tuple[int, float]]:
     return [(r, w) for r, w in ((j, 1.0 - wy), (j + 1, wy)) if w > 0]
 
 
-def plane_interpolator(geometry, values: np.ndarray):
-    """f(points (k, 2) of (x, z)) bilinear in the plane y = 0 of the cell-centred box array
-    ``values``, NaN where the stencil holds a cell outside the fluid."""
-    grid = geometry.grid
-    fluid = geometry.fluid_mask()
+@dataclass(frozen=True)
+class PlaneData:
+    """What the wall layer reads of a 3-D solve: on each grid row of the plane y = 0
+    (:func:`plane_rows`; weight ``weights``, centre height ``y``) the concentration ``c``
+    (r, nx, nz), the fluid mask ``fluid`` and the Stokes face velocities ``ux`` (r, nx+1,
+    nz) and ``uz`` (r, nx, nz+1).  Built from the box arrays (:func:`plane_data`) or, on
+    the PETSc backend, summed over the ranks' own x-layers."""
+
+    weights: tuple
+    y: tuple
+    c: np.ndarray
+    fluid: np.ndarray
+    ux: np.ndarray
+    uz: np.ndarray
+
+
+def plane_data(geometry, flow, c3d: np.ndarray) -> PlaneData:
+    """The :class:`PlaneData` of a serial solve: rows of the box arrays."""
     rows = plane_rows(geometry)
-    plane = sum(w * values[:, j, :] for j, w in rows)
-    ok = np.logical_and.reduce([fluid[:, j, :] for j, _ in rows])
+    js = [j for j, _ in rows]
+    fluid = geometry.fluid_mask()
+    return PlaneData(tuple(w for _, w in rows), tuple(geometry.grid.centers(1)[js]),
+                     c3d[:, js, :].transpose(1, 0, 2), fluid[:, js, :].transpose(1, 0, 2),
+                     flow.velocity_faces[0][:, js, :].transpose(1, 0, 2),
+                     flow.velocity_faces[2][:, js, :].transpose(1, 0, 2))
+
+
+def plane_interpolator(geometry, data: PlaneData):
+    """f(points (k, 2) of (x, z)) bilinear in the plane y = 0 of the concentration of
+    ``data``, NaN where the stencil holds a cell outside the fluid."""
+    grid = geometry.grid
+    plane = np.tensordot(np.asarray(data.weights), data.c, axes=1)
+    ok = np.logical_and.reduce(data.fluid, axis=0)
     xc, zc = grid.centers(0), grid.centers(2)
     f = RegularGridInterpolator((xc, zc), np.where(ok, plane, 0.0), bounds_error=False,
                                 fill_value=None)

@@ -11,7 +11,7 @@ from scipy.spatial import cKDTree
 from ..errors import CaseError
 from ..grid import radial_faces
 from ..oxygen.mesh import OxygenMesh
-from .path import WallPath, plane_rows, wall_path
+from .path import PlaneData, WallPath, wall_path
 
 FIT_FROM = 0.5  # the velocity fit's faces from this many voxel edges off the wall ...
 FIT_TO = 5.0  # ... to this many, or to the strip's depth + one voxel edge if that is more
@@ -24,7 +24,7 @@ def fit_range(h: float, depth: float, radius: float) -> tuple[float, float]:
     return FIT_FROM * h, min(max(FIT_TO * h, depth + h), 0.5 * radius)
 
 
-def velocity_fit(geometry, flow, path: WallPath, depth: float
+def velocity_fit(geometry, plane: PlaneData, path: WallPath, depth: float
                  ) -> tuple[np.ndarray, np.ndarray]:
     """(a, b) per s-face of u_t = a n + b n^2 (module docstring) by least squares on the
     Stokes face velocities themselves, in the strip's own coordinates:
@@ -52,10 +52,9 @@ def velocity_fit(geometry, flow, path: WallPath, depth: float
     tree = cKDTree(lattice)
     reach = max(h, path.s[1] - path.s[0])  # the lattice's largest spacing
     sums = np.zeros((m, 5))  # w^2 n^2, w^2 n^3, w^2 n^4, w u n, w u n^2 per wall point
-    for j, _ in plane_rows(geometry):
-        y = g.centers(1)[j]
+    for r, y in enumerate(plane.y):
         for b in (0, 2):
-            uf = flow.velocity_faces[b][:, j, :]
+            uf = (plane.ux if b == 0 else plane.uz)[r]
             xs = g.origin[0] + g.spacing[0] * np.arange(uf.shape[0]) if b == 0 \
                 else g.centers(0)
             zs = g.origin[2] + g.spacing[2] * np.arange(uf.shape[1]) if b == 2 \
