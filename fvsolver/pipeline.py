@@ -111,14 +111,18 @@ def run_case(case: Case, *, progress: Progress | None = None, given: tuple | Non
     t2 = time.perf_counter()
     oxygen = None
     rz = case.grid.mode == "axisymmetric"
-    stats = piece = gathered = None
+    stats = piece = gathered = layer = None
     if petsc:  # (the case check asks for the oxygen field)
-        c, stats, piece = petsc_backend.solve_oxygen_petsc(geometry, case, slab_flow, gather)
+        c, stats, piece, layer = petsc_backend.solve_oxygen_petsc(geometry, case, slab_flow,
+                                                                  gather)
         if flow_stats is not None:
             stats["flow"] = flow_stats
+        if layer is not None:  # the wall layer, solved on every rank from the ranks' plane
+            stats["profiles"]["wall_layer"] = layer.profile()
+            stats["wall_layer"] = layer.summary()
         if c is not None:  # rank 0, gathered for the files that draw the fields
-            gathered = Summary(case, geometry, flow_full,
-                               petsc_backend.oxygen_field(geometry, case, flow_full, c, stats),
+            field = petsc_backend.oxygen_field(geometry, case, flow_full, c, stats)
+            gathered = Summary(case, geometry, flow_full, replace(field, wall_layer=layer),
                                {}, 0)
     elif case.oxygen.enabled:
         cb = None if progress is None else (lambda it, res: progress("oxygen", it, res))
@@ -127,6 +131,8 @@ def run_case(case: Case, *, progress: Progress | None = None, given: tuple | Non
         oxygen = solve(geometry, flow, case, callback=cb, **kw)
     t3 = time.perf_counter()
     timing = {"geometry": seconds[0], "flow": seconds[1], "oxygen": t3 - t2}
+    if petsc and layer is not None:
+        timing["wall_layer"] = layer.seconds  # (inside the oxygen stage's time)
     if oxygen is not None and not rz and walllayer.wanted(case, geometry, flow):
         layer = walllayer.solve_wall_layer(
             geometry, walllayer.plane_data(geometry, flow, oxygen.concentration), case)

@@ -205,7 +205,9 @@ class PetscSummary(Summary):
             "scheme": _scheme(self.geometry, self.case).name,
             "newton_residuals": list(b["history"]),
             "linear_iterations": list(b["linear_iterations"])}, b.get("profiles"))
-        out["petsc"] = {k: v for k, v in b.items() if k != "profiles"}
+        out["petsc"] = {k: v for k, v in b.items() if k not in ("profiles", "wall_layer")}
+        if "wall_layer" in b:
+            out["wall_layer"] = b["wall_layer"]
         return out
 
     def write(self, out_dir: str | Path, *, force: bool = False) -> list[Path]:

@@ -53,6 +53,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import walllayer
 from .comm import (
     GHOST,
     LayerNumbering,
@@ -67,7 +68,7 @@ from .comm import (
     slab_values,
 )
 from .newton import deferred_correction, ptc_newton, snes_solve
-from .reduced import oxygen_totals, profiles
+from .reduced import oxygen_totals, profiles, wall_plane
 
 log = logging.getLogger(__name__)
 
@@ -171,7 +172,7 @@ def solve_oxygen_petsc(geometry, case, slab_flow=None, gather: bool = False):
     ``slab_flow`` (this rank's :class:`~.stokes.SlabFlow`) (module docstring).  Returns
     (with ``gather`` c in the serial numbering on rank 0, else None; stats, with the totals
     and profiles of summary.json reduced over the ranks (:mod:`.reduced`); this rank's
-    piece of fields.pvti)."""
+    piece of fields.pvti; the vein's wall layer, :mod:`fvsolver.walllayer`, or None)."""
     from ..oxygen.mesh import build_mesh
 
     PETSc = petsc()
@@ -228,10 +229,15 @@ def solve_oxygen_petsc(geometry, case, slab_flow=None, gather: bool = False):
                            PETSc)
     own = (np.arange(lo, hi) >= x0) & (np.arange(lo, hi) < x1)
     totals["fluid_cells"] = int(allsum([slab.fluid_mask()[own].sum()], comm, PETSc)[0])
+    layer = None
     if slab_flow is not None and geometry.open_ends:
         uz = slab_flow.velocity_faces[2]
-        totals["profiles"] = profiles(geometry, slab, mesh, slab_values(c, gid, PETSc),
+        c_slab = slab_values(c, gid, PETSc)
+        totals["profiles"] = profiles(geometry, slab, mesh, c_slab,
                                       0.5 * (uz[:, :, :-1] + uz[:, :, 1:]), own, comm, PETSc)
+        if walllayer.wanted(case, geometry, slab_flow):
+            plane = wall_plane(geometry, slab, mesh, c_slab, slab_flow, x0, x1, comm, PETSc)
+            layer = walllayer.solve_wall_layer(geometry, plane, case)
     piece = _piece(slab, mesh, owned, c_own, x0, x1, lo)
     out = None
     if gather:
@@ -251,7 +257,7 @@ def solve_oxygen_petsc(geometry, case, slab_flow=None, gather: bool = False):
              "setup %.1f s, solve %.1f s, gather %.1f s", size, "s" * (size > 1), N, method,
              pc, its, rel, t_solve - t0, t_setup, t_run,
              time.perf_counter() - t_done)
-    return out, stats, piece
+    return out, stats, piece, layer
 
 
 PIECE_ARRAYS = {"fluid": ("UInt8", 1), "robot": ("Int32", 1), "concentration": ("Float64", 1)}

@@ -118,3 +118,37 @@ def profiles(geometry, slab, mesh, c_slab, uz_cells, own, comm, PETSc) -> dict |
         s, cw = wall_arc(geometry, combine_wall_samples(every, geometry.wall_line.side))
         out["wall"] = {"s": s.tolist(), "c": cw.tolist()}
     return out
+
+
+def wall_plane(geometry, slab, mesh, c_slab, slab_flow, x0: int, x1: int, comm, PETSc):
+    """The wall layer's :class:`~fvsolver.walllayer.PlaneData` of the whole grid, on every
+    rank: each rank puts its own x-layers of the plane's grid rows (c, the fluid mask, the
+    x-faces x0 .. x1-1, the last rank also face nx, and the z-faces) into arrays of the
+    whole plane, zero elsewhere, and the ranks sum them (a few rows of nx nz values: 2 x
+    100 x 640 on the 25 um half Y-vein)."""
+    from ..walllayer import PlaneData
+    from ..walllayer.path import plane_rows
+
+    nx, _, nz = geometry.grid.shape
+    rows = plane_rows(geometry)
+    js = [j for j, _ in rows]
+    lo = slab_flow.lo
+    conc = np.zeros(slab.grid.shape)
+    conc.flat[mesh.cell_index] = c_slab
+    own = slice(x0 - lo, x1 - lo)
+    f1 = x1 + (x1 == nx)  # the x-faces this rank owns: x0 .. x1 - 1, and nx on the last
+    parts = [np.zeros((len(js), nx, nz)), np.zeros((len(js), nx, nz)),
+             np.zeros((len(js), nx + 1, nz)), np.zeros((len(js), nx, nz + 1))]
+    ux, uz = slab_flow.velocity_faces[0], slab_flow.velocity_faces[2]
+    parts[0][:, x0:x1] = conc[own][:, js].transpose(1, 0, 2)
+    parts[1][:, x0:x1] = slab.fluid_mask()[own][:, js].transpose(1, 0, 2)
+    parts[2][:, x0:f1] = ux[x0 - lo:f1 - lo][:, js].transpose(1, 0, 2)
+    parts[3][:, x0:x1] = uz[own][:, js].transpose(1, 0, 2)
+    total = allsum(np.concatenate([p.ravel() for p in parts]), comm, PETSc)
+    out, at = [], 0
+    for p in parts:
+        out.append(total[at:at + p.size].reshape(p.shape))
+        at += p.size
+    return PlaneData(tuple(w for _, w in rows), tuple(geometry.grid.centers(1)[js]),
+                     out[0], out[1] > 0.5, out[2], out[3])
+

@@ -142,9 +142,12 @@ def test_petsc_with_flow_equals_scipy(tmp_path, name, ranks):
     assert np.allclose([rb["power"] for rb in d["oxygen"]["robots"]],
                        ref.oxygen.robot_power, rtol=1e-6, atol=0)
     mine, theirs = _profile_values(d), _profile_values(ref_d)
-    # the wall layer (fvsolver.walllayer) is the scipy backend's only (docs/interface.md)
-    assert "wall_layer" not in mine and "wall_layer" not in d["oxygen"]
-    theirs.pop("wall_layer", None)
+    # the wall layer (fvsolver.walllayer) from the plane the ranks sum: the serial one's,
+    # where the grid is fine enough for one
+    assert ("wall_layer" in d["oxygen"]) == ("wall_layer" in ref_d["oxygen"])
+    if "wall_layer" in ref_d["oxygen"]:
+        assert d["oxygen"]["wall_layer"]["cells"] == ref_d["oxygen"]["wall_layer"]["cells"]
+        assert abs(d["oxygen"]["wall_layer"]["balance_relative_error"]) < 1e-10
     assert mine.keys() == theirs.keys()
     assert mine or not name.startswith("y_vein")
     for k in mine:  # to 1e-6 of the profile's scale (the far tail of a depleted vein is
