@@ -9,8 +9,23 @@ import numpy as np
 from ..io.plots import _plt, _save
 
 
+def _number(n: float) -> str:
+    """1e10 as $10^{10}$, 3e10 as $3 \\times 10^{10}$ (mathtext)."""
+    e = int(np.floor(np.log10(n) + 1e-9))
+    m = n / 10.0 ** e
+    return f"$10^{{{e}}}$" if abs(m - 1) < 1e-9 else f"${m:.3g} \\times 10^{{{e}}}$"
+
+
 def _label(n: float) -> str:
-    return "no robots" if n == 0 else f"$10^{{{int(round(np.log10(n)))}}}$ robots"
+    return "no robots" if n == 0 else f"{_number(n)} robots"
+
+
+def _legend(ax, lines: int) -> None:
+    """Inside the axes for a few curves, beside them for more (they would cover them)."""
+    if lines > 4:
+        ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.02, 1.0))
+    else:
+        ax.legend()
 
 
 def _capillary_lines(ax, tr):
@@ -26,7 +41,7 @@ def power_figure(result, path) -> Path:
     _capillary_lines(ax, result.circulating[0])
     ax.set(xlabel="time since leaving the lung [s]", ylabel="robot power [pW]",
            title="Power per robot during a circulation loop", ylim=(0, None))
-    ax.legend()
+    _legend(ax, len(result.circulating) - 1)
     return _save(plt, fig, path)
 
 
@@ -42,7 +57,11 @@ def oxygen_figure(result, path) -> Path:
         ax.set_xlabel("time since leaving the lung [s]")
     a.set(ylabel="plasma O$_2$ [$10^{22}$ molecules/m$^3$]", title="(a) plasma", ylim=(0, None))
     b.set(ylabel="red-cell saturation", title="(b) saturation", ylim=(0, 1))
-    a.legend()
+    if len(result.circulating) > 4:  # beside panel (b), from (a)'s labelled lines
+        b.legend(*a.get_legend_handles_labels(), fontsize=8, loc="upper left",
+                 bbox_to_anchor=(1.02, 1.0))
+    else:
+        a.legend()
     return _save(plt, fig, path)
 
 
@@ -96,6 +115,47 @@ def diameters_figure(result, path) -> Path:
     return _save(plt, fig, path)
 
 
+BASAL_METABOLISM = 100.0  # W: the paper's comparison for the robots' dissipation
+
+
+def robots_figure(result, path) -> Path:
+    """Table "power" as a figure over the robot numbers of the run: (a) average (solid) and
+    minimum (dashed; absent where the plasma is depleted) power per robot, circulating and
+    anchored in capillaries, with the paper's table as crosses when the case has its
+    parameters; (b) the robots' total dissipation against basal metabolism."""
+    plt = _plt()
+    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 4))
+    rows = result.scenario_rows()
+    n = [r["robots"] for r in rows]
+    a.plot(n, [r["average_power"] * 1e12 for r in rows], "o-", color="C0",
+           label="average, circulating")
+    low = [(r["robots"], r["minimum_power"]) for r in rows if r["minimum_power"] is not None]
+    a.plot([x for x, _ in low], [v * 1e12 for _, v in low], "s--", color="C0",
+           label="minimum, circulating")
+    if result.capillaries:
+        cap = result.capillary_scenario_rows()
+        a.plot([r["robots"] for r in cap], [r["average_power"] * 1e12 for r in cap], "^:",
+               color="C1", label="average, in capillaries")
+    paper = [r for r in rows if "paper" in r]
+    if paper:
+        for key, name in (("average_power", "average"), ("minimum_power", "minimum")):
+            pts = [(r["robots"], r["paper"][key]) for r in paper if r["paper"][key]]
+            a.plot([x for x, _ in pts], [v * 1e12 for _, v in pts], "kx", ms=8,
+                   label=f"paper, {name}" if key == "average_power" else None)
+        b.plot([r["robots"] for r in paper], [r["paper"]["dissipation"] for r in paper],
+               "kx", ms=8, label="paper")
+    b.plot(n, [r["dissipation"] for r in rows], "o-", color="C0", label="circulating robots")
+    b.axhline(BASAL_METABOLISM, color="0.5", ls="--", lw=1, label="basal metabolism")
+    a.set(xscale="log", xlabel="robots in the body", ylabel="power per robot [pW]",
+          title="(a) robot power over the loop", ylim=(0, None))
+    b.set(xscale="log", yscale="log", xlabel="robots in the body",
+          ylabel="total dissipation [W]", title="(b) heat from the robots")
+    for ax in (a, b):
+        ax.grid(alpha=0.3, which="both")
+        ax.legend(fontsize=8)
+    return _save(plt, fig, path)
+
+
 def all_figures(result, folder: Path) -> list[Path]:
     out = [power_figure(result, folder / "power.png"),
            oxygen_figure(result, folder / "oxygen.png"),
@@ -103,6 +163,8 @@ def all_figures(result, folder: Path) -> list[Path]:
            diameters_figure(result, folder / "diameters.png")]
     if result.capillaries:
         out.append(capillary_figure(result, folder / "capillary.png"))
+    if len(result.circulating) > 2:  # two robot numbers or more
+        out.append(robots_figure(result, folder / "power_vs_robots.png"))
     return out
 
 

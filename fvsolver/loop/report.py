@@ -41,13 +41,16 @@ class LoopResult:
         """Table "power": one row per robot number (circulating robots)."""
         return [_power_row(self.case, tr) for tr in self.circulating if tr.scenario.robots > 0]
 
+    def capillary_scenario_rows(self) -> list[dict]:
+        """The same rows for the robots anchored in capillaries, one per robot number."""
+        return [_power_row(self.case, tr) for tr in self.capillaries]
+
     def to_dict(self) -> dict:
         lp = self.case.loop
         return {"case": self.case.to_dict(),
                 "loop": {"scenarios": self.scenario_rows(),
                          "no_robots": _power_row(self.case, self.circulating[0]),
-                         "capillary_scenarios": [_power_row(self.case, tr)
-                                                 for tr in self.capillaries],
+                         "capillary_scenarios": self.capillary_scenario_rows(),
                          "robot_spacing": spacing_table(self.case),
                          "vein_inlet": self.vein_inlet(),
                          "circuit": [_segment_row(self.case, s) for s in self.segments],

@@ -211,3 +211,22 @@ def test_a_loop_sweep_runs_on_the_study_engine_and_resumes(tmp_path):
     assert (again["computed"], again["reused"]) == (0, 2)
     with pytest.raises(CaseError, match="sweep.oxygen.hematocrit_systemic"):
         loop_case_from_dict({"sweep": {"oxygen.hematocrit_systemic": [0.45, 1.5]}})
+
+
+def test_power_falls_and_heat_grows_with_the_robot_number(tmp_path, root):
+    """cases/circulation_robots.toml: each robot's average and minimum power fall as robots
+    are added, their total dissipation grows; power_vs_robots.png is written, its legend
+    naming 3e10 robots as such (not 1e10)."""
+    from fvsolver.loop.config import load_loop_case
+    from fvsolver.loop.figures import _label
+
+    result = run_loop(load_loop_case(root / "cases" / "circulation_robots.toml"))
+    rows = result.scenario_rows()
+    assert [r["robots"] for r in rows] == [1e9, 3e9, 1e10, 3e10, 1e11, 3e11, 1e12]
+    avg = [r["average_power"] for r in rows]
+    low = [r["minimum_power"] for r in rows if r["minimum_power"] is not None]
+    heat = [r["dissipation"] for r in rows]
+    assert np.all(np.diff(avg) < 0) and np.all(np.diff(low) < 0) and np.all(np.diff(heat) > 0)
+    written = result.write(tmp_path / "out")
+    assert tmp_path / "out" / "power_vs_robots.png" in written
+    assert _label(3e10) == r"$3 \times 10^{10}$ robots" and _label(1e12) == "$10^{12}$ robots"
