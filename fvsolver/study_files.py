@@ -102,7 +102,8 @@ def cell_robot_files(out: Path, case, finished, runs, folder: Path) -> list[Path
     written = [write_csv(out / "uptake_vs_gap.csv", rows)]
     if not case.output.plots:
         return written
-    written.append(gap_uptake_figure(rows, out / "uptake_vs_gap.png", case.name))
+    written.append(gap_uptake_figure(rows, out / "uptake_vs_gap.png",
+                                     f"{case.name}: a robot's uptake beside a red cell"))
     slices = [(p.case.geometry.gap, sl) for p, sl in _slices(finished, folder)]
     if slices:
         title = f"{case.name}: O2 around an absorbing robot beside a red cell"

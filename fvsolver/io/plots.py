@@ -356,9 +356,10 @@ def gap_uptake_figure(rows: list[dict], path: str | Path, title: str = "") -> Pa
         sel = sorted((r for r in rows if (r["cell"], r["side"]) == key), key=lambda r: r["gap"])
         ax.plot([r["gap"] * 1e6 for r in sel], [r["relative_uptake"] for r in sel], "o-",
                 label=f"{key[0]} cell, robot at its {key[1]}")
-    ax.axhline(1.0, color="0.6", lw=0.8, ls="--")
+    ax.axhline(1.0, color="0.6", lw=0.8, ls="--",
+               label="robot alone in unbounded plasma, 4 pi D a c")
     ax.set(xlabel="gap between robot and cell [um]",
-           ylabel="robot uptake / 4 pi D a c", title=title)
+           ylabel="robot uptake / 4 pi D a c", title=title, ylim=(0.9, None))
     ax.legend()
     return _save(plt, fig, path)
 
