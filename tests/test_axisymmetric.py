@@ -198,3 +198,32 @@ def test_axisymmetric_run_writes_the_voxel_mode_files(root, tmp_path):
                             "output.plots": False}))
     names = {p.name for p in s.write(tmp_path / "o")}
     assert {"summary.json", "fields.vti", "fields_rz.vtr", "surface.stl"} <= names
+
+
+def test_the_direct_solver_reuses_its_factors_only_to_the_asked_accuracy():
+    """A changed matrix with a tolerance: GMRES preconditioned by the old factors, its true
+    residual within the tolerance; an exact solve, or a matrix the old factors no longer
+    precondition, is factorised again."""
+    import scipy.sparse as sp
+
+    from fvsolver.axisymmetric import DirectSolver
+
+    n = 40
+    lap = sp.diags([-1.0, 2.0, -1.0], [-1, 0, 1], shape=(n, n))
+    A = (sp.kron(sp.eye(n), lap) + sp.kron(lap, sp.eye(n)) + 0.1 * sp.eye(n * n)).tocsr()
+    rng = np.random.default_rng(3)
+    b = rng.standard_normal(n * n)
+    solver = DirectSolver()
+    x = solver(A, b, True)
+    assert np.linalg.norm(b - A @ x) <= 1e-12 * np.linalg.norm(b)
+    B = (A + sp.diags(0.05 * rng.random(n * n))).tocsr()
+    y = solver(B, b, True, rtol=0.1)
+    assert np.linalg.norm(b - B @ y) <= 0.1 * np.linalg.norm(b)
+    assert solver.factorisations == 1
+    z = solver(B, b, True)  # exact: factorised again
+    assert np.linalg.norm(b - B @ z) <= 1e-12 * np.linalg.norm(b)
+    assert solver.factorisations == 2
+    C = (B + sp.diags(50.0 * rng.random(n * n))).tocsr()  # far from B: B's factors fail
+    w = solver(C, b, True, rtol=1e-5)
+    assert np.linalg.norm(b - C @ w) <= 1e-5 * np.linalg.norm(b)
+    assert solver.factorisations == 3
