@@ -206,7 +206,7 @@ def test_the_direct_solver_reuses_its_factors_only_to_the_asked_accuracy():
     precondition, is factorised again."""
     import scipy.sparse as sp
 
-    from fvsolver.axisymmetric import DirectSolver
+    from fvsolver.linalg.direct import DirectSolver
 
     n = 40
     lap = sp.diags([-1.0, 2.0, -1.0], [-1, 0, 1], shape=(n, n))

@@ -5,6 +5,7 @@
     krylov      own right-preconditioned GMRES (true-residual stopping); scipy's GMRES / CG
     blocks      the block preconditioner and saddle-point product on both cores
     saddle      solve_saddle: GMRES + block-triangular multigrid preconditioner for Stokes
+    direct      DirectSolver: sparse LU of the 2-D systems, its factors kept across steps
 """
 
 from .krylov import KrylovResult, SolveInfo, gmres_p, krylov_solve

@@ -62,8 +62,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ..axisymmetric import DirectSolver
 from ..errors import CaseError
+from ..linalg.direct import DirectSolver
 from ..oxygen import blood_model
 from ..oxygen.assembly import assemble
 from ..oxygen.blood import full_sink_rate, ring_consumption_fraction
