@@ -151,4 +151,3 @@ def wall_plane(geometry, slab, mesh, c_slab, slab_flow, x0: int, x1: int, comm, 
         at += p.size
     return PlaneData(tuple(w for _, w in rows), tuple(geometry.grid.centers(1)[js]),
                      out[0], out[1] > 0.5, out[2], out[3])
-
