@@ -25,6 +25,8 @@ import threading
 import time
 from pathlib import Path
 
+import numpy as np
+
 WORKLOADS = {
     "c1_stokes_dx0.25um": {"kind": "capillary", "dx": 0.25e-6, "quick": True},
     "c1_stokes_dx0.125um": {"kind": "capillary", "dx": 0.125e-6, "quick": False},
@@ -54,6 +56,17 @@ WORKLOADS = {
     "c3_smooth_half_dx25um": {"kind": "y_vein", "dx": 0.025e-3, "quick": False,
                               "oxygen": True, "geometry": {"half_domain": True},
                               "settings": {"oxygen": {"scheme": "vanalbada_smooth"}}},
+    # the 2-D solves on sparse LU (fvsolver.linalg.direct), through the whole pipeline; the
+    # time reported is their stage's: the straight vein on rings (41 x 400, red cells, full
+    # consumption, tvd_vanalbada), and the wall layer of the 100 um half Y-vein (a 639 x 57
+    # strip) after its voxel solve
+    "c2_axisymmetric": {"kind": "straight_vein", "dx": 0.1e-3, "quick": True, "oxygen": True,
+                        "stage": "oxygen",
+                        "settings": {"grid": {"mode": "axisymmetric", "wall_spacing": 2e-6,
+                                              "grading": 1.1}}},
+    "c3_wall_layer_half_dx100um": {"kind": "y_vein", "dx": 0.1e-3, "quick": False,
+                                   "oxygen": True, "geometry": {"half_domain": True},
+                                   "stage": "wall_layer"},
 }
 
 
@@ -136,6 +149,8 @@ def _measure(name: str) -> dict:
     for section, values in spec.get("settings", {}).items():
         raw.setdefault(section, {}).update(values)
     case = case_from_dict(raw)
+    if "stage" in spec:
+        return _pipeline_stage(name, case, spec["stage"])
     t0 = time.perf_counter()
     geom = build_geometry(case)
     for a in (None, 0, 1, 2):
@@ -169,13 +184,30 @@ def _measure(name: str) -> dict:
     return out
 
 
+def _pipeline_stage(name: str, case, stage: str) -> dict:
+    """A workload timed through :func:`~fvsolver.pipeline.run_case`: every stage's time,
+    ``seconds`` the one named ``stage``, iterations that stage's steps."""
+    from .pipeline import run_case
+
+    d = run_case(case).to_dict()
+    ox = d["oxygen"]
+    steps = (ox["wall_layer"]["deferred_correction_steps"] if stage == "wall_layer"
+             else len(ox["newton_residuals"]) - 1)
+    return {"workload": name, "cells": int(np.prod(d["grid"]["shape"])),
+            "fluid_cells": d["grid"]["fluid_cells"],
+            "stages": {k: v for k, v in d["timing"].items() if k != "total"},
+            "seconds": d["timing"][stage], "iterations": steps,
+            "peak_memory": d["peak_memory"],
+            "balance_relative_error": (ox["wall_layer"] if stage == "wall_layer"
+                                       else ox)["balance_relative_error"]}
+
+
 def machine_reference() -> dict:
     """Speed of this machine right now: a 7-point Laplacian matvec on 1e6 rows (best of 20).
 
     Printed with every bench so that numbers taken on a busy or throttled machine can be
     told apart (the issue's reference: ~10 ms per 1e6 rows).
     """
-    import numpy as np
     import scipy.sparse as sp
 
     n = 100

@@ -105,6 +105,15 @@ def test_bench_only_runs_the_named_workload(tmp_path, capsys):
     assert len(w["all_seconds"]) == 3 and w["seconds"] == sorted(w["all_seconds"])[1]
 
 
+def test_bench_times_a_pipeline_stage(tmp_path, capsys):
+    """c2_axisymmetric runs the whole pipeline and reports its oxygen stage's time."""
+    assert main(["bench", "--only", "c2_axisymmetric", "--out", str(tmp_path), "--quiet"]) == 0
+    w = json.loads((tmp_path / "bench.json").read_text())["workloads"][0]
+    assert w["workload"] == "c2_axisymmetric" and w["seconds"] == w["stages"]["oxygen"]
+    assert w["cells"] == 41 * 400 and w["iterations"] > 0
+    assert abs(w["balance_relative_error"]) < 1e-8
+
+
 def test_bench_repeat_must_be_positive(tmp_path, capsys):
     assert main(["bench", "--repeat", "0", "--out", str(tmp_path / "b")]) == 2
     assert "--repeat: must be >= 1" in capsys.readouterr().err

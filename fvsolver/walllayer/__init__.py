@@ -96,6 +96,7 @@ class WallLayer:
     n: np.ndarray
     balance_relative_error: float
     steps: int
+    factorisations: int  # the sparse LU factorisations of its steps (linalg.direct)
     seconds: float
     depth: float
 
@@ -108,6 +109,7 @@ class WallLayer:
         return {"depth": self.depth, "cells": list(self.c.shape),
                 "wall_spacing": float(self.n[1] - self.n[0]),
                 "deferred_correction_steps": self.steps,
+                "factorisations": self.factorisations,
                 "balance_relative_error": self.balance_relative_error,
                 "outer_c_min": float(self.c_out.min()), "seconds": self.seconds}
 
@@ -181,7 +183,8 @@ def solve_wall_layer(geometry, plane: PlaneData, case, **override) -> WallLayer 
     D_eff = (1 - hct) * ox.diffusivity
     system = assemble(mesh, SCHEMES[SCHEME], D_eff, blood, ox.inlet,
                       _sinks(case, sg, mesh), True)
-    c, history = iterate(system, mesh, blood, np.full(mesh.n, ox.inlet), DirectSolver(),
+    lu = DirectSolver()
+    c, history = iterate(system, mesh, blood, np.full(mesh.n, ox.inlet), lu,
                          linear=not ox.red_cells, rtol=ox.rtol, max_steps=ox.max_newton)
     balance = balance_terms(mesh, system, blood, c, ox.inlet, 0.0, len(history),
                             what="wall layer balance check")[-1]
@@ -192,4 +195,5 @@ def solve_wall_layer(geometry, plane: PlaneData, case, **override) -> WallLayer 
     seconds = time.perf_counter() - t0
     log.info("wall layer: %d x %d cells, depth %.3g m, %d steps, balance %.1e, %.1f s",
              nk, ni, depth, len(history) - 1, balance, seconds)
-    return WallLayer(s, wall, c_out, cc, sg.n, balance, len(history) - 1, seconds, depth)
+    return WallLayer(s, wall, c_out, cc, sg.n, balance, len(history) - 1, lu.factorisations,
+                     seconds, depth)
