@@ -258,7 +258,8 @@ def _check_consistency(case: Case) -> None:
                         f"problems; use one of {', '.join(others)} with red cells")
     if case.solver.backend == "petsc":  # what fvsolver.petsc_backend solves
         for key, bad, what in (
-                ("oxygen.enabled", not case.oxygen.enabled, "cases with an oxygen field"),
+                ("oxygen.enabled", not case.oxygen.enabled and case.flow.model == "none",
+                 "cases with a flow or an oxygen field"),
                 ("grid.mode", case.grid.mode != "voxel", "voxel grids (grid.mode = 'voxel')")):
             if bad:
                 raise CaseError(key, f"the 'petsc' backend (solver.backend) solves {what} "

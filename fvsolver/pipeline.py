@@ -112,7 +112,12 @@ def run_case(case: Case, *, progress: Progress | None = None, given: tuple | Non
     oxygen = None
     rz = case.grid.mode == "axisymmetric"
     stats = piece = gathered = layer = None
-    if petsc:  # (the case check asks for the oxygen field)
+    if petsc and not case.oxygen.enabled:  # flow only: the Stokes totals of the ranks
+        stats = {"flow": flow_stats, "fluid_cells": flow_stats["fluid_cells"],
+                 "ranks": flow_stats["ranks"], "slabs": flow_stats["slabs"]}
+        if flow_full is not None:  # rank 0, gathered for the files that draw the fields
+            gathered = Summary(case, geometry, flow_full, None, {}, 0)
+    elif petsc:
         c, stats, piece, layer = petsc_backend.solve_oxygen_petsc(geometry, case, slab_flow,
                                                                   gather)
         if flow_stats is not None:

@@ -57,7 +57,7 @@ class Summary:
                      "cells": g.grid.n_cells},
             "robots": [{"index": r.index, "center": list(r.center), "radius": r.radius}
                        for r in g.robots],
-            "flow": self.flow.summary() if self.flow is not None else None,
+            "flow": self._flow_dict(),
             "oxygen": self._oxygen_dict(),
             "timing": self.timing,
             "peak_memory": self.peak_memory,
@@ -65,6 +65,9 @@ class Summary:
 
     def _fluid_cells(self) -> int:
         return self.geometry.fluid_cells
+
+    def _flow_dict(self) -> dict | None:
+        return self.flow.summary() if self.flow is not None else None
 
     def _oxygen_dict(self) -> dict | None:
         if self.oxygen is None:
@@ -188,7 +191,15 @@ class PetscSummary(Summary):
     def _fluid_cells(self) -> int:
         return self.backend["fluid_cells"]
 
-    def _oxygen_dict(self) -> dict:
+    def _flow_dict(self) -> dict | None:
+        out = super()._flow_dict()
+        if out is not None and not self.case.oxygen.enabled:  # else in oxygen.petsc.flow
+            out["petsc"] = self.backend["flow"]
+        return out
+
+    def _oxygen_dict(self) -> dict | None:
+        if not self.case.oxygen.enabled:
+            return None
         from .oxygen import blood_model
         from .oxygen.field import robot_power
         from .petsc_backend.oxygen import _scheme
@@ -215,7 +226,7 @@ class PetscSummary(Summary):
         from .errors import CaseError
         from .io.outdir import OutputFolder
 
-        vtk = self.case.output.vtk
+        vtk = self.case.output.vtk and self.piece is not None  # (flow only: no pieces)
         folder = error = None
         if petsc_backend.rank() == 0:  # (rank 0 alone checks and claims the folder)
             try:
@@ -243,7 +254,7 @@ class PetscSummary(Summary):
         from .petsc_backend import PIECE_ARRAYS, piece_files
 
         written = []
-        if self.case.output.vtk:
+        if self.case.output.vtk and self.piece is not None:
             b, g = self.backend["slabs"], self.geometry.grid
             pieces = [(g.part((b[r], 0, 0), (b[r + 1], g.shape[1], g.shape[2])), f)
                       for r, f in enumerate(piece_files(len(b) - 1))]

@@ -277,7 +277,10 @@ def solve_flow_petsc(geometry, case, gather: bool = False):
     full = _gather_flow(geometry, case, conds, system, num, owned, layers, x, mu * s,
                         div_max, info, dp0, comm, PETSc) if gather else None
     x.destroy()
+    fluid = int(allsum([slab.fluid_mask()[x0 - lo:x1 - lo].sum()], comm, PETSc)[0])
     stats = {"iterations": its, "residual": rel, "unknowns": num.total,
+             "ranks": comm.getSize(), "slabs": [int(v) for v in bounds],
+             "fluid_cells": fluid,
              "rows_per_rank": int(len(rows)), "assembly_seconds": t_asm - t0,
              "setup_seconds": t_setup - t_asm, "solve_seconds": t_solve - t_setup}
     log.info("stokes (PETSc, %d ranks): %d unknowns, GMRES + fieldsplit(%s), %d iterations, "

@@ -76,7 +76,8 @@ def test_a_solve_that_does_not_converge_exits_3_on_two_ranks(tmp_path):
 
 
 def test_what_the_backend_does_not_solve_yet_is_refused_by_name():
-    for raw, key in (({"oxygen": {"enabled": False}}, "oxygen.enabled"),
+    for raw, key in (({"oxygen": {"enabled": False}, "flow": {"model": "none"}},
+                      "oxygen.enabled"),
                      ({"geometry": {"kind": "straight_vein"},
                        "grid": {"mode": "axisymmetric"}}, "grid.mode")):
         with pytest.raises(CaseError, match=key):
@@ -162,6 +163,29 @@ def test_petsc_with_flow_equals_scipy(tmp_path, name, ranks):
     b = par["slabs"]
     shares = [per_layer[b[r]:b[r + 1]].sum() for r in range(ranks)]
     assert max(shares) <= 1.1 * sum(shares) / ranks, shares
+
+
+@pytest.mark.parametrize("name", ["capillary", "y_vein"])
+def test_a_flow_only_case_equals_scipy_on_two_ranks(tmp_path, name):
+    """oxygen.enabled = false: the Stokes solve alone, its totals reduced over the ranks
+    (pressure drops with and without the robots, flow rates, the branch split) as the
+    scipy path's to 1e-6; oxygen null; with output on, rank 0's gathered fields.vti and
+    flow_slice.png."""
+    raw = {**FLOW_CASES[name], "oxygen": {"enabled": False}}
+    ref = json.loads(json.dumps(run_case(case_from_dict(
+        {**raw, "output": {"vtk": False, "plots": False}})).to_dict(), default=float))
+    path = _write_case(tmp_path, name, raw)
+    r = _mpirun(2, path, tmp_path / "out", "output.vtk=true", "output.plots=true")
+    assert r.returncode == 0, r.stderr
+    d = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert d["oxygen"] is None and d["grid"]["fluid_cells"] == ref["grid"]["fluid_cells"]
+    for key in ("pressure_drop", "pressure_drop_empty", "flow_rate", "outflow_rate"):
+        assert d["flow"][key] == pytest.approx(ref["flow"][key], rel=1e-6), key
+    for branch, q in ref["flow"].get("branch_flows", {}).items():
+        assert d["flow"]["branch_flows"][branch] == pytest.approx(q, rel=1e-6), branch
+    assert d["flow"]["petsc"]["ranks"] == 2 and d["flow"]["petsc"]["iterations"] > 0
+    for f in ("fields.vti", "flow_slice.png"):
+        assert (tmp_path / "out" / f).exists(), f
 
 
 @pytest.mark.parametrize("key", ["solver.maxiter=1", "flow.maxiter=1"])
