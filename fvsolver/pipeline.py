@@ -115,6 +115,7 @@ def run_case(case: Case, *, progress: Progress | None = None, given: tuple | Non
     if petsc and not case.oxygen.enabled:  # flow only: the Stokes totals of the ranks
         stats = {"flow": flow_stats, "fluid_cells": flow_stats["fluid_cells"],
                  "ranks": flow_stats["ranks"], "slabs": flow_stats["slabs"]}
+        piece = slab_flow.piece
         if flow_full is not None:  # rank 0, gathered for the files that draw the fields
             gathered = Summary(case, geometry, flow_full, None, {}, 0)
     elif petsc:

@@ -226,7 +226,7 @@ class PetscSummary(Summary):
         from .errors import CaseError
         from .io.outdir import OutputFolder
 
-        vtk = self.case.output.vtk and self.piece is not None  # (flow only: no pieces)
+        vtk = self.case.output.vtk
         folder = error = None
         if petsc_backend.rank() == 0:  # (rank 0 alone checks and claims the folder)
             try:
@@ -251,14 +251,15 @@ class PetscSummary(Summary):
 
     def field_files(self, out_dir: Path) -> list[Path]:
         from .io.vtk import write_pvti
-        from .petsc_backend import PIECE_ARRAYS, piece_files
+        from .petsc_backend import piece_arrays, piece_files
 
         written = []
-        if self.case.output.vtk and self.piece is not None:
+        if self.case.output.vtk:
             b, g = self.backend["slabs"], self.geometry.grid
             pieces = [(g.part((b[r], 0, 0), (b[r + 1], g.shape[1], g.shape[2])), f)
                       for r, f in enumerate(piece_files(len(b) - 1))]
-            written.append(write_pvti(out_dir / "fields.pvti", g, pieces, PIECE_ARRAYS))
+            written.append(write_pvti(out_dir / "fields.pvti", g, pieces,
+                                      piece_arrays(self.case)))
         if self.gathered is not None:
             written += self.gathered.field_files(out_dir)
         elif self.case.output.plots and self.flow is not None \

@@ -17,9 +17,9 @@ before it knows the backend).
 """
 
 from .comm import any_rank, barrier, rank
-from .oxygen import PIECE_ARRAYS, oxygen_field, piece_files, solve_oxygen_petsc, write_piece
+from .oxygen import oxygen_field, piece_arrays, piece_files, solve_oxygen_petsc, write_piece
 from .reduced import gather_fits
 from .stokes import solve_flow_petsc
 
-__all__ = ["PIECE_ARRAYS", "any_rank", "barrier", "gather_fits", "oxygen_field",
+__all__ = ["any_rank", "barrier", "gather_fits", "oxygen_field", "piece_arrays",
            "piece_files", "rank", "solve_flow_petsc", "solve_oxygen_petsc", "write_piece"]

@@ -238,7 +238,7 @@ def solve_oxygen_petsc(geometry, case, slab_flow=None, gather: bool = False):
         if walllayer.wanted(case, geometry, slab_flow):
             plane = wall_plane(geometry, slab, mesh, c_slab, slab_flow, x0, x1, comm, PETSc)
             layer = walllayer.solve_wall_layer(geometry, plane, case)
-    piece = _piece(slab, mesh, owned, c_own, x0, x1, lo)
+    piece = _piece(slab, mesh, owned, c_own, x0, x1, lo, slab_flow)
     out = None
     if gather:
         scatter, c0 = PETSc.Scatter.toZero(c)
@@ -260,16 +260,28 @@ def solve_oxygen_petsc(geometry, case, slab_flow=None, gather: bool = False):
     return out, stats, piece, layer
 
 
-PIECE_ARRAYS = {"fluid": ("UInt8", 1), "robot": ("Int32", 1), "concentration": ("Float64", 1)}
+def piece_arrays(case) -> dict[str, tuple[str, int]]:
+    """{name: (VTK type, components)} of the cell arrays in every piece of fields.pvti:
+    fluid and robot, velocity and pressure with flow, concentration with oxygen."""
+    out = {"fluid": ("UInt8", 1), "robot": ("Int32", 1)}
+    if case.flow.model != "none":
+        out.update({"velocity": ("Float64", 3), "pressure": ("Float64", 1)})
+    if case.oxygen.enabled:
+        out["concentration"] = ("Float64", 1)
+    return out
 
 
-def _piece(slab, mesh, owned, c_own, x0: int, x1: int, lo: int):
-    """(grid, cell arrays) of this rank's own layers for its piece of fields.pvti."""
+def _piece(slab, mesh, owned, c_own, x0: int, x1: int, lo: int, slab_flow=None):
+    """(grid, cell arrays) of this rank's own layers for its piece of fields.pvti: the
+    flow's (:func:`~.stokes.flow_piece`) with the concentration added."""
     sl = slice(x0 - lo, x1 - lo)
     fluid = slab.fluid_mask()[sl]
     conc = np.full(fluid.shape, np.nan)
     i, j, k = np.unravel_index(mesh.cell_index[owned], slab.grid.shape)
     conc[i - (x0 - lo), j, k] = c_own
+    if slab_flow is not None and slab_flow.piece is not None:
+        g, arrays = slab_flow.piece
+        return g, {**arrays, "concentration": conc}
     g = slab.grid.part((x0 - lo, 0, 0), (x1 - lo, slab.grid.shape[1], slab.grid.shape[2]))
     return g, {"fluid": fluid.astype(np.uint8), "robot": slab.robot_labels()[sl],
                "concentration": conc}

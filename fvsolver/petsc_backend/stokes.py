@@ -87,12 +87,32 @@ RESTART = 30
 
 @dataclass(frozen=True)
 class SlabFlow:
-    """This rank's slab (with ghosts) and its face velocities, what build_mesh reads."""
+    """This rank's slab (with ghosts) and its face velocities, what build_mesh reads, and
+    ``piece``: its own x-layers' cell arrays for fields.pvti (:func:`flow_piece`)."""
 
     lo: int
     hi: int
     velocity_faces: tuple
     bounds: np.ndarray  # every rank's slab (:func:`~.comm.balanced_slabs`)
+    piece: tuple | None = None
+
+
+def flow_piece(slab, lo: int, x0: int, x1: int, faces: tuple, pressure: np.ndarray) -> tuple:
+    """(grid, arrays) of the rank's own layers x0 <= i < x1 for fields.pvti: fluid, robot,
+    velocity (the mean of each cell's two faces, ``faces`` with the profile ends' given
+    velocities, as the serial field's cell_velocity) and pressure, both NaN outside the
+    fluid as in fields.vti."""
+    own = slice(x0 - lo, x1 - lo)
+    fluid = slab.fluid_mask()[own]
+    comps = []
+    for a, uf in enumerate(faces):
+        lo_, hi_ = [slice(None)] * 3, [slice(None)] * 3
+        lo_[a], hi_[a] = slice(0, -1), slice(1, None)
+        comps.append(0.5 * (uf[tuple(lo_)] + uf[tuple(hi_)])[own])
+    g = slab.grid.part((x0 - lo, 0, 0), (x1 - lo, slab.grid.shape[1], slab.grid.shape[2]))
+    return g, {"fluid": fluid.astype(np.uint8), "robot": slab.robot_labels()[own],
+               "velocity": np.where(fluid[..., None], np.stack(comps, axis=-1), np.nan),
+               "pressure": np.where(fluid, pressure[own], np.nan)}
 
 
 class SchurPC:
@@ -197,8 +217,11 @@ def solve_flow_petsc(geometry, case, gather: bool = False):
     if cfg.model == "poiseuille":  # the exact profile: no solve, each rank its own slab
         mine = solve_flow(slab, cfg)  # (its totals are the exact ones, the slab's or not)
         full = solve_flow(geometry, cfg) if gather and me == 0 else None
-        return (_totals_only(mine), SlabFlow(lo, hi, mine.velocity_faces, bounds), {},
-                full)
+        piece = flow_piece(slab, lo, x0, x1, mine.velocity_faces, mine.pressure)
+        stats = {"ranks": comm.getSize(), "slabs": [int(v) for v in bounds],
+                 "fluid_cells": _fluid_cells(slab, lo, x0, x1, comm, PETSc)}
+        return (_totals_only(mine), SlabFlow(lo, hi, mine.velocity_faces, bounds, piece),
+                stats, full)
     conds = end_conditions(geometry, cfg)
     sc = _slab_conditions(conds, lo, hi)
     system = assemble_stokes(slab, mu, sc["inlet"], sc["outlet"], drop_pockets=False)
@@ -261,6 +284,7 @@ def solve_flow_petsc(geometry, case, gather: bool = False):
     pcells.flat[system.cell_index] = True
     q_in, q_out, dp, branches = flow_totals(geometry, slab, lo, x0, x1, uz, pressure,
                                             pcells, conds, comm, PETSc)
+    piece = flow_piece(slab, lo, x0, x1, (faces[0], faces[1], uz), pressure)
     del pressure, pcells, x_slab, uz
     dp0 = dp
     if geometry.robots and geometry.vessel.straight_tube:  # the 2-D problem of one plane
@@ -277,17 +301,21 @@ def solve_flow_petsc(geometry, case, gather: bool = False):
     full = _gather_flow(geometry, case, conds, system, num, owned, layers, x, mu * s,
                         div_max, info, dp0, comm, PETSc) if gather else None
     x.destroy()
-    fluid = int(allsum([slab.fluid_mask()[x0 - lo:x1 - lo].sum()], comm, PETSc)[0])
     stats = {"iterations": its, "residual": rel, "unknowns": num.total,
              "ranks": comm.getSize(), "slabs": [int(v) for v in bounds],
-             "fluid_cells": fluid,
+             "fluid_cells": _fluid_cells(slab, lo, x0, x1, comm, PETSc),
              "rows_per_rank": int(len(rows)), "assembly_seconds": t_asm - t0,
              "setup_seconds": t_setup - t_asm, "solve_seconds": t_solve - t_setup}
     log.info("stokes (PETSc, %d ranks): %d unknowns, GMRES + fieldsplit(%s), %d iterations, "
              "residual %.2e; rank 0: assembly %.1f s, setup %.1f s, solve %.1f s",
              comm.getSize(), num.total, amg(case, True), its, rel, t_asm - t0,
              t_setup - t_asm, t_solve - t_setup)
-    return flow, SlabFlow(lo, hi, faces, bounds), stats, full
+    return flow, SlabFlow(lo, hi, faces, bounds, piece), stats, full
+
+
+def _fluid_cells(slab, lo: int, x0: int, x1: int, comm, PETSc) -> int:
+    """The whole grid's fluid cells: each rank's own layers, summed."""
+    return int(allsum([slab.fluid_mask()[x0 - lo:x1 - lo].sum()], comm, PETSc)[0])
 
 
 def _totals_only(flow: FlowField) -> FlowField:

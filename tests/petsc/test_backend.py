@@ -184,8 +184,23 @@ def test_a_flow_only_case_equals_scipy_on_two_ranks(tmp_path, name):
     for branch, q in ref["flow"].get("branch_flows", {}).items():
         assert d["flow"]["branch_flows"][branch] == pytest.approx(q, rel=1e-6), branch
     assert d["flow"]["petsc"]["ranks"] == 2 and d["flow"]["petsc"]["iterations"] > 0
-    for f in ("fields.vti", "flow_slice.png"):
+    for f in ("fields.vti", "fields.pvti", "fields/piece_1.vti", "flow_slice.png"):
         assert (tmp_path / "out" / f).exists(), f
+    _pieces_hold_the_gathered_fields(tmp_path / "out", ("velocity", "pressure"))
+
+
+def _pieces_hold_the_gathered_fields(out, names):
+    """fields.pvti (every rank's own layers) against rank 0's gathered fields.vti."""
+    import pyvista as pv
+
+    whole, parallel = pv.read(out / "fields.vti"), pv.read(out / "fields.pvti")
+    assert parallel.n_cells == whole.n_cells
+    for name in names:
+        a = np.asarray(whole.cell_data[name])
+        b = np.asarray(parallel.cell_data[name])
+        assert a.shape == b.shape and np.array_equal(np.isnan(a), np.isnan(b)), name
+        ok = ~np.isnan(a)
+        assert np.allclose(a[ok], b[ok], rtol=1e-12, atol=1e-12 * np.abs(a[ok]).max()), name
 
 
 @pytest.mark.parametrize("key", ["solver.maxiter=1", "flow.maxiter=1"])
@@ -260,12 +275,8 @@ def test_each_rank_writes_its_piece_of_a_parallel_vti(tmp_path):
     manifest = json.loads((out / "manifest.json").read_text())["files"]
     for f in ("fields.pvti", "fields/piece_0.vti", "fields/piece_1.vti", "fields.vti"):
         assert f in manifest and (out / f).is_file(), f
+    _pieces_hold_the_gathered_fields(out, ("concentration",))
     whole, parallel = pv.read(out / "fields.vti"), pv.read(out / "fields.pvti")
-    assert parallel.n_cells == whole.n_cells
-    a = np.asarray(whole.cell_data["concentration"])
-    b = np.asarray(parallel.cell_data["concentration"])
-    assert np.array_equal(np.isnan(a), np.isnan(b))
-    assert np.allclose(a[~np.isnan(a)], b[~np.isnan(b)], rtol=1e-12, atol=0)
     assert np.array_equal(whole.cell_data["robot"], parallel.cell_data["robot"])
 
 
