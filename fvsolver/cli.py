@@ -113,11 +113,35 @@ def _load(args):
     return case, Path(args.out) if args.out else Path("output") / case.name, limit
 
 
+def _one_process_unless_petsc(command: str, case=None) -> None:
+    """Under mpiexec with more than one rank only ``run`` of one case on the PETSc backend
+    uses the ranks; anything else would run once per rank into the same output folder (a
+    study: one Dask cluster per rank), so it is refused, naming what to change."""
+    # the ranks of this process's own launch (a Slurm allocation's SLURM_NTASKS is not one:
+    # a batch script runs fvsolver in one process there)
+    n = next((int(os.environ[k]) for k in ("OMPI_COMM_WORLD_SIZE", "PMI_SIZE")
+              if os.environ.get(k, "").isdigit()), 1)
+    if n <= 1:
+        return
+    if command != "run":
+        raise CaseError(command, f"runs in one process, not under mpiexec ({n} ranks): only "
+                        "`fvsolver run` of one case with solver.backend = 'petsc' uses MPI")
+    if case.sweep:
+        raise CaseError("sweep", f"a study runs its points on Dask, not under mpiexec ({n} "
+                        "ranks): start it without mpiexec (points on the PETSc backend then "
+                        "run on one rank each)")
+    if case.solver.backend != "petsc":
+        raise CaseError("solver.backend", f"{case.solver.backend!r} under mpiexec ({n} "
+                        "ranks) would solve and write the case once per rank: set "
+                        "solver.backend = 'petsc'")
+
+
 def _run(args, progress) -> int:
     from .io.outdir import OutputFolder
     from .pipeline import run_case
 
     case, out, limit = _load(args)
+    _one_process_unless_petsc("run", case)
     if args.compare and not case.sweep:
         raise CaseError("--compare", "is for studies (a case with a [sweep] table)")
     if case.sweep:
@@ -299,6 +323,8 @@ def main(argv: list[str] | None = None) -> int:
     main_thread = threading.current_thread() is threading.main_thread()
     previous = signal.signal(signal.SIGTERM, _on_sigterm) if main_thread else None
     try:
+        if args.command != "run":
+            _one_process_unless_petsc(args.command)
         if args.command == "run":
             return _run(args, progress)
         if args.command == "optimize":

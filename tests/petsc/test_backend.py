@@ -203,6 +203,30 @@ def _pieces_hold_the_gathered_fields(out, names):
         assert np.allclose(a[ok], b[ok], rtol=1e-12, atol=1e-12 * np.abs(a[ok]).max()), name
 
 
+@pytest.mark.parametrize("what", ["study", "scipy case", "loop"])
+def test_what_mpiexec_would_run_once_per_rank_is_refused(tmp_path, root, what):
+    """Under mpiexec -n 2 a study (a Dask cluster per rank), a case on the scipy backend
+    (solved and written twice) and the other commands exit 2 on every rank, naming what to
+    change, before writing anything."""
+    path = _write_case(tmp_path, "sphere_in_box", CASES["sphere_in_box"])
+    out = tmp_path / "out"
+    if what == "loop":
+        cmd = ["loop", str(root / "cases" / "circulation.toml"), "--out", str(out)]
+        key = "loop: runs in one process"
+    else:
+        if what == "study":
+            path.write_text(path.read_text() + '[sweep]\n"grid.spacing" = [2.5e-7, 2e-7]\n')
+        cmd = ["run", str(path), "--out", str(out)]
+        key = "sweep: a study runs its points on Dask" if what == "study" else \
+            "solver.backend: 'scipy' under mpiexec"
+    r = subprocess.run([MPIEXEC, "--allow-run-as-root", "--oversubscribe", "-n", "2",
+                        sys.executable, "-m", "fvsolver", *cmd], capture_output=True,
+                       text=True, timeout=120)
+    assert r.returncode == 2, (r.returncode, r.stderr)
+    assert key in r.stderr and "Traceback" not in r.stderr
+    assert not out.exists()
+
+
 @pytest.mark.parametrize("key", ["solver.maxiter=1", "flow.maxiter=1"])
 def test_a_flow_case_that_does_not_converge_exits_3_on_two_ranks(tmp_path, key):
     path = _write_case(tmp_path, "y_vein", FLOW_CASES["y_vein"])
