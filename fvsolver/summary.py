@@ -262,7 +262,7 @@ class PetscSummary(Summary):
                                       piece_arrays(self.case)))
         if self.gathered is not None:
             written += self.gathered.field_files(out_dir)
-        elif self.case.output.plots and self.flow is not None \
+        elif self.case.output.plots and self.flow is not None and self.case.oxygen.enabled \
                 and "wall_profile" in self.geometry.vessel.figures:
             from .io import plots  # (drawn from summary.json's profiles alone)
 
