@@ -8,7 +8,8 @@ import scipy.sparse.linalg as spla
 
 
 class DirectSolver:
-    """Sparse LU for the 2-D systems of this mode (the iteration's linear-solver interface).
+    """Sparse LU for the 2-D systems of the axisymmetric mode and the wall layer (the
+    interface of :func:`fvsolver.oxygen.iteration.iterate`'s linear solver).
     The face stencils make the matrices structurally symmetric: minimum degree on A^T + A
     with SuperLU's symmetric mode (diagonal pivots unless one is below 0.01 of its column's
     largest) halves the factorisation's time and fill against its default COLAMD (measured:
@@ -42,7 +43,6 @@ class DirectSolver:
             x = self._stale(J, rhs, rtol)
             if x is not None:
                 return x
-            changed = True
         if self.lu is None or changed:
             self._factor(J)
         self.iterations.append(1)
@@ -56,8 +56,8 @@ class DirectSolver:
         def tick(_):
             count[0] += 1
 
-        # (scipy's GMRES stops on its preconditioned residual: half the tolerance, so the
-        # true residual, checked below, meets it)
+        # (scipy's GMRES stops on its preconditioned residual: asked for half the
+        # tolerance, so that the true residual, checked below, meets it as a rule)
         x, _ = spla.gmres(J, rhs, M=M, rtol=0.5 * rtol, atol=0.0,
                           restart=self.REUSE_ITERATIONS, maxiter=1, callback=tick,
                           callback_type="pr_norm")
