@@ -102,6 +102,16 @@ def _set_dotted(raw: dict, key: str, value: Any) -> None:
     node[parts[-1]] = value
 
 
+def apply_overrides(raw: dict, overrides: dict[str, Any] | None) -> None:
+    """``--set`` overrides into a raw case, in place: ``sweep.<dotted key>`` is one swept
+    key (its dots are the swept key's own), every other key a dotted path."""
+    for key, value in (overrides or {}).items():
+        if key.startswith("sweep."):
+            raw.setdefault("sweep", {})[key[len("sweep."):]] = value
+        else:
+            _set_dotted(raw, key, value)
+
+
 def _has_dotted(raw: dict, key: str) -> bool:
     node = raw
     for p in key.split("."):
@@ -334,11 +344,7 @@ def parse_override(text: str) -> tuple[str, Any]:
 def case_from_dict(raw: dict, overrides: dict[str, Any] | None = None) -> Case:
     """Build a case from a nested dict (as TOML gives it), then dotted-key overrides."""
     raw = copy.deepcopy(raw)
-    for key, value in (overrides or {}).items():
-        if key.startswith("sweep."):
-            raw.setdefault("sweep", {})[key[len("sweep."):]] = value
-        else:
-            _set_dotted(raw, key, value)
+    apply_overrides(raw, overrides)
     return _build(raw, explicit=raw)
 
 

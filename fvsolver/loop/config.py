@@ -15,7 +15,7 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from ..case import _set_dotted, load_raw
+from ..case import apply_overrides, load_raw
 from ..errors import CaseError
 from ..params import (
     fraction,
@@ -129,8 +129,7 @@ class LoopCase:
 def loop_case_from_dict(raw: dict, overrides: dict[str, Any] | None = None) -> LoopCase:
     raw = copy.deepcopy(raw)
     raw.pop("include", None)
-    for key, value in (overrides or {}).items():
-        _set_dotted(raw, key, value)
+    apply_overrides(raw, overrides)
     if "geometry" in raw:
         raise CaseError("geometry", "a loop case has no vessel geometry: this is a vessel "
                         "case, run it with `fvsolver run`")

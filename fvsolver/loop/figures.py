@@ -170,15 +170,24 @@ def all_figures(result, folder: Path) -> list[Path]:
 
 def sweep_figure(rows: list[dict], key: str, path) -> Path:
     """Average (solid) and minimum (dashed) robot power against the swept ``key``, one
-    colour per robot number."""
+    colour per robot number (one curve when the robot number is what is swept); a log
+    axis for a key that spans more than a decade."""
     plt = _plt()
     fig, ax = plt.subplots(figsize=(6, 4))
-    for i, n in enumerate(sorted({r["robots"] for r in rows})):
-        sel = sorted((r for r in rows if r["robots"] == n), key=lambda r: r[key])
+    groups = [(None, rows)] if key == "loop.robots" else [
+        (n, [r for r in rows if r["robots"] == n]) for n in sorted({r["robots"] for r in rows})]
+    for i, (n, group) in enumerate(groups):
+        sel = sorted(group, key=lambda r: r[key])
         x = [r[key] for r in sel]
         ax.plot(x, [r["average_power"] * 1e12 for r in sel], "o-", color=f"C{i}",
-                label=_label(n))
-        ax.plot(x, [(r["minimum_power"] or 0.0) * 1e12 for r in sel], "s--", color=f"C{i}")
+                label="average" if n is None else _label(n))
+        # the minimum where the plasma is not depleted (None: the paper's "none")
+        low = [(xi, r["minimum_power"]) for xi, r in zip(x, sel) if r["minimum_power"]]
+        ax.plot([a for a, _ in low], [b * 1e12 for _, b in low], "s--", color=f"C{i}",
+                label="minimum" if n is None else None)
+    xs = [r[key] for r in rows]
+    if min(xs) > 0 and max(xs) >= 10 * min(xs):
+        ax.set_xscale("log")
     ax.set(xlabel=key, ylabel="robot power [pW]",
            title="Average (solid) and minimum (dashed) power over the loop", ylim=(0, None))
     ax.legend()

@@ -137,6 +137,14 @@ def test_the_papers_table_sits_only_beside_its_own_parameters(over, compared):
     assert all(("paper" in r) == compared for r in rows)
 
 
+def test_a_sweep_set_on_the_command_line_is_one_swept_key():
+    """--set 'sweep."loop.robots"=[...]' sweeps the robot number, as for vessel cases
+    (it was taken as the nested key sweep.loop.robots and refused)."""
+    case = loop_case_from_dict({}, {"sweep.loop.robots": [1e10, 1e11]})
+    assert case.sweep_points() == [{"loop.robots": 1e10}, {"loop.robots": 1e11}]
+    assert case.with_overrides(case.sweep_points()[1]).loop.robots == (1e11,)
+
+
 def _cli(*args, cwd):
     return subprocess.run([sys.executable, "-m", "fvsolver", *args], cwd=cwd,
                           capture_output=True, text=True, timeout=300)
