@@ -14,7 +14,7 @@ from .stokes import EndCondition, StokesSystem, assemble_stokes
 
 log = logging.getLogger(__name__)
 
-__all__ = ["FlowField", "solve_flow", "assemble_stokes", "cross_section_profile",
+__all__ = ["FlowField", "solve_flow", "assemble_stokes", "cell_velocity", "cross_section_profile",
            "end_conditions", "flow_field", "system_faces", "EndCondition", "StokesSystem"]
 
 
@@ -61,14 +61,7 @@ class FlowField:
 
     def cell_velocity(self) -> np.ndarray:
         """Cell-centred velocity, shape grid.shape + (3,): mean of each cell's two faces."""
-        comps = []
-        for a, uf in enumerate(self.velocity_faces):
-            lo = [slice(None)] * 3
-            hi = [slice(None)] * 3
-            lo[a] = slice(0, -1)
-            hi[a] = slice(1, None)
-            comps.append(0.5 * (uf[tuple(lo)] + uf[tuple(hi)]))
-        return np.stack(comps, axis=-1)
+        return cell_velocity(self.velocity_faces)
 
     def summary(self) -> dict:
         out = {"flow_rate": self.flow_rate, "outflow_rate": self.outflow_rate,
@@ -90,6 +83,19 @@ class FlowField:
                              "setup_seconds": self.info.setup_seconds,
                              "solve_seconds": self.info.solve_seconds}
         return out
+
+
+def cell_velocity(velocity_faces) -> np.ndarray:
+    """(u_x, u_y, u_z) face arrays -> cell-centred velocity (n0, n1, n2, 3), each component
+    the mean of the cell's two faces along it."""
+    comps = []
+    for a, uf in enumerate(velocity_faces):
+        lo = [slice(None)] * 3
+        hi = [slice(None)] * 3
+        lo[a] = slice(0, -1)
+        hi[a] = slice(1, None)
+        comps.append(0.5 * (uf[tuple(lo)] + uf[tuple(hi)]))
+    return np.stack(comps, axis=-1)
 
 
 def _layer_mean(p, cells, fluid, k):

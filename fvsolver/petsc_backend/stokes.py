@@ -55,6 +55,7 @@ from ..flow import (
     EndCondition,
     FlowField,
     assemble_stokes,
+    cell_velocity,
     empty_pressure_drop,
     end_conditions,
     flow_field,
@@ -104,14 +105,10 @@ def flow_piece(slab, lo: int, x0: int, x1: int, faces: tuple, pressure: np.ndarr
     fluid as in fields.vti."""
     own = slice(x0 - lo, x1 - lo)
     fluid = slab.fluid_mask()[own]
-    comps = []
-    for a, uf in enumerate(faces):
-        lo_, hi_ = [slice(None)] * 3, [slice(None)] * 3
-        lo_[a], hi_[a] = slice(0, -1), slice(1, None)
-        comps.append(0.5 * (uf[tuple(lo_)] + uf[tuple(hi_)])[own])
+    u = cell_velocity(faces)[own]
     g = slab.grid.part((x0 - lo, 0, 0), (x1 - lo, slab.grid.shape[1], slab.grid.shape[2]))
     return g, {"fluid": fluid.astype(np.uint8), "robot": slab.robot_labels()[own],
-               "velocity": np.where(fluid[..., None], np.stack(comps, axis=-1), np.nan),
+               "velocity": np.where(fluid[..., None], u, np.nan),
                "pressure": np.where(fluid, pressure[own], np.nan)}
 
 
