@@ -20,10 +20,12 @@ def _label(n: float) -> str:
     return "no robots" if n == 0 else f"{_number(n)} robots"
 
 
-def _legend(ax, lines: int) -> None:
-    """Inside the axes for a few curves, beside them for more (they would cover them)."""
+def _legend(ax, lines: int, beside=None) -> None:
+    """Inside ``ax`` for a few curves; for more (they would cover them) beside ``beside``
+    (default ``ax``: the rightmost panel of a figure takes the legend of ``ax``'s lines)."""
     if lines > 4:
-        ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.02, 1.0))
+        (beside or ax).legend(*ax.get_legend_handles_labels(), fontsize=8, loc="upper left",
+                              bbox_to_anchor=(1.02, 1.0))
     else:
         ax.legend()
 
@@ -57,11 +59,7 @@ def oxygen_figure(result, path) -> Path:
         ax.set_xlabel("time since leaving the lung [s]")
     a.set(ylabel="plasma O$_2$ [$10^{22}$ molecules/m$^3$]", title="(a) plasma", ylim=(0, None))
     b.set(ylabel="red-cell saturation", title="(b) saturation", ylim=(0, 1))
-    if len(result.circulating) > 4:  # beside panel (b), from (a)'s labelled lines
-        b.legend(*a.get_legend_handles_labels(), fontsize=8, loc="upper left",
-                 bbox_to_anchor=(1.02, 1.0))
-    else:
-        a.legend()
+    _legend(a, len(result.circulating), beside=b)  # (b)'s lines carry no labels
     return _save(plt, fig, path)
 
 

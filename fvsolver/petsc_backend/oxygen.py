@@ -69,6 +69,7 @@ from .comm import (
 )
 from .newton import deferred_correction, ptc_newton, snes_solve
 from .reduced import oxygen_totals, profiles, wall_plane
+from .stokes import own_piece
 
 log = logging.getLogger(__name__)
 
@@ -274,17 +275,12 @@ def piece_arrays(case) -> dict[str, tuple[str, int]]:
 def _piece(slab, mesh, owned, c_own, x0: int, x1: int, lo: int, slab_flow=None):
     """(grid, cell arrays) of this rank's own layers for its piece of fields.pvti: the
     flow's (:func:`~.stokes.flow_piece`) with the concentration added."""
-    sl = slice(x0 - lo, x1 - lo)
-    fluid = slab.fluid_mask()[sl]
-    conc = np.full(fluid.shape, np.nan)
+    has_flow = slab_flow is not None and slab_flow.piece is not None
+    g, arrays = slab_flow.piece if has_flow else own_piece(slab, lo, x0, x1)
+    conc = np.full(arrays["fluid"].shape, np.nan)
     i, j, k = np.unravel_index(mesh.cell_index[owned], slab.grid.shape)
     conc[i - (x0 - lo), j, k] = c_own
-    if slab_flow is not None and slab_flow.piece is not None:
-        g, arrays = slab_flow.piece
-        return g, {**arrays, "concentration": conc}
-    g = slab.grid.part((x0 - lo, 0, 0), (x1 - lo, slab.grid.shape[1], slab.grid.shape[2]))
-    return g, {"fluid": fluid.astype(np.uint8), "robot": slab.robot_labels()[sl],
-               "concentration": conc}
+    return g, {**arrays, "concentration": conc}
 
 
 def piece_files(ranks: int) -> list[str]:

@@ -103,13 +103,20 @@ def flow_piece(slab, lo: int, x0: int, x1: int, faces: tuple, pressure: np.ndarr
     velocity (the mean of each cell's two faces, ``faces`` with the profile ends' given
     velocities, as the serial field's cell_velocity) and pressure, both NaN outside the
     fluid as in fields.vti."""
-    own = slice(x0 - lo, x1 - lo)
-    fluid = slab.fluid_mask()[own]
-    u = cell_velocity(faces)[own]
-    g = slab.grid.part((x0 - lo, 0, 0), (x1 - lo, slab.grid.shape[1], slab.grid.shape[2]))
-    return g, {"fluid": fluid.astype(np.uint8), "robot": slab.robot_labels()[own],
-               "velocity": np.where(fluid[..., None], u, np.nan),
+    g, arrays = own_piece(slab, lo, x0, x1)
+    own, fluid = slice(x0 - lo, x1 - lo), arrays["fluid"].astype(bool)
+    return g, {**arrays, "velocity": np.where(fluid[..., None], cell_velocity(faces)[own],
+                                              np.nan),
                "pressure": np.where(fluid, pressure[own], np.nan)}
+
+
+def own_piece(slab, lo: int, x0: int, x1: int) -> tuple:
+    """(grid, {fluid, robot}) of the rank's own layers x0 <= i < x1 of its slab (first
+    layer ``lo``): what every piece of fields.pvti holds."""
+    own = slice(x0 - lo, x1 - lo)
+    g = slab.grid.part((x0 - lo, 0, 0), (x1 - lo, slab.grid.shape[1], slab.grid.shape[2]))
+    return g, {"fluid": slab.fluid_mask()[own].astype(np.uint8),
+               "robot": slab.robot_labels()[own]}
 
 
 class SchurPC:
