@@ -22,6 +22,8 @@ from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
+from .backends import check_case as check_backend
+from .case_toml import load_raw  # noqa: F401  (part of this module's API)
 from .errors import CaseError
 from .geometry import VESSELS, Vessel, vessel_class
 from .oxygen.schemes import SCHEMES
@@ -43,6 +45,25 @@ from .sections import (  # noqa: F401  (the section classes are part of this mod
 log = logging.getLogger(__name__)
 
 DEFAULT_KIND = "capillary"
+
+#: keys of how a run executes, not what it computes: the case hash leaves them out
+#: (:func:`physics_dict`), so a point solved on one backend or with other workers is the
+#: same point on another
+EXECUTION_KEYS = ("flow.workers", "solver")
+
+
+def physics_dict(case_dict: dict) -> dict:
+    """A case's :meth:`Case.to_dict` without its :data:`EXECUTION_KEYS`: what the case hash
+    covers."""
+    out = copy.deepcopy(case_dict)
+    for key in EXECUTION_KEYS:
+        *parents, last = key.split(".")
+        node = out
+        for p in parents:
+            node = node.get(p, {}) if isinstance(node, dict) else {}
+        if isinstance(node, dict):
+            node.pop(last, None)
+    return out
 
 
 @dataclass(frozen=True)
@@ -68,10 +89,8 @@ class Case:
                                              **asdict(self.geometry)}}
         d.update({s: asdict(getattr(self, s)) for s in SECTIONS})
         d["sweep"] = {k: list(v) for k, v in self.sweep}
-        if self.solver != SolverConfig():  # only when set, as [optimize]
-            d["solver"] = asdict(self.solver)
-        if self.wall_layer != WallLayerConfig():  # only when set: other cases' hashes stay
-            d["wall_layer"] = asdict(self.wall_layer)
+        d["solver"] = asdict(self.solver)
+        d["wall_layer"] = asdict(self.wall_layer)
         if self.optimize is not None:  # only when set: other cases' hashes stay as they were
             d["optimize"] = asdict(self.optimize)
             d["optimize"]["variables"] = {k: [lo, hi] for k, lo, hi in self.optimize.variables}
@@ -266,61 +285,10 @@ def _check_consistency(case: Case) -> None:
         others = [s.name for s in SCHEMES.values() if not s.linear_only]
         raise CaseError("oxygen.scheme", f"{scheme.name!r} is for linear (plasma-only) "
                         f"problems; use one of {', '.join(others)} with red cells")
-    if case.solver.backend == "petsc":  # what fvsolver.petsc_backend solves
-        for key, bad, what in (
-                ("oxygen.enabled", not case.oxygen.enabled and case.flow.model == "none",
-                 "cases with a flow or an oxygen field"),
-                ("grid.mode", case.grid.mode != "voxel", "voxel grids (grid.mode = 'voxel')")):
-            if bad:
-                raise CaseError(key, f"the 'petsc' backend (solver.backend) solves {what} "
-                                "so far")
+    check_backend(case)  # the modes and cases the backend solves
     if case.flow.inlet == "pressure" and case.flow.outlet == "pressure":
         raise CaseError("flow.outlet", "one of flow.inlet / flow.outlet must be 'profile' "
                         "(it sets the flow rate)")
-
-
-def _read_toml(path: Path) -> dict:
-    try:
-        with open(path, "rb") as fh:
-            return tomllib.load(fh)
-    except FileNotFoundError:
-        raise CaseError("case", f"file not found: {path}") from None
-    except IsADirectoryError:
-        raise CaseError("case", f"{path} is a folder, not a case file") from None
-    except UnicodeDecodeError as err:
-        raise CaseError("case", f"{path} is not UTF-8 text (byte {err.start}): a case file "
-                        "is TOML") from None
-    except OSError as err:
-        raise CaseError("case", f"cannot read {path}: {err.strerror}") from None
-    except tomllib.TOMLDecodeError as err:
-        raise CaseError("case", f"{path}: invalid TOML: {err}") from None
-
-
-def _deep_merge(base: dict, top: dict) -> dict:
-    out = copy.deepcopy(base)
-    for k, v in top.items():
-        if isinstance(v, dict) and isinstance(out.get(k), dict):
-            out[k] = _deep_merge(out[k], v)
-        else:
-            out[k] = copy.deepcopy(v)
-    return out
-
-
-def load_raw(path: str | Path) -> dict:
-    """Read a case file and merge its ``include`` (a path or list, relative to the file)."""
-    path = Path(path)
-    raw = _read_toml(path)
-    includes = raw.pop("include", [])
-    if isinstance(includes, str):
-        includes = [includes]
-    if not isinstance(includes, list):
-        raise CaseError("include", "must be a path or a list of paths")
-    merged: dict = {}
-    for inc in includes:
-        if not isinstance(inc, str):
-            raise CaseError("include", f"must be a path string (got {inc!r})")
-        merged = _deep_merge(merged, load_raw(path.parent / inc))
-    return _deep_merge(merged, raw)
 
 
 def parse_override(text: str) -> tuple[str, Any]:

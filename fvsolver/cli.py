@@ -18,7 +18,7 @@ from pathlib import Path
 
 from . import __version__  # noqa: F401  (argparse --version)
 from .errors import CaseError, ConvergenceError, GeometryError
-from .petsc_backend import rank as mpi_rank
+from .resources import mpi_launch
 
 log = logging.getLogger("fvsolver")
 
@@ -117,10 +117,7 @@ def _one_process_unless_petsc(command: str, case=None) -> None:
     """Under mpiexec with more than one rank only ``run`` of one case on the PETSc backend
     uses the ranks; anything else would run once per rank into the same output folder (a
     study: one Dask cluster per rank), so it is refused, naming what to change."""
-    # the ranks of this process's own launch (a Slurm allocation's SLURM_NTASKS is not one:
-    # a batch script runs fvsolver in one process there)
-    n = next((int(os.environ[k]) for k in ("OMPI_COMM_WORLD_SIZE", "PMI_SIZE")
-              if os.environ.get(k, "").isdigit()), 1)
+    n = mpi_launch().size  # this process's own launch (not a batch allocation)
     if n <= 1:
         return
     if command != "run":
@@ -163,7 +160,7 @@ def _run(args, progress) -> int:
         summary = run_case(case, progress=progress, max_memory=limit)
         progress.done()
         written, code = summary.write(out, force=args.force), 0
-        if mpi_rank() != 0:  # the PETSc backend's other ranks: rank 0 writes and prints
+        if mpi_launch().rank != 0:  # the PETSc backend's other ranks: rank 0 writes and prints
             return 0
         if not args.quiet:
             _print_summary(case.name, summary)
@@ -313,7 +310,7 @@ def _print_summary(name: str, summary) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
-    if mpi_rank() != 0:  # under mpiexec only rank 0 reports
+    if mpi_launch().rank != 0:  # under mpiexec only rank 0 reports
         args.quiet = True
     progress = _Progress(not args.quiet)
     handler = _LineHandler(progress)

@@ -35,6 +35,7 @@ cells, 1 and 2 ranks).
 from __future__ import annotations
 
 import re
+from dataclasses import dataclass
 
 from .errors import CaseError
 
@@ -74,18 +75,40 @@ def parse_size(key: str, text: str) -> int:
     return int(value)
 
 
-def mpi_ranks() -> tuple[int, int]:
-    """(ranks in all, ranks on this machine) of the MPI job this process belongs to, from
-    the launcher's environment (Open MPI, MPICH / Hydra, Slurm); (1, 1) outside one."""
+@dataclass(frozen=True)
+class Launch:
+    """The MPI launch this process belongs to: its ``rank``, the ranks in all (``size``)
+    and on this machine (``local``); rank 0 of 1 outside one."""
+
+    rank: int = 0
+    size: int = 1
+    local: int = 1
+
+
+def mpi_launch(env=None) -> Launch:
+    """:class:`Launch` from the launcher's own environment: Open MPI's OMPI_COMM_WORLD_*,
+    MPICH / Hydra's PMI_RANK, PMI_SIZE and MPI_LOCALNRANKS.  The one rule of every part that
+    asks (the command line before it knows the backend, the memory estimate, the PETSc
+    backend before petsc4py is imported).  A batch allocation's task count (SLURM_NTASKS)
+    is not a launch: a batch script runs fvsolver in one process until mpiexec or srun
+    starts the ranks, which set these variables."""
     import os
 
-    env = os.environ
-    total = next((int(env[k]) for k in ("OMPI_COMM_WORLD_SIZE", "PMI_SIZE", "SLURM_NTASKS")
-                  if env.get(k, "").isdigit()), 1)
-    local = next((int(env[k]) for k in ("OMPI_COMM_WORLD_LOCAL_SIZE", "MPI_LOCALNRANKS",
-                                        "SLURM_NTASKS_PER_NODE") if env.get(k, "").isdigit()),
-                 total)
-    return total, min(local, total)
+    env = os.environ if env is None else env
+
+    def first(*keys, default):
+        return next((int(env[k]) for k in keys if str(env.get(k, "")).isdigit()), default)
+
+    size = first("OMPI_COMM_WORLD_SIZE", "PMI_SIZE", default=1)
+    local = first("OMPI_COMM_WORLD_LOCAL_SIZE", "MPI_LOCALNRANKS", default=size)
+    return Launch(first("OMPI_COMM_WORLD_RANK", "PMI_RANK", default=0), size,
+                  min(local, size))
+
+
+def mpi_ranks() -> tuple[int, int]:
+    """(ranks in all, ranks on this machine) of this process's launch (:func:`mpi_launch`)."""
+    launch = mpi_launch()
+    return launch.size, launch.local
 
 
 def estimate_rank_memory(case, grid, ranks: int) -> int:

@@ -11,6 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+from .backends import check_backend_name
 from .errors import CaseError
 from .oxygen.schemes import SCHEMES
 from .params import fraction, nonnegative, number_list, one_of, param, positive
@@ -152,7 +153,6 @@ class WallLayerConfig:
     spacing: float = param(2.5e-5, positive, "the strip's cell length along the wall [m]")
 
 
-BACKENDS = ("scipy", "petsc")
 PETSC_PCS = ("auto", "gamg", "hypre")
 
 
@@ -160,8 +160,9 @@ PETSC_PCS = ("auto", "gamg", "hypre")
 class SolverConfig:
     """Which linear-algebra engine solves the case (:mod:`fvsolver.petsc_backend`)."""
 
-    backend: str = param("scipy", one_of(BACKENDS), "scipy (this process), or petsc (PETSc "
-                         "under MPI: mpiexec -n N fvsolver run ...)")
+    backend: str = param("scipy", check_backend_name, "scipy (this process), or petsc (PETSc "
+                         "under MPI: mpiexec -n N fvsolver run ...), or another registered "
+                         "in fvsolver.backends; not part of the case hash")
     pc: str = param("auto", one_of(PETSC_PCS), "petsc: the AMG preconditioner, PETSc's GAMG "
                     "or hypre BoomerAMG; auto: GAMG for the symmetric problems, BoomerAMG "
                     "for the oxygen with flow")

@@ -1,5 +1,7 @@
-"""A run's results: :class:`Summary` (summary.json, fields.vti, figures) and its kinds for
-the axisymmetric mode and the PETSc backend.  Built by :mod:`fvsolver.pipeline`.
+"""A run's results: :class:`Summary` (summary.json, fields.vti, figures).  Built by the
+stages of a backend (:mod:`fvsolver.backends`); a mode or backend whose fields are not the
+voxel grid's subclasses it (:class:`fvsolver.serial.AxisymmetricSummary`,
+:class:`fvsolver.petsc_backend.stages.PetscSummary`).
 """
 
 from __future__ import annotations
@@ -13,10 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
-from . import axisymmetric
 from .case import Case
 from .flow import FlowField
-from .geometry import Geometry, build_geometry
+from .geometry import Geometry
 from .oxygen import OxygenField
 from .post import oxygen_summary
 
@@ -170,138 +171,6 @@ class Summary:
                         [(f"strategy {self.case.population.strategy}", self.to_dict())],
                         out_dir / "wall_profile.png", title=profile_title(self.to_dict())))
         return written
-
-
-@dataclass(frozen=True)
-class PetscSummary(Summary):
-    """The Summary of a PETSc-backend run on one rank (:mod:`fvsolver.petsc_backend`).
-
-    ``flow`` holds the flow's totals (no fields), ``backend`` the solver statistics with
-    the totals and profiles reduced over the ranks: summary.json is built from these, on
-    every rank, without the whole grid.  ``gathered``, on rank 0 when the output asks for
-    fields and they fit (:func:`~fvsolver.petsc_backend.reduced.gather_fits`), is the
-    serial Summary of the gathered fields, which writes fields.vti, surface.stl and the
-    figures.  ``write`` is collective: every rank writes its piece of ``fields.pvti``
-    (``fields/piece_<rank>.vti``, its own x-layers: fluid, robot, concentration), then rank
-    0 the rest and the index."""
-
-    piece: tuple | None = None  # (grid, arrays) of this rank's layers
-    gathered: Summary | None = None
-
-    def _fluid_cells(self) -> int:
-        return self.backend["fluid_cells"]
-
-    def _flow_dict(self) -> dict | None:
-        out = super()._flow_dict()
-        if out is not None and not self.case.oxygen.enabled:  # else in oxygen.petsc.flow
-            out["petsc"] = self.backend["flow"]
-        return out
-
-    def _oxygen_dict(self) -> dict | None:
-        if not self.case.oxygen.enabled:
-            return None
-        from .oxygen import blood_model
-        from .oxygen.field import robot_power
-        from .petsc_backend.oxygen import _scheme
-        from .post import oxygen_dict
-
-        b, ox = self.backend, self.case.oxygen
-        up = np.asarray(b["uptakes"], float)
-        out = oxygen_dict(self.geometry, not ox.red_cells, up, robot_power(ox, up), {
-            "inflow": b["inflow"], "inflow_diffusive": b["inflow_diffusive"],
-            "outflow": b["outflow"], "total_uptake": float(up.sum() + b["sink"]),
-            "volumetric_sink": b["sink"], "balance_relative_error": b["balance_relative_error"],
-            "c_min": b["c_min"], "c_max": b["c_max"],
-            "hematocrit": blood_model(self.geometry, ox)[0],
-            "scheme": _scheme(self.geometry, self.case).name,
-            "newton_residuals": list(b["history"]),
-            "linear_iterations": list(b["linear_iterations"])}, b.get("profiles"))
-        out["petsc"] = {k: v for k, v in b.items() if k not in ("profiles", "wall_layer")}
-        if "wall_layer" in b:
-            out["wall_layer"] = b["wall_layer"]
-        return out
-
-    def write(self, out_dir: str | Path, *, force: bool = False) -> list[Path]:
-        from . import petsc_backend
-        from .errors import CaseError
-        from .io.outdir import OutputFolder
-
-        vtk = self.case.output.vtk
-        folder = error = None
-        if petsc_backend.rank() == 0:  # (rank 0 alone checks and claims the folder)
-            try:
-                folder = OutputFolder(out_dir, force=force)
-                folder.claim()
-            except CaseError as e:
-                error = e
-        if petsc_backend.any_rank(error is not None):  # all ranks stop, none waits
-            raise error or CaseError("--out", "rank 0 could not claim the output folder")
-        failed = None
-        if vtk:
-            try:
-                petsc_backend.write_piece(out_dir, self.piece)
-            except OSError as e:
-                failed = e
-        if petsc_backend.any_rank(failed is not None):
-            raise failed or OSError("another rank could not write its piece of fields.pvti")
-        if petsc_backend.rank() != 0:
-            return []
-        keep = petsc_backend.piece_files(self.backend["ranks"]) if vtk else []
-        return folder.publish(self.case.to_dict(), self.write_files, keep=keep)
-
-    def field_files(self, out_dir: Path) -> list[Path]:
-        from .io.vtk import write_pvti
-        from .petsc_backend import piece_arrays, piece_files
-
-        written = []
-        if self.case.output.vtk:
-            b, g = self.backend["slabs"], self.geometry.grid
-            pieces = [(g.part((b[r], 0, 0), (b[r + 1], g.shape[1], g.shape[2])), f)
-                      for r, f in enumerate(piece_files(len(b) - 1))]
-            written.append(write_pvti(out_dir / "fields.pvti", g, pieces,
-                                      piece_arrays(self.case)))
-        if self.gathered is not None:
-            written += self.gathered.field_files(out_dir)
-        elif self.case.output.plots and self.flow is not None and self.case.oxygen.enabled \
-                and "wall_profile" in self.geometry.vessel.figures:
-            from .io import plots  # (drawn from summary.json's profiles alone)
-
-            written.append(plots.wall_profile_figure(
-                [(f"strategy {self.case.population.strategy}", self.to_dict())],
-                out_dir / "wall_profile.png", title=profile_title(self.to_dict())))
-        return written
-
-
-class AxisymmetricSummary(Summary):
-    """The Summary of an axisymmetric run (:mod:`fvsolver.axisymmetric`): the same
-    summary.json keys (grid.mode = axisymmetric, the r-z grid) and files, with fields.vti
-    sampled from the r-z solution onto the voxels of grid.spacing, the r-z field itself as
-    fields_rz.vtr, the concentration on the mirrored r-z plane, and no flow figure (the flow
-    is the exact Poiseuille profile)."""
-
-    draws_flow = False
-
-    @cached_property
-    def _dict(self) -> dict:
-        return axisymmetric.summary_dict(self.case, self.geometry, self.flow, self.oxygen,
-                                         self.timing, self.peak_memory)
-
-    def voxel_fields(self):
-        return axisymmetric.voxel_fields(self.geometry, self.flow, self.oxygen,
-                                         self.case.grid.spacing)
-
-    def fields(self) -> dict[str, np.ndarray]:
-        return self.voxel_fields()[1]
-
-    def voxel_geometry(self) -> Geometry:
-        return build_geometry(self.case)
-
-    def extra_field_files(self, out_dir: Path) -> list[Path]:
-        return [axisymmetric.write_fields(out_dir / "fields_rz.vtr", self.geometry, self.flow,
-                                          self.oxygen)]
-
-    def plane_slice(self) -> dict[str, np.ndarray]:
-        return axisymmetric.plane_slice(self.geometry, self.flow, self.oxygen)
 
 
 def profile_title(d: dict, name: str | None = None) -> str:

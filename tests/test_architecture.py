@@ -8,12 +8,14 @@ import fvsolver
 from fvsolver.geometry import VESSELS
 
 # case.py assembles the case schema from the registries of the stages (vessel kinds,
-# convection schemes), so it follows them; the stages read a case duck-typed and never
-# import case.py.
-STAGES = ["errors", "params", "grid", "geometry", "linalg", "flow", "oxygen", "sections",
-          "case", "resources", "post", "io", "axisymmetric", "walllayer", "petsc_backend",
-          "summary", "pipeline", "study_files", "study", "placement", "optimize", "loop",
-          "gallery", "validate", "bench", "cli"]
+# convection schemes, backends), so it follows them; the stages read a case duck-typed and
+# never import case.py.  The backends' registry (backends) names the stages of each backend
+# and mode by module path and imports none of them; the backends themselves (serial: scipy,
+# petsc_backend) sit after the stages they run and before the pipeline that runs them.
+STAGES = ["errors", "params", "backends", "grid", "geometry", "linalg", "flow", "oxygen",
+          "sections", "case_toml", "case", "resources", "post", "io", "summary", "axisymmetric",
+          "walllayer", "serial", "petsc_backend", "pipeline", "study_files", "study",
+          "placement", "optimize", "loop", "gallery", "validate", "bench", "cli"]
 PKG = pathlib.Path(fvsolver.__file__).parent
 
 
@@ -68,6 +70,24 @@ def test_stages_import_only_earlier_stages():
             st = _stage(t)
             if st in STAGES and STAGES.index(st) > STAGES.index(me):
                 bad.append(f"{name} imports {t}")
+    assert not bad, bad
+
+
+def _backend_packages() -> set[str]:
+    """The modules the backends' registry names (fvsolver.serial, fvsolver.petsc_backend),
+    as their stage names."""
+    from fvsolver.backends import BACKENDS
+
+    return {_stage(path.split(":")[0]) for b in BACKENDS.values() for path in b.modes.values()}
+
+
+def test_no_module_imports_a_backend():
+    """A backend is reached through the registry only (the pipeline asks it for the stages):
+    no module outside a backend imports one, summary and io included."""
+    backends = _backend_packages()
+    assert backends == {"serial", "petsc_backend"}
+    bad = [f"{name} imports {t}" for name, targets in _graph().items()
+           if _stage(name) not in backends for t in targets if _stage(t) in backends]
     assert not bad, bad
 
 

@@ -50,7 +50,8 @@ class FlowField:
             return self
         k = mean_speed / self.mean_speed
         return replace(self, velocity_faces=tuple(k * u for u in self.velocity_faces),
-                       pressure=k * self.pressure, flow_rate=k * self.flow_rate,
+                       pressure=None if self.pressure is None else k * self.pressure,
+                       flow_rate=k * self.flow_rate,
                        outflow_rate=k * self.outflow_rate,
                        pressure_drop=k * self.pressure_drop,
                        pressure_drop_empty=k * self.pressure_drop_empty,
@@ -145,8 +146,10 @@ def end_conditions(geometry, flow_cfg) -> dict:
     return conds
 
 
-def solve_flow(geometry, flow_cfg, *, callback=None) -> FlowField:
-    """Solve the flow of ``flow_cfg`` (a :class:`~fvsolver.case.FlowConfig`) in ``geometry``."""
+def solve_flow(geometry, flow_cfg, *, callback=None, saddle=solve_saddle) -> FlowField:
+    """Solve the flow of ``flow_cfg`` (a :class:`~fvsolver.case.FlowConfig`) in ``geometry``.
+    ``saddle``: the saddle-point solve, :func:`fvsolver.linalg.solve_saddle` or one with its
+    signature and result (a backend's own linear algebra)."""
     grid = geometry.grid
     h = np.asarray(grid.spacing)
     mu = flow_cfg.viscosity
@@ -162,7 +165,7 @@ def solve_flow(geometry, flow_cfg, *, callback=None) -> FlowField:
     rhs = np.concatenate([system.f / mu, -s * system.g])
     Z, T = axial_coarse_space(geometry, system, conds["inlet"], conds["outlet"])
     log.info("stokes: %d velocity + %d pressure unknowns", sum(system.sizes), B.shape[0])
-    x, info = solve_saddle(A_scaled, B, rhs, rtol=flow_cfg.rtol,
+    x, info = saddle(A_scaled, B, rhs, rtol=flow_cfg.rtol,
                            maxiter=flow_cfg.maxiter, callback=callback,
                            coarse=(Z, T * (s * s * mu)), workers=flow_cfg.workers,
                            masks=system.unknown_masks(grid))

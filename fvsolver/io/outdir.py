@@ -31,8 +31,12 @@ STAGING_PREFIX = ".fvsolver-staging-"
 
 
 def case_hash(case_dict: dict) -> str:
-    """sha256 of the resolved case as canonical JSON (sorted keys)."""
-    text = json.dumps(case_dict, sort_keys=True, separators=(",", ":"), default=str)
+    """sha256 of the resolved case's physics (:func:`fvsolver.case.physics_dict`: without
+    the settings of how it runs, backend and workers) as canonical JSON (sorted keys)."""
+    from ..case import physics_dict
+
+    text = json.dumps(physics_dict(case_dict), sort_keys=True, separators=(",", ":"),
+                      default=str)
     return hashlib.sha256(text.encode()).hexdigest()
 
 

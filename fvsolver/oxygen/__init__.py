@@ -40,10 +40,13 @@ def blood_model(geometry, ox):
     return h, RedCells(h, ox.c_max, ox.c_half, ox.hill_n)
 
 
-def solve_oxygen(geometry, flow, case, *, callback=None, mesh=None) -> OxygenField:
+def solve_oxygen(geometry, flow, case, *, callback=None, mesh=None,
+                 solver=None) -> OxygenField:
     """Solve the steady O2 field of ``case`` in ``geometry`` with ``flow`` (None: still fluid).
     ``mesh``: :func:`build_mesh` of this geometry and flow when already built (a study's
-    group shares one, :meth:`OxygenMesh.scaled` to each speed)."""
+    group shares one, :meth:`OxygenMesh.scaled` to each speed).  ``solver``: the linear
+    solver of the steps (the interface of :class:`.iteration.LinearSolver`), or None for
+    that one, with the multigrid hierarchy the cell Peclet number calls for."""
     ox = case.oxygen
     if ox.scheme == "auto":
         ox = replace(ox, scheme=auto_scheme(ox.red_cells, geometry.vessel.grid_aligned_flow))
@@ -68,12 +71,13 @@ def solve_oxygen(geometry, flow, case, *, callback=None, mesh=None) -> OxygenFie
         else 1.0
     peclet = float(np.max(np.abs(mesh.F) / G)) * carriage if len(G) else 0.0
     del G  # face-sized: not kept through the iteration
-    fluid = None  # the box-sized mask only for the geometric hierarchy
-    if peclet <= 2.0:
-        fluid = np.zeros(grid.shape, bool)
-        fluid.flat[mesh.cell_index] = True
-    solver = LinearSolver(fluid, ox.rtol, geometric=fluid is not None)
-    del fluid
+    if solver is None:
+        fluid = None  # the box-sized mask only for the geometric hierarchy
+        if peclet <= 2.0:
+            fluid = np.zeros(grid.shape, bool)
+            fluid.flat[mesh.cell_index] = True
+        solver = LinearSolver(fluid, ox.rtol, geometric=fluid is not None)
+        del fluid
     # the start (c_in, 0 in dead pockets) is handed over, not kept here: iterate frees it
     c, history = iterate(system, mesh, blood, np.where(system.dead, 0.0, ox.inlet), solver,
                          linear=not ox.red_cells, rtol=ox.rtol, max_steps=ox.max_newton,

@@ -16,8 +16,6 @@ their owners, provided its slab holds the same unknowns on a layer as the whole 
 
 from __future__ import annotations
 
-import os
-
 import numpy as np
 
 from ..errors import CaseError
@@ -39,12 +37,12 @@ def petsc():
 
 
 def rank() -> int:
-    """This process's rank in COMM_WORLD under mpiexec (from the OpenMPI or MPICH
-    environment, so the command line can ask before petsc4py is imported), else 0."""
-    for var in ("OMPI_COMM_WORLD_RANK", "PMI_RANK"):
-        if os.environ.get(var, "").isdigit():
-            return int(os.environ[var])
-    return 0
+    """This process's rank in COMM_WORLD under mpiexec, else 0
+    (:func:`fvsolver.resources.mpi_launch`: from the launcher's environment, so it can be
+    asked before petsc4py is imported)."""
+    from ..resources import mpi_launch
+
+    return mpi_launch().rank
 
 
 def barrier() -> None:

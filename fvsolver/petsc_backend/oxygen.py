@@ -74,7 +74,7 @@ from .stokes import own_piece
 log = logging.getLogger(__name__)
 
 
-def _scheme(geometry, case):
+def scheme_of(geometry, case):
     from ..oxygen import SCHEMES, auto_scheme
 
     ox = case.oxygen
@@ -99,7 +99,7 @@ def _system(geometry, case, mesh, open_cells=None):
                    for b in range(3))
         K = sink_rate(case.population, ox.diffusivity, case.robots.radius,
                       -geometry.lumen(x, y, z)) * mesh.volume
-    system = assemble(mesh, _scheme(geometry, case), (1 - h) * ox.diffusivity, blood,
+    system = assemble(mesh, scheme_of(geometry, case), (1 - h) * ox.diffusivity, blood,
                       ox.inlet, K, geometry.open_ends, open_cells)
     return system, blood, h
 
@@ -318,4 +318,4 @@ def oxygen_field(geometry, case, flow, c: np.ndarray, stats: dict):
     system, blood, h = _system(geometry, case, mesh)
     return make_field(geometry, mesh, system, blood, c, stats["history"],
                       stats["linear_iterations"], system.D_eff,
-                      replace(ox, scheme=_scheme(geometry, case).name), h, stats["seconds"])
+                      replace(ox, scheme=scheme_of(geometry, case).name), h, stats["seconds"])

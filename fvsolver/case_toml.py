@@ -1,0 +1,54 @@
+"""Reading case files: TOML text -> a raw case dict, with its ``include``d files merged
+(the including file wins)."""
+
+from __future__ import annotations
+
+import copy
+import tomllib
+from pathlib import Path
+
+from .errors import CaseError
+
+
+def _read_toml(path: Path) -> dict:
+    try:
+        with open(path, "rb") as fh:
+            return tomllib.load(fh)
+    except FileNotFoundError:
+        raise CaseError("case", f"file not found: {path}") from None
+    except IsADirectoryError:
+        raise CaseError("case", f"{path} is a folder, not a case file") from None
+    except UnicodeDecodeError as err:
+        raise CaseError("case", f"{path} is not UTF-8 text (byte {err.start}): a case file "
+                        "is TOML") from None
+    except OSError as err:
+        raise CaseError("case", f"cannot read {path}: {err.strerror}") from None
+    except tomllib.TOMLDecodeError as err:
+        raise CaseError("case", f"{path}: invalid TOML: {err}") from None
+
+
+def _deep_merge(base: dict, top: dict) -> dict:
+    out = copy.deepcopy(base)
+    for k, v in top.items():
+        if isinstance(v, dict) and isinstance(out.get(k), dict):
+            out[k] = _deep_merge(out[k], v)
+        else:
+            out[k] = copy.deepcopy(v)
+    return out
+
+
+def load_raw(path: str | Path) -> dict:
+    """Read a case file and merge its ``include`` (a path or list, relative to the file)."""
+    path = Path(path)
+    raw = _read_toml(path)
+    includes = raw.pop("include", [])
+    if isinstance(includes, str):
+        includes = [includes]
+    if not isinstance(includes, list):
+        raise CaseError("include", "must be a path or a list of paths")
+    merged: dict = {}
+    for inc in includes:
+        if not isinstance(inc, str):
+            raise CaseError("include", f"must be a path string (got {inc!r})")
+        merged = _deep_merge(merged, load_raw(path.parent / inc))
+    return _deep_merge(merged, raw)
