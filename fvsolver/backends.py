@@ -69,8 +69,9 @@ class Stages(Protocol):
 @dataclass(frozen=True)
 class Backend:
     """One registered backend: its name, the :class:`Stages` of each mode it implements
-    (``"module:attribute"``, imported on first use, or the class itself), a one-line description for the key
-    table, and an optional ``check(case)`` raising CaseError for cases it cannot solve."""
+    (``"module:attribute"``, imported on first use, or the class itself), a one-line
+    description, and an optional ``check(case)`` raising CaseError for cases it cannot
+    solve."""
 
     name: str
     modes: dict[str, Any]

@@ -386,3 +386,38 @@ def test_a_foreign_output_folder_ends_every_rank_with_exit_2(tmp_path):
     assert r.returncode == 2, (r.returncode, r.stderr)
     assert "notes.txt" in r.stderr and "Traceback" not in r.stderr
     assert sorted(p.name for p in out.iterdir()) == ["notes.txt"]
+
+
+def test_a_petsc_study_solves_stokes_once_per_geometry_and_reuses_a_serial_one(tmp_path):
+    """A study on the PETSc backend shares one Stokes solve among the speeds of a geometry
+    (the second point's flow is the first's scaled), agrees with the scipy study to 1e-6,
+    and a serial study rerun on the PETSc backend is reused point for point (the backend is
+    not part of the case hash)."""
+    raw = {"geometry": {"kind": "capillary", "length": 8e-6}, "robots": {"count": 0},
+           "population": {"count": 1e12}, "grid": {"spacing": 0.5e-6}}
+    path = _write_case(tmp_path, "speeds", raw)
+    path.write_text(path.read_text() + '[sweep]\n"flow.mean_speed" = [1e-3, 2e-3]\n')
+
+    def study(out, *sets):
+        cmd = [sys.executable, "-m", "fvsolver", "run", str(path), "--out", str(out),
+               "--quiet", "--jobs", "1", *(a for s in sets for a in ("--set", s))]
+        r = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+        assert r.returncode == 0, r.stderr
+        return json.loads((out / "study.json").read_text())
+
+    def points(out):
+        return [json.loads(p.read_text()) for p in sorted((out / "runs").glob("*/summary.json"))]
+
+    petsc = study(tmp_path / "petsc", 'solver.backend="petsc"')
+    assert (petsc["computed"], petsc["stokes_solves"]) == (2, 1)
+    got = points(tmp_path / "petsc")
+    assert got[0]["case"]["solver"]["backend"] == "petsc"
+    assert sum("scaled_from_mean_speed" in d["flow"] for d in got) == 1
+    serial = study(tmp_path / "serial")
+    assert (serial["computed"], serial["stokes_solves"]) == (2, 1)
+    for a, b in zip(points(tmp_path / "serial"), got):
+        assert b["flow"]["pressure_drop"] == pytest.approx(a["flow"]["pressure_drop"], rel=1e-6)
+        assert b["oxygen"]["volumetric_sink"] == pytest.approx(a["oxygen"]["volumetric_sink"],
+                                                               rel=1e-6)
+    again = study(tmp_path / "serial", 'solver.backend="petsc"')
+    assert (again["computed"], again["reused"]) == (0, 2)
