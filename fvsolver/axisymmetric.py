@@ -39,18 +39,15 @@ import numpy as np
 
 from .grid import RZGrid
 from .linalg.direct import DirectSolver
-from .oxygen import blood_model
-from .oxygen.assembly import assemble, face_matrix
+from .oxygen import build_problem
+from .oxygen.assembly import face_matrix
 from .oxygen.blood import full_sink_rate, ring_consumption_fraction
 from .oxygen.field import balance_terms
 from .oxygen.iteration import iterate
 from .oxygen.mesh import OxygenMesh
-from .oxygen.schemes import SCHEMES
 from .post import wall_value
 
 log = logging.getLogger(__name__)
-
-AUTO_SCHEME = "tvd_vanalbada"  # measured in docs/veins.md: second order along z, bounded
 
 
 @dataclass(frozen=True)
@@ -233,20 +230,19 @@ class RZField:
 def solve_oxygen_rz(geo: TubeRZ, flow: PoiseuilleRZ | None, case, *, callback=None):
     """The steady O2 field of an axisymmetric case (module docstring)."""
     ox = case.oxygen
-    scheme = AUTO_SCHEME if ox.scheme == "auto" else ox.scheme
     t0 = time.perf_counter()
     mesh = rz_mesh(geo, flow)
-    h, blood = blood_model(geo, ox)
-    D_eff = (1 - h) * ox.diffusivity
     g = geo.grid
-    K = np.zeros(mesh.n)
+    K = None
     pop = case.population
     if pop.count > 0:
         q = ring_consumption_fraction(pop.strategy, g.r_faces[:-1], g.r_faces[1:], geo.radius,
                                       pop.wall_distance, pop.fraction)
         k = full_sink_rate(pop, ox.diffusivity, case.robots.radius)
         K = np.repeat(k * q, g.nz) * mesh.volume
-    system = assemble(mesh, SCHEMES[scheme], D_eff, blood, ox.inlet, K, True)
+    problem = build_problem(mesh, geo, ox, K, "axisymmetric")
+    system, blood, h, D_eff = problem.system, problem.blood, problem.hematocrit, problem.D_eff
+    scheme = problem.scheme.name
     if ox.dispersion > 0 and flow is not None:
         Lb = dispersion_matrix(mesh, geo, flow, ox.dispersion, ox.rbc_radius)
         # L_b acts on the bound O2 F(c) - (1 - h) c: on q through C, on c through L

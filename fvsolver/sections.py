@@ -109,7 +109,8 @@ class OxygenConfig:
     red_cells: bool = param(False, None, "red-cell equilibrium model")
     hematocrit: Any = param("pries", None, '"pries" or a number in [0, 1)', parse=_hematocrit)
     scheme: str = param("auto", one_of(["auto", *SCHEMES]), "convection scheme: "
-                        + ", ".join(SCHEMES) + "; auto: see fvsolver.oxygen.auto_scheme")
+                        + ", ".join(SCHEMES) + "; auto: by the grid mode, the red cells "
+                        "and the flow's direction (docs/interface.md)")
     c_max: float = param(1e25, nonnegative, "O2 in a saturated red cell [molecules/m^3]")
     c_half: float = param(2.1875e22, positive, "P50 / H [molecules/m^3]")
     hill_n: float = param(2.7, positive, "Hill exponent n")

@@ -227,3 +227,18 @@ def test_the_direct_solver_reuses_its_factors_only_to_the_asked_accuracy():
     w = solver(C, b, True, rtol=1e-5)
     assert np.linalg.norm(b - C @ w) <= 1e-5 * np.linalg.norm(b)
     assert solver.factorisations == 3
+
+
+@pytest.mark.parametrize("scheme", ["vanalbada_smooth", "tvd_vanleer", "upwind"])
+def test_every_red_cell_scheme_solves_on_the_rings(scheme):
+    """The smooth limiter's Newton steps on the limited flux run with the direct solver too
+    (they asked it for a preconditioned solve it did not have); each scheme's balance
+    closes and its profiles lie within 2 % of the automatic scheme's (tvd_vanalbada)."""
+    red = {"red_cells": True, "inlet": 5e21, "hematocrit": 0.45}
+    ref = _run(RZ, oxygen=red)
+    d = _run(RZ, oxygen={**red, "scheme": scheme})
+    ox = d["oxygen"]
+    assert ox["scheme"] == scheme and ref["oxygen"]["scheme"] == "tvd_vanalbada"
+    assert ox["newton_residuals"][-1] <= 1e-10
+    assert abs(ox["balance_relative_error"]) < 1e-8
+    np.testing.assert_allclose(_profiles(d), _profiles(ref), rtol=0.02)

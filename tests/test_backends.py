@@ -42,9 +42,6 @@ class SpsolveSolver:
         self.iterations.append(1)
         return spla.spsolve(sp.csc_matrix(J), rhs)
 
-    def solve_preconditioned(self, J, P, rhs, rtol):
-        return self(J, rhs, True)
-
 
 class ToyStages(VoxelStages):
     saddle_solver = staticmethod(spsolve_saddle)

@@ -112,3 +112,24 @@ def test_keys_of_another_kind_are_ignored_with_a_warning(root, caplog):
     with pytest.raises(CaseError) as err:
         load_case(root / "cases" / "capillary.toml", {"geometry.diamter": 1e-6})
     assert err.value.key == "geometry.diamter"
+
+
+def test_interface_docs_show_the_automatic_scheme_table_of_the_code(root):
+    from fvsolver.oxygen.problem import auto_table_markdown
+
+    text = (root / "docs" / "interface.md").read_text()
+    block = text.split("<!-- auto-scheme-table -->\n")[1].split("\n<!-- /auto-scheme-table -->")[0]
+    assert block == auto_table_markdown()
+
+
+@pytest.mark.parametrize("where, red, aligned, scheme", [
+    ("voxel", False, True, "exponential"), ("voxel", False, False, "exponential"),
+    ("voxel", True, True, "upwind"), ("voxel", True, False, "tvd_vanalbada"),
+    ("axisymmetric", False, True, "tvd_vanalbada"), ("axisymmetric", True, True, "tvd_vanalbada"),
+    ("wall layer", True, False, "tvd_vanalbada")])
+def test_every_path_resolves_auto_by_the_one_table(where, red, aligned, scheme):
+    from fvsolver.oxygen import resolve_scheme
+
+    assert resolve_scheme("auto", where, red, aligned).name == scheme
+    named = "upwind" if where != "wall layer" else "tvd_vanalbada"  # the strip keeps its own
+    assert resolve_scheme("upwind", where, red, aligned).name == named

@@ -18,7 +18,7 @@ ask of the kind's name:
     straight_tube      a z-invariant circular tube (``radius``): exact Poiseuille flow exists
                        and the empty-vessel pressure drop follows from one cross-section
     grid_aligned_flow  the flow runs along a grid axis everywhere (the choice of convection
-                       scheme depends on it, :func:`fvsolver.oxygen.schemes.auto_scheme`)
+                       scheme depends on it, :data:`fvsolver.oxygen.problem.AUTO_TABLE`)
     figures            the per-run figures that apply (names of :mod:`fvsolver.io.plots`)
     study_figures      the study files a sweep of this kind writes beside sweep.csv
                        (:mod:`fvsolver.study_files`): "relative_power" (robots along a

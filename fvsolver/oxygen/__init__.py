@@ -1,7 +1,9 @@
 """Oxygen stage: steady convection-diffusion with absorbing robots, red cells and sinks.
 
     mesh       control volumes and faces on the voxel grid, divergence-free face fluxes
-    schemes    convection schemes (one record each) and the automatic choice
+    schemes    convection schemes (one record each)
+    problem    the problem of every solver path: blood model, scheme ("auto": one table),
+               the assembled balance
     blood      red-cell carriage F(c), the Pries hematocrit, distributed robot sinks
     assembly   the discrete balance R(c) = C q + L c + K c - b and its Jacobian
     iteration  Newton / deferred correction with multigrid-preconditioned GMRES
@@ -17,27 +19,14 @@ from dataclasses import replace
 
 import numpy as np
 
-from .assembly import assemble
-from .blood import Plasma, RedCells, pries_hematocrit, sink_rate
+from .blood import sink_rate
 from .field import BALANCE_TOL, C_LUNG, OxygenField, isolated_uptake, make_field
 from .iteration import LinearSolver, iterate
 from .mesh import build_mesh
-from .schemes import SCHEMES, auto_scheme
+from .problem import AUTO_TABLE, blood_model, build_problem, resolve_scheme
 
-__all__ = ["BALANCE_TOL", "C_LUNG", "OxygenField", "auto_scheme", "blood_model",
-           "isolated_uptake", "solve_oxygen"]
-
-
-def blood_model(geometry, ox):
-    """(hematocrit, carriage model): the Pries hematocrit at the vessel's hydraulic
-    diameter, or the case's number."""
-    if not ox.red_cells:
-        return 0.0, Plasma()
-    if ox.hematocrit == "pries":
-        h = pries_hematocrit(geometry.hydraulic_diameter, ox.hematocrit_systemic)
-    else:
-        h = float(ox.hematocrit)
-    return h, RedCells(h, ox.c_max, ox.c_half, ox.hill_n)
+__all__ = ["AUTO_TABLE", "BALANCE_TOL", "C_LUNG", "OxygenField", "blood_model",
+           "build_problem", "isolated_uptake", "resolve_scheme", "solve_oxygen"]
 
 
 def solve_oxygen(geometry, flow, case, *, callback=None, mesh=None,
@@ -48,12 +37,8 @@ def solve_oxygen(geometry, flow, case, *, callback=None, mesh=None,
     solver of the steps (the interface of :class:`.iteration.LinearSolver`), or None for
     that one, with the multigrid hierarchy the cell Peclet number calls for."""
     ox = case.oxygen
-    if ox.scheme == "auto":
-        ox = replace(ox, scheme=auto_scheme(ox.red_cells, geometry.vessel.grid_aligned_flow))
     t0 = time.perf_counter()
     mesh = build_mesh(geometry, flow) if mesh is None else mesh
-    h, blood = blood_model(geometry, ox)
-    D_eff = (1 - h) * ox.diffusivity
     grid = geometry.grid
     K = np.zeros(mesh.n)
     if case.population.count > 0:
@@ -62,7 +47,9 @@ def solve_oxygen(geometry, flow, case, *, callback=None, mesh=None,
         wall = -geometry.lumen(x, y, z)
         K = sink_rate(case.population, ox.diffusivity, case.robots.radius, wall) * mesh.volume
         del x, y, z, wall
-    system = assemble(mesh, SCHEMES[ox.scheme], D_eff, blood, ox.inlet, K, geometry.open_ends)
+    problem = build_problem(mesh, geometry, ox, K, "voxel", open_ends=geometry.open_ends)
+    system, blood, h, D_eff = problem.system, problem.blood, problem.hematocrit, problem.D_eff
+    ox = replace(ox, scheme=problem.scheme.name)
     G = D_eff * mesh.g
     # the Jacobian convects dq = F'(c) dc: with red cells the cell Peclet number is that of
     # the plasma times max F'(c) over [0, c_in] (~100 at the capillary's hematocrit, where

@@ -32,6 +32,12 @@ damped steps down to 1/128: 28 steps on the 100 um half Y-vein's fraction from t
 inlet value, 22 on the 0.3 mm one's wall_avoid from the upwind solution; with it 11 and 8
 (docs/solver-notes.md).
 
+The linear solver of the steps has the interface of :class:`LinearSolver`: ``solver(J, rhs,
+changed, rtol)`` for an assembled matrix, and ``solve_preconditioned(J, P, rhs, rtol)`` for
+the Newton steps on the limited flux, J an operator that is not assembled and P a
+preconditioning matrix.  A solver without ``solve_preconditioned`` (a direct one:
+:class:`fvsolver.linalg.direct.DirectSolver`) gets those steps' J = J_up + T assembled.
+
 These steps are solved by BiCGStab on J (with the pseudo-time term) preconditioned by one
 multigrid V-cycle of the M-matrix-like
 
@@ -277,10 +283,18 @@ def iterate(system, mesh, blood, c0: np.ndarray, solver: LinearSolver, *, linear
             cfl = PTC_CFL0 if cfl is None else cfl
             # the pseudo-time term diag(J_up) / CFL, in place on J_up's diagonal entries
             J_up.data[system.diag_pos] *= 1.0 + 1.0 / cfl
-            J, P = newton_operators(J_up, T)
-            del J_up, T  # only J and P live through the solve
-            dc = solver.solve_preconditioned(J, P, -r, max(floor, min(0.1, history[-1])))
-            del J, P
+            tol = max(floor, min(0.1, history[-1]))
+            if getattr(solver, "solve_preconditioned", None) is None:
+                # a solver without it (a direct one) takes the assembled J = J_up + T
+                J = (J_up + T).tocsr()
+                del J_up, T
+                dc = solver(J, -r, True, rtol=tol)
+            else:
+                J, P = newton_operators(J_up, T)
+                del J_up, T  # only J and P live through the solve
+                dc = solver.solve_preconditioned(J, P, -r, tol)
+                del P
+            del J
             c, r, lam = _line_search(system, mesh, blood, c, r, dc)
             cfl *= PTC_GROW if lam == 1.0 else (1.0 if lam >= 0.25 else PTC_SHRINK)
             history.append(float(np.linalg.norm(r) / bnorm))

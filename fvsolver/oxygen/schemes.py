@@ -126,29 +126,6 @@ SMOOTH_EPS = 1e-2  # vanalbada_smooth: the limiter is linear below 1 % of the lo
 SMOOTH_FLOOR = 1e-6  # ... and below 1e-6 of the inlet value (where the values vanish)
 
 
-def auto_scheme(red_cells: bool, grid_aligned_flow: bool) -> str:
-    """The default convection scheme, chosen by measurement.
-
-    Linear (plasma-only) problems: ``exponential``, one linear solve.  On
-    gallery.convection_diffusion_1d at Pe = 50 (cell Peclet 2 to 0.25) it converges at order
-    2.2 (max error 1.1e-2 to 1.2e-4), tvd_vanleer at 1.5 with smaller errors (8e-4 to 3e-5)
-    after ~7 deferred-correction solves, upwind at 1.2 (3e-2 to 2.6e-3).  In C1 (cell Peclet
-    <= 0.13) exponential and tvd_vanleer uptakes agree within 0.1 %, so the single solve wins.
-    Red cells (the exponential weights need a linear problem): where the flow runs along a
-    grid axis (straight tubes) ``upwind``, whose Newton iteration converges quadratically
-    (7 steps on C2, against 23 deferred-correction steps for tvd_vanleer, for a cup-mixed
-    profile within 0.2 %).  Where the flow crosses the grid obliquely (Y-vein branches, STL
-    lumens) upwind's cross-stream numerical diffusion (~U h / 4, some 50 times (1 - h) D at
-    100 um) puts the Y-vein's outlet cup-mixed O2 28 % below that of the two TVD schemes,
-    which agree within 2 %; ``tvd_vanalbada`` is taken there because its smooth limiter lets
-    the deferred correction converge in all three consumption strategies (73-185 steps at
-    100 um), where van Leer's stalled at 3e-4 for wall_avoid.
-    """
-    if not red_cells:
-        return "exponential"
-    return "upwind" if grid_aligned_flow else "tvd_vanalbada"
-
-
 def _stencil(q, mesh, F, q_inlet):
     """Per interior face: upwind U, downwind D and far-upwind UU cells, whether the face
     has a far-upwind value (``ok``), which of those is the inlet ghost, and the ratio

@@ -75,33 +75,31 @@ log = logging.getLogger(__name__)
 
 
 def scheme_of(geometry, case):
-    from ..oxygen import SCHEMES, auto_scheme
+    """The case's convection scheme on the voxel grid (:func:`~fvsolver.oxygen.resolve_scheme`)."""
+    from ..oxygen import resolve_scheme
 
     ox = case.oxygen
-    return SCHEMES[auto_scheme(ox.red_cells, geometry.vessel.grid_aligned_flow)
-                   if ox.scheme == "auto" else ox.scheme]
+    return resolve_scheme(ox.scheme, "voxel", ox.red_cells, geometry.vessel.grid_aligned_flow)
 
 
 def _system(geometry, case, mesh, open_cells=None):
     """(system, carriage model, hematocrit) of the serial path on ``mesh`` of ``geometry``
     (a rank's slab, or the whole grid for rank 0's output), with the distributed robot
-    sinks of the population."""
-    from ..oxygen import blood_model
-    from ..oxygen.assembly import assemble
+    sinks of the population (:func:`~fvsolver.oxygen.build_problem`)."""
+    from ..oxygen import build_problem
     from ..oxygen.blood import sink_rate
 
     ox = case.oxygen
-    h, blood = blood_model(geometry, ox)
-    K = np.zeros(mesh.n)
+    K = None
     if case.population.count > 0:
         grid = geometry.grid
         x, y, z = (grid.centers(b)[np.unravel_index(mesh.cell_index, grid.shape)[b]]
                    for b in range(3))
         K = sink_rate(case.population, ox.diffusivity, case.robots.radius,
                       -geometry.lumen(x, y, z)) * mesh.volume
-    system = assemble(mesh, scheme_of(geometry, case), (1 - h) * ox.diffusivity, blood,
-                      ox.inlet, K, geometry.open_ends, open_cells)
-    return system, blood, h
+    problem = build_problem(mesh, geometry, ox, K, "voxel", open_ends=geometry.open_ends,
+                            open_cells=open_cells)
+    return problem.system, problem.blood, problem.hematocrit
 
 
 def _project(mesh, gid, owned, N, case, comm, PETSc):

@@ -64,12 +64,10 @@ import numpy as np
 
 from ..errors import CaseError
 from ..linalg.direct import DirectSolver
-from ..oxygen import blood_model
-from ..oxygen.assembly import assemble
+from ..oxygen import build_problem
 from ..oxygen.blood import full_sink_rate, ring_consumption_fraction
 from ..oxygen.field import balance_terms
 from ..oxygen.iteration import iterate
-from ..oxygen.schemes import SCHEMES
 from ..post import wall_value
 from ..sections import WALL_LAYER_DEPTH
 from .path import PlaneData, WallPath, plane_data, plane_interpolator, wall_path, wall_points
@@ -80,7 +78,6 @@ __all__ = ["PlaneData", "WallLayer", "WallPath", "StripGrid", "plane_data", "sol
 
 log = logging.getLogger(__name__)
 
-SCHEME = "tvd_vanalbada"  # second order along s, bounded: the axisymmetric mode's
 AUTO_DEPTH_VOXELS = 2  # wall_layer.depth = 0: max(WALL_LAYER_DEPTH, this many voxel edges)
 
 
@@ -179,10 +176,8 @@ def solve_wall_layer(geometry, plane: PlaneData, case, **override) -> WallLayer 
                         "wall_layer.enabled = false")
     mesh = strip_mesh(sg, a, b, c_out / ox.inlet)
     nk, ni = sg.shape
-    hct, blood = blood_model(geometry, ox)
-    D_eff = (1 - hct) * ox.diffusivity
-    system = assemble(mesh, SCHEMES[SCHEME], D_eff, blood, ox.inlet,
-                      _sinks(case, sg, mesh), True)
+    problem = build_problem(mesh, geometry, ox, _sinks(case, sg, mesh), "wall layer")
+    system, blood = problem.system, problem.blood
     lu = DirectSolver()
     c, history = iterate(system, mesh, blood, np.full(mesh.n, ox.inlet), lu,
                          linear=not ox.red_cells, rtol=ox.rtol, max_steps=ox.max_newton)
