@@ -29,6 +29,21 @@ class Check:
                 "error": self.error, "pass": self.passed, "note": self.note}
 
 
+CONVERGING = ("~1.2 (paper: within 10 %); converging under refinement (3 grids: the "
+              "changes shrink; 2: they change by <= 2 %)")
+
+
+def converging(ratios: list[float]) -> bool:
+    """The C1 resistance ratios on grids refined in turn: near the paper's ~1.2 (within
+    10 %), and converging: on three grids the second change no larger than the first, on two
+    a change of at most 2 % (the measured change from 0.25 to 0.2 um is ~0.5 %)."""
+    near = all(abs(r / 1.2 - 1) <= 0.1 for r in ratios)
+    d = [abs(b - a) for a, b in zip(ratios[:-1], ratios[1:])]
+    if len(d) >= 2:
+        return near and d[1] <= d[0]
+    return near and len(d) == 1 and d[0] <= 0.02 * abs(ratios[0])
+
+
 def flow_checks(quick: bool) -> list[Check]:
     checks = []
     radii = (5, 8, 10) if quick else (5, 8, 10, 16, 20)
@@ -44,7 +59,7 @@ def flow_checks(quick: bool) -> list[Check]:
     checks.append(Check("empty tube mirror symmetry max|du|/U",
                         gallery.mirror_asymmetry(f, g, at10["mean_speed"]), "< 1e-8", None,
                         gallery.mirror_asymmetry(f, g, at10["mean_speed"]) < 1e-8))
-    dxs = (0.25e-6,) if quick else (0.25e-6, 0.2e-6, 0.5e-6 / 3)
+    dxs = (0.25e-6, 0.2e-6) if quick else (0.25e-6, 0.2e-6, 0.5e-6 / 3)
     for theta in (0.0, 180.0):
         ratios = []
         for dx in dxs:
@@ -56,10 +71,8 @@ def flow_checks(quick: bool) -> list[Check]:
                 checks.append(Check(f"C1 theta={theta:g}: max|u| on solid faces",
                                     r["solid_velocity"], "0", None, r["solid_velocity"] == 0.0))
         note = ", ".join(f"dx={dx * 1e6:.3g}um: {q:.4f}" for dx, q in zip(dxs, ratios))
-        converging = len(ratios) < 3 or abs(ratios[2] - ratios[1]) <= abs(ratios[1] - ratios[0])
         checks.append(Check(f"C1 theta={theta:g}: dp / dp_empty", ratios[-1],
-                            "~1.2 (paper); converging under refinement", None,
-                            converging, note))
+                            CONVERGING, None, converging(ratios), note))
     y = gallery.y_vein_flow(0.2e-3 if quick else 0.1e-3)
     checks.append(Check("Y-vein total flow balance |Qin-Qout|/Q", y["balance"], "< 1e-8", None,
                         y["balance"] < 1e-8,

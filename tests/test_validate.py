@@ -33,3 +33,13 @@ def test_richardson_refuses_non_monotone_changes():
     from fvsolver.gallery import richardson
 
     assert all(math.isnan(v) for v in richardson((0.25, 0.2, 0.125), (1.0, 0.99, 0.995)))
+
+
+def test_the_resistance_convergence_check_can_fail():
+    from fvsolver.validate import converging
+
+    assert converging([1.183, 1.188, 1.190]) and converging([1.183, 1.189])
+    assert not converging([1.183, 1.188, 1.199])  # the changes grow
+    assert not converging([1.183, 1.25])  # two grids 5.6 % apart
+    assert not converging([1.5, 1.5])  # far from the paper's ~1.2
+    assert not converging([1.183])  # one grid shows nothing

@@ -108,14 +108,15 @@ def split_rs(S: sp.csr_matrix) -> np.ndarray:
     return splitting
 
 
-def split_pmis(S: sp.csr_matrix) -> np.ndarray:
-    """PMIS C/F splitting (1 = C point) of the strength matrix S: one draw of
-    ``np.random.rand(n)`` per call, as pyamg's."""
+def split_pmis(S: sp.csr_matrix, rng) -> np.ndarray:
+    """PMIS C/F splitting (1 = C point) of the strength matrix S: its tie-breaking weights
+    one draw of ``rng.random(n)`` per call (``rng`` a numpy Generator or RandomState; pyamg
+    draws them from numpy's global state)."""
     from pyamg import amg_core
 
     S = _off_diagonal_pattern(S)
     n = S.shape[0]
-    weights = np.bincount(S.indices, minlength=n) + np.random.rand(n)
+    weights = np.bincount(S.indices, minlength=n) + rng.random(n)
     G = S + S.T.tocsr()  # the symmetric graph (8-bit values: at most 2)
     del S
     mis = np.full(n, -1, dtype=G.indptr.dtype)
@@ -143,39 +144,41 @@ def interpolation(A: sp.csr_matrix, S: sp.csr_matrix, splitting: np.ndarray) -> 
     return sp.csr_matrix((P_data, P_indices, P_indptr), shape=(n, int(np.sum(splitting))))
 
 
-def ruge_stuben_levels(A: sp.csr_matrix, coarsening: str = "RS", coarse_dtype=np.float64):
+def ruge_stuben_levels(A: sp.csr_matrix, coarsening: str = "RS", coarse_dtype=np.float64,
+                       rng=None):
     """The levels of classical AMG for A (module docstring), coarsened until
     ``RS_MAX_COARSE`` points or ``RS_MAX_LEVELS`` levels, with the C/F splitting
-    ``coarsening`` ("RS" or "PMIS").  PMIS's random draws are seeded with ``PMIS_SEED``
-    (numpy's global state restored after), so the same matrix gives the same levels in
-    every run.  ``coarse_dtype``: the precision the levels below the finest are kept in
+    ``coarsening`` ("RS" or "PMIS").  PMIS's random draws come from a generator of its own
+    seeded with ``PMIS_SEED`` (or ``rng``; numpy's global state is not touched), so the same
+    matrix gives the same levels in every run.  ``coarse_dtype``: the precision the levels
+    below the finest are kept in
     (each set up in float64, then converted: float32 halves their values' storage, for a
     preconditioner whose own accuracy is far coarser than float32's).  Returns ([(A_l,
     P_l, None), ...], the coarsest operator) for :class:`~fvsolver.linalg.multigrid.VCycle`
     (R_l = P_l^T, applied as P_l's transpose)."""
-    splitters = {"RS": split_rs, "PMIS": split_pmis}
+    # a generator of its own: numpy's legacy Mersenne Twister (RandomState) seeded with
+    # PMIS_SEED draws what the global np.random.seed(PMIS_SEED) did before, so the PMIS
+    # levels and every iteration count that depends on them stay as they were (a PCG64
+    # Generator moved the 100 um half Y-vein's smooth-limiter Newton from 13 to 11 steps)
+    rng = np.random.RandomState(PMIS_SEED) if rng is None else rng
+    splitters = {"RS": split_rs, "PMIS": lambda S: split_pmis(S, rng)}
     if coarsening not in splitters:
         raise ValueError(f"coarsening must be one of {sorted(splitters)}, not {coarsening!r}")
     A = sp.csr_matrix(A)
     A.sort_indices()
     levels = []
-    state = np.random.get_state()
-    np.random.seed(PMIS_SEED)
-    try:
-        while len(levels) + 1 < RS_MAX_LEVELS and A.shape[0] > RS_MAX_COARSE:
-            S = strength(A)
-            splitting = splitters[coarsening](S)
-            n_coarse = int(np.sum(splitting))  # splitting: 1 for a coarse point
-            if n_coarse in (0, len(splitting)):
-                break
-            P = interpolation(A, S, splitting)
-            del S, splitting
-            coarse = P.T.tocsr() @ A @ P
-            if levels:  # below the finest level: A_l and P_l in coarse_dtype
-                A, P = A.astype(coarse_dtype, copy=False), P.astype(coarse_dtype, copy=False)
-            levels.append((A, P, None))
-            A = sp.csr_matrix(coarse)
-            A.sort_indices()
-    finally:
-        np.random.set_state(state)
+    while len(levels) + 1 < RS_MAX_LEVELS and A.shape[0] > RS_MAX_COARSE:
+        S = strength(A)
+        splitting = splitters[coarsening](S)
+        n_coarse = int(np.sum(splitting))  # splitting: 1 for a coarse point
+        if n_coarse in (0, len(splitting)):
+            break
+        P = interpolation(A, S, splitting)
+        del S, splitting
+        coarse = P.T.tocsr() @ A @ P
+        if levels:  # below the finest level: A_l and P_l in coarse_dtype
+            A, P = A.astype(coarse_dtype, copy=False), P.astype(coarse_dtype, copy=False)
+        levels.append((A, P, None))
+        A = sp.csr_matrix(coarse)
+        A.sort_indices()
     return levels, A.astype(coarse_dtype, copy=False) if levels else A

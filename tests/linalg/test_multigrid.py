@@ -161,9 +161,16 @@ def test_ruge_stuben_levels_are_pyamgs_and_the_same_in_every_run(coarsening, mat
     for seed in (1, 2):
         np.random.seed(seed)
         before = np.random.get_state()[1].copy()
-        levels, coarse = ruge_stuben_levels(A, coarsening)
+        # pyamg's draws (numpy's global state seeded so) from a generator of their own
+        levels, coarse = ruge_stuben_levels(A, coarsening,
+                                            rng=np.random.RandomState(PMIS_SEED))
         assert np.array_equal(np.random.get_state()[1], before)
         outputs.append(VCycle(levels, coarse).matvec(b))
+    # the default generator: the same levels on every call, numpy's global state untouched
+    before = np.random.get_state()[1].copy()
+    first = VCycle(*ruge_stuben_levels(A, coarsening)).matvec(b)
+    assert np.array_equal(VCycle(*ruge_stuben_levels(A, coarsening)).matvec(b), first)
+    assert np.array_equal(np.random.get_state()[1], before)
     assert len(levels) + 1 == len(ml.levels) >= 3
     assert abs(levels[0][1] - ml.levels[0].P).max() == 0.0
     for (A_l, P_l, _), lv in zip(levels, ml.levels):

@@ -111,17 +111,24 @@ def test_newton_converges_quadratically_on_a_vein():
     assert ox.c.min() >= 0 and ox.c.max() <= 0.5e22 * (1 + 1e-12)
 
 
-@pytest.mark.parametrize("strategy", ["full", "wall_avoid", "fraction"])
-def test_vein_strategies_order_the_uptake(strategy):
-    case = case_from_dict({"geometry": {"kind": "straight_vein", "length": 10e-3},
-                           "grid": {"spacing": 0.2e-3}, "flow": {"model": "poiseuille"},
-                           "population": {"strategy": strategy}})
+def test_vein_strategies_order_the_uptake():
+    """Every strategy closes its balance; full consumption takes the most, wall_avoid (none
+    within w of the wall) and fraction (half the rate everywhere) less, fraction by about
+    half (the plasma is not depleted enough to change it much)."""
     from fvsolver.flow import solve_flow
 
-    g = build_geometry(case)
-    ox = solve_oxygen(g, solve_flow(g, case.flow), case)
-    assert abs(ox.balance_relative_error) < 1e-8
-    assert ox.sink_total > 0
+    sinks = {}
+    for strategy in ("full", "wall_avoid", "fraction"):
+        case = case_from_dict({"geometry": {"kind": "straight_vein", "length": 10e-3},
+                               "grid": {"spacing": 0.2e-3}, "flow": {"model": "poiseuille"},
+                               "population": {"strategy": strategy, "fraction": 0.5}})
+        g = build_geometry(case)
+        ox = solve_oxygen(g, solve_flow(g, case.flow), case)
+        assert abs(ox.balance_relative_error) < 1e-8
+        sinks[strategy] = ox.sink_total
+    assert sinks["full"] > sinks["wall_avoid"] > 0
+    assert sinks["full"] > sinks["fraction"] > 0
+    assert 0.45 < sinks["fraction"] / sinks["full"] < 0.7
 
 
 def test_exponential_with_red_cells_is_refused():
