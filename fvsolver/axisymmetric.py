@@ -43,7 +43,7 @@ from .oxygen import build_problem
 from .oxygen.assembly import face_matrix
 from .oxygen.blood import full_sink_rate, ring_consumption_fraction
 from .oxygen.field import balance_terms
-from .oxygen.iteration import iterate
+from .oxygen.iteration import NumpySpace, iterate
 from .oxygen.mesh import OxygenMesh
 from .post import wall_value
 
@@ -248,7 +248,7 @@ def solve_oxygen_rz(geo: TubeRZ, flow: PoiseuilleRZ | None, case, *, callback=No
         # L_b acts on the bound O2 F(c) - (1 - h) c: on q through C, on c through L
         system = system.with_faces(Lb, -(1 - h) * Lb)
     c0 = np.full(mesh.n, ox.inlet)
-    c, history = iterate(system, mesh, blood, c0, DirectSolver(),
+    c, history = iterate(NumpySpace(system, mesh, blood), c0, DirectSolver(),
                          linear=not ox.red_cells, rtol=ox.rtol, max_steps=ox.max_newton,
                          callback=callback)
     inflow, dif_in, outflow, sink, balance = balance_terms(mesh, system, blood, c, ox.inlet,

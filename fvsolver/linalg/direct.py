@@ -9,7 +9,7 @@ import scipy.sparse.linalg as spla
 
 class DirectSolver:
     """Sparse LU for the 2-D systems of the axisymmetric mode and the wall layer (the
-    interface of :func:`fvsolver.oxygen.iteration.iterate`'s linear solver).
+    interface of the nonlinear iteration's linear solvers, :mod:`fvsolver.oxygen.linear`).
     The face stencils make the matrices structurally symmetric: minimum degree on A^T + A
     with SuperLU's symmetric mode (diagonal pivots unless one is below 0.01 of its column's
     largest) halves the factorisation's time and fill against its default COLAMD (measured:
@@ -27,6 +27,8 @@ class DirectSolver:
 
     REUSE_ITERATIONS = 8
     REUSE_RTOL = 1e-6
+    #: the Newton steps on the limited flux come assembled (J = J_up + T), solved as any
+    newton_form = "assembled"
 
     def __init__(self):
         self.lu = None

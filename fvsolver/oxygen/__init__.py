@@ -21,7 +21,7 @@ import numpy as np
 
 from .blood import sink_rate
 from .field import BALANCE_TOL, C_LUNG, OxygenField, isolated_uptake, make_field
-from .iteration import LinearSolver, iterate
+from .iteration import LinearSolver, NumpySpace, iterate
 from .mesh import build_mesh
 from .problem import AUTO_TABLE, blood_model, build_problem, resolve_scheme
 
@@ -66,7 +66,8 @@ def solve_oxygen(geometry, flow, case, *, callback=None, mesh=None,
         solver = LinearSolver(fluid, ox.rtol, geometric=fluid is not None)
         del fluid
     # the start (c_in, 0 in dead pockets) is handed over, not kept here: iterate frees it
-    c, history = iterate(system, mesh, blood, np.where(system.dead, 0.0, ox.inlet), solver,
+    c, history = iterate(NumpySpace(system, mesh, blood), np.where(system.dead, 0.0, ox.inlet),
+                         solver,
                          linear=not ox.red_cells, rtol=ox.rtol, max_steps=ox.max_newton,
                          callback=callback)
     return make_field(geometry, mesh, system, blood, c, history, solver.iterations, D_eff,

@@ -8,8 +8,8 @@
     oxygen   the oxygen balance by slabs (the flux projection on the ranks), CG or GMRES
              with AMG; rank 0's serial field (where gathered) and the per-rank pieces of
              fields.pvti
-    newton   the nonlinear iterations: SNES Newton, Newton with pseudo-transient
-             continuation, deferred correction
+    newton   the nonlinear iterations: the serial driver (fvsolver.oxygen.iteration) in a
+             vector space of each rank's rows, with GMRES and the AMG
     reduced  summary.json's totals and profiles reduced over the ranks
 
 Importing this package does not import petsc4py (the command line asks for :func:`rank`

@@ -33,9 +33,9 @@ positive definite (diffusion with Dirichlet faces): conjugate gradients; with fl
 not, GMRES(30), right preconditioned; both with the AMG of :func:`~.comm.amg` and the
 stopping rule ||b - A c|| <= rtol ||b|| on the true residual, as the scipy path; a solve
 that stops for any other reason raises ConvergenceError on every rank.  Red cells make it
-nonlinear: Newton by SNES; the limited schemes by the serial path's iterations on the
-ranks (:mod:`.newton`): Newton with pseudo-transient continuation for the smooth limiter
-(``vanalbada_smooth``), deferred correction for the others.
+nonlinear: the serial path's driver on the ranks (:mod:`.newton`): Newton, Newton with
+pseudo-transient continuation for the smooth limiter (``vanalbada_smooth``), deferred
+correction for the other limited schemes.
 
 Output.  summary.json's numbers (uptakes, boundary fluxes and the O2 balance, c_min and
 c_max, the cup-mixed and wall profiles) are reduced over the ranks from each rank's own
@@ -67,7 +67,7 @@ from .comm import (
     rank,
     slab_values,
 )
-from .newton import deferred_correction, ptc_newton, snes_solve
+from .newton import solve_nonlinear
 from .reduced import oxygen_totals, profiles, wall_plane
 from .stokes import own_piece
 
@@ -205,14 +205,10 @@ def solve_oxygen_petsc(geometry, case, slab_flow=None, gather: bool = False):
     if ox.red_cells or system.scheme.limited:
         c0 = np.full(mesh.n, ox.inlet)
         c0[system.dead] = 0.0
-        if system.scheme.smooth:
-            method, solve = "newton-ptc+gmres", ptc_newton
-        elif system.scheme.limited:
-            method, solve = "deferred-correction+gmres", deferred_correction
-        else:
-            method, solve = "snes-newtonls+gmres", snes_solve
-        c, history, lin_its, t_setup, t_run = solve(system, mesh, blood, c0, gid, rows, N,
-                                                    case, pc, comm, PETSc)
+        method = ("newton-ptc+gmres" if system.scheme.smooth else
+                  "deferred-correction+gmres" if system.scheme.limited else "newton+gmres")
+        c, history, lin_its, t_setup, t_run = solve_nonlinear(system, mesh, blood, c0, gid,
+                                                              rows, N, case, pc, comm, PETSc)
         its, rel = sum(lin_its), history[-1]
     else:
         method = "cg" if slab_flow is None else "gmres"

@@ -67,7 +67,7 @@ from ..linalg.direct import DirectSolver
 from ..oxygen import build_problem
 from ..oxygen.blood import full_sink_rate, ring_consumption_fraction
 from ..oxygen.field import balance_terms
-from ..oxygen.iteration import iterate
+from ..oxygen.iteration import NumpySpace, iterate
 from ..post import wall_value
 from ..sections import WALL_LAYER_DEPTH
 from .path import PlaneData, WallPath, plane_data, plane_interpolator, wall_path, wall_points
@@ -179,7 +179,7 @@ def solve_wall_layer(geometry, plane: PlaneData, case, **override) -> WallLayer 
     problem = build_problem(mesh, geometry, ox, _sinks(case, sg, mesh), "wall layer")
     system, blood = problem.system, problem.blood
     lu = DirectSolver()
-    c, history = iterate(system, mesh, blood, np.full(mesh.n, ox.inlet), lu,
+    c, history = iterate(NumpySpace(system, mesh, blood), np.full(mesh.n, ox.inlet), lu,
                          linear=not ox.red_cells, rtol=ox.rtol, max_steps=ox.max_newton)
     balance = balance_terms(mesh, system, blood, c, ox.inlet, 0.0, len(history),
                             what="wall layer balance check")[-1]
