@@ -111,6 +111,25 @@ class Summary:
             out["solid_level"] = np.min([f(X, np.full_like(X, y), Z) for f in shaped], axis=0)
         return out
 
+    def flow_plane(self) -> dict[str, np.ndarray]:
+        """The flow on the plane through the axis nearest y = 0, for the flow figure: cell
+        x and z, the speed and fluid mask there, the robots, and the mean pressure of each
+        z-layer's fluid cells."""
+        g, flow = self.geometry, self.flow
+        grid = g.grid
+        j = grid.nearest(1)
+        fluid = g.fluid_mask()
+        speed = np.linalg.norm(flow.cell_velocity()[:, j, :], axis=-1)
+        cells = flow.pressure_cells & fluid
+        counts = cells.sum(axis=(0, 1))
+        mean_p = np.where(counts > 0, (flow.pressure * cells).sum(axis=(0, 1))
+                          / np.maximum(counts, 1), np.nan)
+        return {"x": grid.centers(0), "z": grid.centers(2), "y": grid.centers(1)[j],
+                "speed": speed, "fluid": fluid[:, j, :], "mean_pressure": mean_p,
+                "length": grid.upper[2] - grid.origin[2],
+                "robot_centers": [r.center for r in g.robots],
+                "robot_radii": [r.radius for r in g.robots]}
+
     def write(self, out_dir: str | Path, *, force: bool = False) -> list[Path]:
         """Write summary.json, fields.vti (output.vtk), surface.stl (output.stl) and figures
         (output.plots) into ``out_dir``, an output folder fvsolver owns
@@ -162,10 +181,12 @@ class Summary:
 
             figures = self.geometry.vessel.figures
             if self.flow is not None and "flow_slice" in figures and self.draws_flow:
-                written.append(plots.flow_figure(self, out_dir / "flow_slice.png"))
+                written.append(plots.flow_figure(self.flow_plane(), out_dir / "flow_slice.png",
+                                                 self.case.name))
             if self.oxygen is not None and "concentration_slice" in figures:
-                written.append(plots.concentration_figure(self,
-                                                          out_dir / "concentration_slice.png"))
+                written.append(plots.concentration_figure(
+                    self.plane_slice(), out_dir / "concentration_slice.png", self.case.name,
+                    self.oxygen.relative))
                 if "wall_profile" in self.geometry.vessel.figures and self.flow is not None:
                     written.append(plots.wall_profile_figure(
                         [(f"strategy {self.case.population.strategy}", self.to_dict())],

@@ -141,6 +141,7 @@ def test_bad_wall_layer_settings_are_refused(root, over, key):
     assert err.value.key == key
 
 
+@pytest.mark.slow
 def test_wall_layer_of_the_full_y_vein_is_the_half_domains(root):
     """The full domain's grid has a row of centres on y = 0 and the half domain's a mirror
     row beside it: their wall layers agree (at 200 um, 0.2 %; with the zero-weight row below

@@ -37,33 +37,24 @@ def _draw_robots(plt, ax, centers, radii, y: float, scale: float, **style):
                                     * scale, **style))
 
 
-def flow_figure(summary, path: str | Path) -> Path:
-    """Speed on the mid plane y = 0 (x-z) with robot outlines, and the mean pressure along z."""
+def flow_figure(plane: dict, path: str | Path, name: str = "") -> Path:
+    """Speed on the mid plane (x-z) with robot outlines, and the mean pressure along z, from
+    the arrays of ``plane`` (:meth:`fvsolver.summary.Summary.flow_plane`: x, z, y, speed,
+    fluid, robot_centers, robot_radii, mean_pressure)."""
     plt = _plt()
-    g = summary.geometry
-    grid = g.grid
-    u = summary.flow.cell_velocity()
-    speed = np.linalg.norm(u, axis=-1)
-    j = grid.nearest(1)
-    x, z = grid.centers(0), grid.centers(2)
-    fluid = g.fluid_mask()[:, j, :]
+    x, z, y = plane["x"], plane["z"], float(plane["y"])
     fig, (ax, bx) = plt.subplots(2, 1, figsize=(9, 6), gridspec_kw={"height_ratios": [2, 1]})
-    scale, unit = _length_unit(grid.upper[2] - grid.origin[2])
-    im = ax.pcolormesh(z * scale, x * scale, np.where(fluid, speed[:, j, :], np.nan) * 1e3,
-                       shading="auto", cmap="viridis")
-    _draw_robots(plt, ax, [r.center for r in g.robots], [r.radius for r in g.robots],
-                 grid.centers(1)[j], scale, fill=False, color="w", lw=1)
+    scale, unit = _length_unit(plane["length"])
+    im = ax.pcolormesh(z * scale, x * scale, np.where(plane["fluid"], plane["speed"], np.nan)
+                       * 1e3, shading="auto", cmap="viridis")
+    _draw_robots(plt, ax, plane["robot_centers"], plane["robot_radii"], y, scale, fill=False,
+                 color="w", lw=1)
     ax.set_aspect("equal")
     ax.set_xlabel(f"z [{unit}]")
     ax.set_ylabel(f"x [{unit}]")
     fig.colorbar(im, ax=ax, label="|u| [mm/s]")
-    ax.set_title(f"{summary.case.name}: speed on the plane y = {grid.centers(1)[j] * scale:.3g}"
-                 f" {unit}")
-    p = summary.flow.pressure
-    cells = summary.flow.pressure_cells & g.fluid_mask()
-    counts = cells.sum(axis=(0, 1))
-    mean_p = np.where(counts > 0, (p * cells).sum(axis=(0, 1)) / np.maximum(counts, 1), np.nan)
-    bx.plot(z * scale, mean_p, "k-")
+    ax.set_title(f"{name}: speed on the plane y = {y * scale:.3g} {unit}")
+    bx.plot(z * scale, plane["mean_pressure"], "k-")
     bx.set_xlabel(f"z [{unit}]")
     bx.set_ylabel("mean pressure [Pa]")
     bx.grid(alpha=0.3)
@@ -71,7 +62,8 @@ def flow_figure(summary, path: str | Path) -> Path:
 
 
 def _draw_slice(plt, ax, sl: dict, title: str, *, stream_color="w"):
-    """One concentration panel from a :meth:`~fvsolver.summary.Summary.plane_slice`: c on
+    """One concentration panel from the arrays of a plane slice
+    (:meth:`~fvsolver.summary.Summary.plane_slice`): c on
     the plane with the streamlines of the in-plane O2 flux and the robots it cuts."""
     x, z, y = sl["x"], sl["z"], float(sl["y"])
     scale, unit = _length_unit(max(z[-1] - z[0], x[-1] - x[0]))
@@ -98,18 +90,19 @@ def _draw_slice(plt, ax, sl: dict, title: str, *, stream_color="w"):
     return im
 
 
-def concentration_figure(summary, path: str | Path) -> Path:
+def concentration_figure(sl: dict, path: str | Path, name: str = "",
+                         relative: bool = True) -> Path:
     """Concentration on the plane y ~ 0 through the axis (and the robots at theta = 0), with
     streamlines of the in-plane O2 flux u F(c) - D_eff grad c (they end on the absorbing
-    robots, as the paper draws them)."""
+    robots, as the paper draws them), from the arrays of ``sl``
+    (:meth:`fvsolver.summary.Summary.plane_slice`); ``relative``: c in units of c_in."""
     plt = _plt()
-    sl = summary.plane_slice()
     aspect = (sl["z"][-1] - sl["z"][0]) / max(sl["x"][-1] - sl["x"][0], 1e-30)
     fig, ax = plt.subplots(figsize=(10, max(2.5, min(8, 10 / aspect + 1.2))))
     scale, unit = _length_unit(max(sl["z"][-1] - sl["z"][0], sl["x"][-1] - sl["x"][0]))
-    im = _draw_slice(plt, ax, sl, f"{summary.case.name}: O2 on the plane y = "
+    im = _draw_slice(plt, ax, sl, f"{name}: O2 on the plane y = "
                      f"{float(sl['y']) * scale:.3g} {unit}")
-    label = "c / c_in" if summary.oxygen.relative else "c [molecules/m^3]"
+    label = "c / c_in" if relative else "c [molecules/m^3]"
     fig.colorbar(im, ax=ax, label=label, shrink=0.8)
     return _save(plt, fig, path)
 

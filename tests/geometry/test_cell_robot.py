@@ -37,6 +37,7 @@ def test_spheres_far_apart_are_isolated():
     assert c12 == pytest.approx(-1e-6 * 2e-6 / 1e-3, rel=1e-5)
 
 
+@pytest.mark.slow
 def test_two_sphere_uptake_converges_at_second_order():
     rows = [gallery.two_spheres(dx) for dx in (0.25e-6, 0.5e-6 / 3, 0.125e-6)]
     assert abs(rows[0]["error"]) < 0.01  # the default resolution, a/dx = 4
