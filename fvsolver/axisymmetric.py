@@ -46,6 +46,7 @@ from .oxygen.field import balance_terms
 from .oxygen.iteration import NumpySpace, iterate
 from .oxygen.mesh import OxygenMesh
 from .post import wall_value
+from .result import FlowTotals, GridInfo, OxygenTotals, Profile, RunResult
 
 log = logging.getLogger(__name__)
 
@@ -106,15 +107,13 @@ class PoiseuilleRZ:
     def speed(self, r: np.ndarray, radius: float) -> np.ndarray:
         return 2 * self.mean_speed * (1 - (r / radius) ** 2)
 
+    def totals(self) -> FlowTotals:
+        return FlowTotals(self.flow_rate, self.flow_rate, self.pressure_drop,
+                          self.pressure_drop, 0.0, {}, self.solved_at,
+                          model="Poiseuille (exact, axisymmetric)")
+
     def summary(self) -> dict:
-        out = {"flow_rate": self.flow_rate, "outflow_rate": self.flow_rate,
-               "pressure_drop": self.pressure_drop, "pressure_drop_empty": self.pressure_drop,
-               "resistance_ratio": 1.0, "divergence_max": 0.0,
-               "flow_balance_relative_error": 0.0,
-               "model": "Poiseuille (exact, axisymmetric)"}
-        if self.solved_at is not None:
-            out["scaled_from_mean_speed"] = self.solved_at
-        return out
+        return self.totals().to_dict()
 
 
 def poiseuille_rz(geo: TubeRZ, flow_cfg) -> PoiseuilleRZ:
@@ -200,24 +199,22 @@ class RZField:
     def total_uptake(self) -> float:
         return self.sink_total
 
-    def summary(self, geo: TubeRZ, flow: PoiseuilleRZ | None) -> dict:
-        """The oxygen part of summary.json (the voxel mode's keys; no robots)."""
+    def totals(self, geo: TubeRZ, flow: PoiseuilleRZ | None) -> OxygenTotals:
+        """The oxygen part of the run's record (the voxel mode's; no robots)."""
         g = geo.grid
-        out = {"units": "relative" if self.relative else "molecules/m^3, molecules/s",
-               "robots": [], "inflow": self.inflow, "inflow_diffusive": self.inflow_diffusive,
-               "outflow": self.outflow, "total_uptake": self.total_uptake,
-               "robot_uptake_total": 0.0, "volumetric_sink": self.sink_total,
-               "balance_relative_error": self.balance_relative_error,
-               "c_min": float(self.c.min()), "c_max": float(self.c.max()),
-               "hematocrit": self.hematocrit, "scheme": self.scheme,
-               "newton_residuals": list(self.newton_residuals),
-               "linear_iterations": list(self.linear_iterations)}
+        profiles = None
         if flow is not None:
             w = flow.ring_flow[:, None]
             cup = (w * self.c).sum(axis=0) / w.sum()
-            out["profiles"] = {"cup_mixed": {"s": g.z.tolist(), "c": cup.tolist()},
-                               "wall": {"s": g.z.tolist(), "c": self.wall().tolist()}}
-        return out
+            z = tuple(g.z.tolist())
+            profiles = {"cup_mixed": Profile(z, tuple(cup.tolist())),
+                        "wall": Profile(z, tuple(self.wall().tolist()))}
+        return OxygenTotals(self.relative, (), self.inflow, self.inflow_diffusive,
+                            self.outflow, self.total_uptake, self.sink_total,
+                            self.balance_relative_error, float(self.c.min()),
+                            float(self.c.max()), self.hematocrit, self.scheme,
+                            tuple(self.newton_residuals), tuple(self.linear_iterations),
+                            profiles)
 
     def wall(self) -> np.ndarray:
         """c at r = R along z, from the two outer rings (module docstring)."""
@@ -261,20 +258,16 @@ def solve_oxygen_rz(geo: TubeRZ, flow: PoiseuilleRZ | None, case, *, callback=No
                    blood.F(c).reshape(g.shape), g.r_faces, g.r)
 
 
-def summary_dict(case, geo: TubeRZ, flow, ox: RZField | None, timing: dict,
-                 peak_memory: int) -> dict:
-    """summary.json of an axisymmetric run: the voxel mode's keys, with the r-z grid: shape
-    [rings, 1, layers], spacing [wall ring width, the same, dz], r_faces."""
+def run_record(case, geo: TubeRZ, flow, ox: RZField | None, timing: dict,
+               peak_memory: int) -> RunResult:
+    """The record (summary.json) of an axisymmetric run: the voxel mode's, with the r-z
+    grid: shape [rings, 1, layers], spacing [wall ring width, the same, dz], r_faces."""
     g = geo.grid
-    return {"case": case.to_dict(),
-            "grid": {"mode": "axisymmetric", "shape": [g.nr, 1, g.nz],
-                     "spacing": [float(np.diff(g.r_faces)[-1])] * 2 + [g.dz],
-                     "r_faces": g.r_faces.tolist(), "origin": [0.0, 0.0, 0.0],
-                     "fluid_cells": g.n_cells, "cells": g.n_cells},
-            "robots": [],
-            "flow": flow.summary() if flow is not None else None,
-            "oxygen": ox.summary(geo, flow) if ox is not None else None,
-            "timing": timing, "peak_memory": peak_memory}
+    w = float(np.diff(g.r_faces)[-1])
+    grid = GridInfo((g.nr, 1, g.nz), (w, w, g.dz), (0.0, 0.0, 0.0), g.n_cells, g.n_cells,
+                    mode="axisymmetric", r_faces=tuple(g.r_faces.tolist()))
+    return RunResult(case.to_dict(), grid, (), None if flow is None else flow.totals(),
+                     None if ox is None else ox.totals(geo, flow), timing, peak_memory)
 
 
 def plane_slice(geo: TubeRZ, flow, ox: RZField) -> dict:

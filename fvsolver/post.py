@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .result import OxygenTotals, Profile, robot_results
+
 
 def wall_value(c1, c2, d1, d2):
     """c on an impermeable wall from the values c1, c2 at distances d1 < d2 from it: with
@@ -97,50 +99,30 @@ def cup_mixed(geometry, flow, concentration) -> tuple[np.ndarray, np.ndarray]:
     return cup_profile(geometry, sums)
 
 
-def oxygen_summary(geometry, flow, ox) -> dict:
+def oxygen_totals(geometry, flow, ox) -> OxygenTotals:
+    """The oxygen part of a voxel run's record from its field ``ox``: the balance, per-robot
+    uptake and power, and, in flow through open ends, the cup-mixed and wall profiles (and
+    the wall layer's)."""
     profiles = None
     if flow is not None and geometry.open_ends:
         zs, cm = cup_mixed(geometry, flow, ox.concentration)
-        profiles = {"cup_mixed": {"s": zs.tolist(), "c": cm.tolist()}}
+        profiles = {"cup_mixed": Profile(tuple(zs.tolist()), tuple(cm.tolist()))}
         if geometry.wall_line is not None:
             s, cw = wall_line(geometry, ox.concentration)
-            profiles["wall"] = {"s": s.tolist(), "c": cw.tolist()}
+            profiles["wall"] = Profile(tuple(s.tolist()), tuple(cw.tolist()))
         if ox.wall_layer is not None:
             profiles["wall_layer"] = ox.wall_layer.profile()
-    out = oxygen_dict(geometry, ox.relative, ox.robot_uptake, ox.robot_power, {
-        "inflow": ox.inflow, "inflow_diffusive": ox.inflow_diffusive, "outflow": ox.outflow,
-        "total_uptake": ox.total_uptake, "volumetric_sink": ox.sink_total,
-        "balance_relative_error": ox.balance_relative_error,
-        "c_min": float(ox.c.min()), "c_max": float(ox.c.max()), "hematocrit": ox.hematocrit,
-        "scheme": ox.scheme, "newton_residuals": list(ox.newton_residuals),
-        "linear_iterations": list(ox.linear_iterations)}, profiles)
-    if ox.wall_layer is not None:
-        out["wall_layer"] = ox.wall_layer.summary()
-    return out
+    return OxygenTotals(
+        ox.relative, robot_results(geometry.robots, ox.robot_uptake, ox.robot_power),
+        ox.inflow, ox.inflow_diffusive, ox.outflow, ox.total_uptake, ox.sink_total,
+        ox.balance_relative_error, float(ox.c.min()), float(ox.c.max()), ox.hematocrit,
+        ox.scheme, tuple(ox.newton_residuals), tuple(ox.linear_iterations), profiles,
+        None if ox.wall_layer is None else ox.wall_layer.stats())
 
 
-def oxygen_dict(geometry, relative: bool, uptake, power, values: dict,
-                profiles: dict | None) -> dict:
-    """summary.json's ``oxygen`` table from its values (the serial field's, or those the
-    PETSc backend reduces over its ranks)."""
-    uptake = np.asarray(uptake, float)
-    robots = [{"index": rb.index, "center": list(rb.center),
-               "uptake": float(uptake[k]), "power": float(power[k])}
-              for k, rb in enumerate(geometry.robots)]
-    out = {"units": "relative (uptake in m^3/s per unit inlet concentration; power at "
-                    "c_in = c_lung = 7e22)" if relative else "molecules/m^3, molecules/s",
-           "robots": robots}
-    for key in ("inflow", "inflow_diffusive", "outflow", "total_uptake"):
-        out[key] = values[key]
-    out["robot_uptake_total"] = float(uptake.sum())
-    for key in ("volumetric_sink", "balance_relative_error", "c_min", "c_max", "hematocrit",
-                "scheme", "newton_residuals", "linear_iterations"):
-        out[key] = values[key]
-    if robots:
-        out["uptake_mean"] = float(uptake.mean())
-    if profiles is not None:
-        out["profiles"] = profiles
-    return out
+def oxygen_summary(geometry, flow, ox) -> dict:
+    """summary.json's ``oxygen`` table of a voxel run (:func:`oxygen_totals`)."""
+    return oxygen_totals(geometry, flow, ox).to_dict()
 
 
 def relative_power_rows(runs) -> list[dict]:

@@ -131,9 +131,9 @@ class AxisymmetricSummary(Summary):
     draws_flow = False
 
     @cached_property
-    def _dict(self) -> dict:
-        return axisymmetric.summary_dict(self.case, self.geometry, self.flow, self.oxygen,
-                                         self.timing, self.peak_memory)
+    def record(self):
+        return axisymmetric.run_record(self.case, self.geometry, self.flow, self.oxygen,
+                                       self.timing, self.peak_memory)
 
     def voxel_fields(self):
         return axisymmetric.voxel_fields(self.geometry, self.flow, self.oxygen,

@@ -19,7 +19,8 @@ from .case import Case
 from .flow import FlowField
 from .geometry import Geometry
 from .oxygen import OxygenField
-from .post import oxygen_summary
+from .post import oxygen_totals
+from .result import FlowTotals, GridInfo, OxygenTotals, RobotGeometry, RunResult
 
 log = logging.getLogger(__name__)
 
@@ -42,38 +43,36 @@ class Summary:
     oxygen: OxygenField | None
     timing: dict
     peak_memory: int
-    backend: dict | None = None  # the PETSc backend's solver statistics and reduced totals
+    backend: dict | None = None  # a backend's own statistics and reduced totals
 
     def to_dict(self) -> dict:
-        """The content of summary.json (built once: the profiles cost a wall search)."""
+        """The content of summary.json: :meth:`RunResult.to_dict` of :attr:`record`."""
         return copy.deepcopy(self._dict)
 
     @cached_property
-    def _dict(self) -> dict:
+    def record(self) -> RunResult:
+        """The typed record of this run (built once: the profiles cost a wall search)."""
         g = self.geometry
-        return {
-            "case": self.case.to_dict(),
-            "grid": {"shape": list(g.grid.shape), "spacing": list(g.grid.spacing),
-                     "origin": list(g.grid.origin), "fluid_cells": self._fluid_cells(),
-                     "cells": g.grid.n_cells},
-            "robots": [{"index": r.index, "center": list(r.center), "radius": r.radius}
-                       for r in g.robots],
-            "flow": self._flow_dict(),
-            "oxygen": self._oxygen_dict(),
-            "timing": self.timing,
-            "peak_memory": self.peak_memory,
-        }
+        grid = GridInfo(tuple(g.grid.shape), tuple(g.grid.spacing), tuple(g.grid.origin),
+                        self._fluid_cells(), g.grid.n_cells)
+        robots = tuple(RobotGeometry(r.index, tuple(r.center), r.radius) for r in g.robots)
+        return RunResult(self.case.to_dict(), grid, robots, self._flow_totals(),
+                         self._oxygen_totals(), dict(self.timing), self.peak_memory)
+
+    @cached_property
+    def _dict(self) -> dict:
+        return self.record.to_dict()
 
     def _fluid_cells(self) -> int:
         return self.geometry.fluid_cells
 
-    def _flow_dict(self) -> dict | None:
-        return self.flow.summary() if self.flow is not None else None
+    def _flow_totals(self) -> FlowTotals | None:
+        return self.flow.totals() if self.flow is not None else None
 
-    def _oxygen_dict(self) -> dict | None:
+    def _oxygen_totals(self) -> OxygenTotals | None:
         if self.oxygen is None:
             return None
-        return oxygen_summary(self.geometry, self.flow, self.oxygen)
+        return oxygen_totals(self.geometry, self.flow, self.oxygen)
 
     def fields(self) -> dict[str, np.ndarray]:
         """Cell arrays for fields.vti (docs/interface.md names).  Velocity, pressure,

@@ -12,7 +12,7 @@ from fvsolver.geometry import VESSELS
 # never import case.py.  The backends' registry (backends) names the stages of each backend
 # and mode by module path and imports none of them; the backends themselves (serial: scipy,
 # petsc_backend) sit after the stages they run and before the pipeline that runs them.
-STAGES = ["errors", "params", "backends", "grid", "geometry", "linalg", "flow", "oxygen",
+STAGES = ["errors", "params", "backends", "grid", "geometry", "linalg", "result", "flow", "oxygen",
           "sections", "case_toml", "case", "resources", "post", "io", "summary", "axisymmetric",
           "walllayer", "serial", "petsc_backend", "pipeline", "study_files", "study",
           "placement", "optimize", "loop", "gallery", "validate", "bench", "cli"]

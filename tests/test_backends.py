@@ -91,3 +91,18 @@ def test_execution_settings_are_not_part_of_the_case_hash(root, toy):
     # ... and the physics is
     assert case_hash(base.with_overrides({"flow.mean_speed": 2e-3}).to_dict()) != digest
     assert case_hash(base.with_overrides({"oxygen.rtol": 1e-9}).to_dict()) != digest
+
+
+def test_every_path_returns_one_typed_record_and_summary_json_is_its_dict(root):
+    from fvsolver.result import FlowTotals, OxygenTotals, Profile, RunResult
+
+    voxel = run_case(load_case(root / "cases" / "capillary.toml", SMALL))
+    rz = run_case(load_case(root / "cases" / "straight_vein.toml", SMALL))
+    for s in (voxel, rz):
+        rec = s.record
+        assert isinstance(rec, RunResult) and isinstance(rec.flow, FlowTotals)
+        assert isinstance(rec.oxygen, OxygenTotals)
+        assert all(isinstance(p, Profile) for p in rec.oxygen.profiles.values())
+        assert s.to_dict() == rec.to_dict()
+    assert rz.record.grid.mode == "axisymmetric" and voxel.record.grid.mode is None
+    assert rz.record.oxygen.total_uptake == pytest.approx(rz.record.oxygen.volumetric_sink)

@@ -9,6 +9,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from ..linalg import SolveInfo, solve_saddle
+from ..result import FlowTotals
 from .cross_section import axial_coarse_space, cross_section_profile
 from .stokes import EndCondition, StokesSystem, assemble_stokes
 
@@ -64,26 +65,15 @@ class FlowField:
         """Cell-centred velocity, shape grid.shape + (3,): mean of each cell's two faces."""
         return cell_velocity(self.velocity_faces)
 
+    def totals(self, backend: dict | None = None) -> FlowTotals:
+        """The flow's part of the run's record (``backend``: a backend's own statistics)."""
+        return FlowTotals(self.flow_rate, self.outflow_rate, self.pressure_drop,
+                          self.pressure_drop_empty, self.divergence_max,
+                          dict(self.branch_flows), self.solved_at, self.info, backend=backend)
+
     def summary(self) -> dict:
-        out = {"flow_rate": self.flow_rate, "outflow_rate": self.outflow_rate,
-               "pressure_drop": self.pressure_drop,
-               "pressure_drop_empty": self.pressure_drop_empty,
-               "resistance_ratio": (self.pressure_drop / self.pressure_drop_empty
-                                    if self.pressure_drop_empty else None),
-               "divergence_max": self.divergence_max,
-               "flow_balance_relative_error": abs(self.flow_rate - self.outflow_rate)
-               / max(abs(self.flow_rate), 1e-300)}
-        if self.branch_flows:
-            out["branch_flows"] = self.branch_flows
-            out["branch_split"] = {k: v / self.flow_rate for k, v in self.branch_flows.items()}
-        if self.solved_at is not None:
-            out["scaled_from_mean_speed"] = self.solved_at  # one Stokes solve, scaled
-        if self.info is not None:
-            out["solver"] = {"method": self.info.method, "iterations": self.info.iterations,
-                             "residual": self.info.residual, "rtol": self.info.rtol,
-                             "setup_seconds": self.info.setup_seconds,
-                             "solve_seconds": self.info.solve_seconds}
-        return out
+        """summary.json's ``flow`` table."""
+        return self.totals().to_dict()
 
 
 def cell_velocity(velocity_faces) -> np.ndarray:

@@ -120,7 +120,7 @@ class PetscStages:
                 stats["flow"] = flow_stats
             if layer is not None:  # the wall layer, solved on every rank from their plane
                 stats["profiles"]["wall_layer"] = layer.profile()
-                stats["wall_layer"] = layer.summary()
+                stats["wall_layer"] = layer.stats()
             if c is not None:  # rank 0, gathered for the files that draw the fields
                 field = oxygen_field(geometry, case, full, c, stats)
                 gathered = Summary(case, geometry, full, replace(field, wall_layer=layer),
@@ -159,34 +159,34 @@ class PetscSummary(Summary):
     def _fluid_cells(self) -> int:
         return self.backend["fluid_cells"]
 
-    def _flow_dict(self) -> dict | None:
-        out = super()._flow_dict()
-        if out is not None and not self.case.oxygen.enabled:  # else in oxygen.petsc.flow
-            out["petsc"] = self.backend["flow"]
-        return out
+    def _flow_totals(self):
+        if self.flow is None:
+            return None
+        flow_only = not self.case.oxygen.enabled  # else in oxygen.petsc.flow
+        return self.flow.totals(self.backend["flow"] if flow_only else None)
 
-    def _oxygen_dict(self) -> dict | None:
+    def _oxygen_totals(self):
         if not self.case.oxygen.enabled:
             return None
         from ..oxygen import blood_model
         from ..oxygen.field import robot_power
-        from ..post import oxygen_dict
+        from ..result import OxygenTotals, Profile, robot_results
 
         b, ox = self.backend, self.case.oxygen
         up = np.asarray(b["uptakes"], float)
-        out = oxygen_dict(self.geometry, not ox.red_cells, up, robot_power(ox, up), {
-            "inflow": b["inflow"], "inflow_diffusive": b["inflow_diffusive"],
-            "outflow": b["outflow"], "total_uptake": float(up.sum() + b["sink"]),
-            "volumetric_sink": b["sink"], "balance_relative_error": b["balance_relative_error"],
-            "c_min": b["c_min"], "c_max": b["c_max"],
-            "hematocrit": blood_model(self.geometry, ox)[0],
-            "scheme": scheme_of(self.geometry, self.case).name,
-            "newton_residuals": list(b["history"]),
-            "linear_iterations": list(b["linear_iterations"])}, b.get("profiles"))
-        out["petsc"] = {k: v for k, v in b.items() if k not in ("profiles", "wall_layer")}
-        if "wall_layer" in b:
-            out["wall_layer"] = b["wall_layer"]
-        return out
+        profiles = b.get("profiles")
+        if profiles is not None:  # the reduced ones as dicts, the wall layer's as a Profile
+            profiles = {k: p if isinstance(p, Profile) else Profile(tuple(p["s"]), tuple(p["c"]))
+                        for k, p in profiles.items()}
+        layer = b.get("wall_layer")
+        return OxygenTotals(
+            not ox.red_cells, robot_results(self.geometry.robots, up, robot_power(ox, up)),
+            b["inflow"], b["inflow_diffusive"], b["outflow"], float(up.sum() + b["sink"]),
+            b["sink"], b["balance_relative_error"], b["c_min"], b["c_max"],
+            blood_model(self.geometry, ox)[0], scheme_of(self.geometry, self.case).name,
+            tuple(b["history"]), tuple(b["linear_iterations"]), profiles,
+            layer,
+            {k: v for k, v in b.items() if k not in ("profiles", "wall_layer")})
 
     def write(self, out_dir: str | Path, *, force: bool = False) -> list[Path]:
         from ..errors import CaseError

@@ -69,6 +69,7 @@ from ..oxygen.blood import full_sink_rate, ring_consumption_fraction
 from ..oxygen.field import balance_terms
 from ..oxygen.iteration import NumpySpace, iterate
 from ..post import wall_value
+from ..result import Profile, WallLayerStats
 from ..sections import WALL_LAYER_DEPTH
 from .path import PlaneData, WallPath, plane_data, plane_interpolator, wall_path, wall_points
 from .strip import StripGrid, fit_range, strip_grid, strip_mesh, velocity_fit
@@ -97,18 +98,15 @@ class WallLayer:
     seconds: float
     depth: float
 
-    def profile(self) -> dict:
+    def profile(self) -> Profile:
         """summary.json's ``oxygen.profiles.wall_layer``: c at the wall against s [m]."""
-        return {"s": self.s.tolist(), "c": self.c_wall.tolist()}
+        return Profile(tuple(self.s.tolist()), tuple(self.c_wall.tolist()))
 
-    def summary(self) -> dict:
+    def stats(self) -> WallLayerStats:
         """summary.json's ``oxygen.wall_layer``: the strip and its solve."""
-        return {"depth": self.depth, "cells": list(self.c.shape),
-                "wall_spacing": float(self.n[1] - self.n[0]),
-                "deferred_correction_steps": self.steps,
-                "factorisations": self.factorisations,
-                "balance_relative_error": self.balance_relative_error,
-                "outer_c_min": float(self.c_out.min()), "seconds": self.seconds}
+        return WallLayerStats(self.depth, tuple(self.c.shape), float(self.n[1] - self.n[0]),
+                              self.steps, self.factorisations, self.balance_relative_error,
+                              float(self.c_out.min()), self.seconds)
 
 
 def _sinks(case, sg: StripGrid, mesh) -> np.ndarray:
