@@ -14,6 +14,12 @@ from . import gallery
 
 log = logging.getLogger(__name__)
 
+#: the invariants (div u, mirror symmetry, flow and O2 balances, the red-cell model's limit)
+#: hold to this, relative: far above the solver tolerances (Stokes 1e-9, oxygen 1e-10), far
+#: below any error of the discretisation
+INVARIANT_TOL = 1e-8
+LESS = f"< {INVARIANT_TOL:g}"
+
 
 @dataclass(frozen=True)
 class Check:
@@ -57,8 +63,8 @@ def flow_checks(quick: bool) -> list[Check]:
                         "errors " + ", ".join(f"{r['error']:.2e}" for r in conv["rows"])))
     f, g = at10["flow"], at10["geometry"]
     checks.append(Check("empty tube mirror symmetry max|du|/U",
-                        gallery.mirror_asymmetry(f, g, at10["mean_speed"]), "< 1e-8", None,
-                        gallery.mirror_asymmetry(f, g, at10["mean_speed"]) < 1e-8))
+                        gallery.mirror_asymmetry(f, g, at10["mean_speed"]), LESS, None,
+                        gallery.mirror_asymmetry(f, g, at10["mean_speed"]) < INVARIANT_TOL))
     dxs = (0.25e-6, 0.2e-6) if quick else (0.25e-6, 0.2e-6, 0.5e-6 / 3)
     for theta in (0.0, 180.0):
         ratios = []
@@ -67,18 +73,18 @@ def flow_checks(quick: bool) -> list[Check]:
             ratios.append(r["ratio"])
             if dx == dxs[0]:
                 checks.append(Check(f"C1 theta={theta:g}: max|div u| / (U/dx)", r["divergence"],
-                                    "< 1e-8", None, r["divergence"] < 1e-8))
+                                    LESS, None, r["divergence"] < INVARIANT_TOL))
                 checks.append(Check(f"C1 theta={theta:g}: max|u| on solid faces",
                                     r["solid_velocity"], "0", None, r["solid_velocity"] == 0.0))
         note = ", ".join(f"dx={dx * 1e6:.3g}um: {q:.4f}" for dx, q in zip(dxs, ratios))
         checks.append(Check(f"C1 theta={theta:g}: dp / dp_empty", ratios[-1],
                             CONVERGING, None, converging(ratios), note))
     y = gallery.y_vein_flow(0.2e-3 if quick else 0.1e-3)
-    checks.append(Check("Y-vein total flow balance |Qin-Qout|/Q", y["balance"], "< 1e-8", None,
-                        y["balance"] < 1e-8,
+    checks.append(Check("Y-vein total flow balance |Qin-Qout|/Q", y["balance"], LESS, None,
+                        y["balance"] < INVARIANT_TOL,
                         "split " + ", ".join(f"{k} {v:.4f}" for k, v in y["split"].items())))
-    checks.append(Check("Y-vein max|div u| / (U/dx)", y["divergence"], "< 1e-8", None,
-                        y["divergence"] < 1e-8))
+    checks.append(Check("Y-vein max|div u| / (U/dx)", y["divergence"], LESS, None,
+                        y["divergence"] < INVARIANT_TOL))
     return checks
 
 
@@ -121,8 +127,8 @@ def oxygen_checks(quick: bool) -> list[Check]:
     # with C_max = 0, F(c) = (1 - h) c: the same problem as plasma scaled by (1 - h) c_in
     scaled = rc["uptake"] / ((1 - 0.34) * 7e22)
     d = float(np.max(np.abs(scaled / lin["uptake"] - 1)))
-    checks.append(Check("red cells, C_max=0 vs linear (C1 uptakes)", d, "< 1e-8 relative",
-                        None, d < 1e-8))
+    checks.append(Check("red cells, C_max=0 vs linear (C1 uptakes)", d, LESS + " relative",
+                        None, d < INVARIANT_TOL))
     balances += [("C1 linear", lin["balance"]), ("C1 red cells C_max=0", rc["balance"])]
     one = [[3e-6, 0.0, 17e-6]]
     moving = gallery.capillary_oxygen(0.25e-6, centers=one)
@@ -163,8 +169,8 @@ def oxygen_checks(quick: bool) -> list[Check]:
             f"error at dx 0.25 um {100 * err:+.3f}% (Richardson limit; < 1 % required); "
             "uptakes " + ", ".join(f"{u:.6f}" for u in wall["uptake"])))
     worst_bal = max(balances, key=lambda t: abs(t[1]))
-    checks.append(Check("O2 balance, worst of all oxygen cases", abs(worst_bal[1]), "< 1e-8",
-                        None, abs(worst_bal[1]) < 1e-8, f"worst: {worst_bal[0]}"))
+    checks.append(Check("O2 balance, worst of all oxygen cases", abs(worst_bal[1]), LESS,
+                        None, abs(worst_bal[1]) < INVARIANT_TOL, f"worst: {worst_bal[0]}"))
     return checks
 
 

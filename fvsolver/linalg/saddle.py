@@ -51,6 +51,18 @@ log = logging.getLogger(__name__)
 
 #: GMRES restart length: 16 basis vectors of the saddle system (docs/solver-notes.md)
 RESTART = 15
+#: the coarse pressure operator T is singular up to rounding where the outlet pins no level:
+#: it is factorised with this shift, relative to its largest diagonal entry
+COARSE_SHIFT = 1e-12
+
+
+def coarse_lu(T):
+    """Sparse LU of the coarse pressure operator T + COARSE_SHIFT max|diag T| I."""
+    from scipy.sparse.linalg import splu
+
+    T = sp.csc_matrix(T)
+    return splu((T + sp.identity(T.shape[0], format="csc")
+                 * (COARSE_SHIFT * abs(T.diagonal()).max())).tocsc())
 
 
 def solve_saddle(A_blocks, B: sp.csr_matrix, rhs: np.ndarray, *, rtol: float = 1e-9,
@@ -74,12 +86,9 @@ def solve_saddle(A_blocks, B: sp.csr_matrix, rhs: np.ndarray, *, rtol: float = 1
     schur_diag[schur_diag == 0] = 1.0
     sinv = 1.0 / schur_diag
     if coarse is not None:
-        from scipy.sparse.linalg import splu
-
         Z = sp.csr_matrix(coarse[0])
         ZT = Z.T.tocsr()
-        T = sp.csc_matrix(coarse[1])
-        T_lu = splu(T + sp.identity(T.shape[0], format="csc") * (1e-12 * abs(T.diagonal()).max()))
+        T_lu = coarse_lu(coarse[1])
     n_u = B.shape[1]
     # One BLAS thread: the second core is the AMG helper's; BLAS threads spinning beside it
     # were measured to slow the C1 solve 1.8x.

@@ -55,6 +55,10 @@ class LinearSolver:
     the loose solves the cheaper (tests/oxygen).
     """
 
+    #: a linear step is used when its true residual is within this factor of the tolerance
+    #: it was asked for (scipy's GMRES stops on its own estimate, which the true residual
+    #: may exceed a little; the outer iteration tests the true R, and absorbs it)
+    ACCEPT = 10.0
     # iteration budgets of GMRES (one application of J and of the V-cycle each; the PETSc
     # backend's GMRES reads them too); BiCGStab gets half as many iterations
     REBUILD_AFTER = 25
@@ -136,7 +140,7 @@ class LinearSolver:
         self.iterations.append(res.iterations)
         # scipy's GMRES stops on its own residual estimate; the true residual may sit a
         # little above it, which the outer iteration absorbs (it tests the true R)
-        if not np.isfinite(res.residual) or res.residual > 10 * rtol:
+        if not np.isfinite(res.residual) or res.residual > self.ACCEPT * rtol:
             raise ConvergenceError("oxygen GMRES", res.iterations, res.residual, rtol)
         return res.x
 
@@ -150,7 +154,8 @@ class LinearSolver:
         # a step short of rtol is still taken while it lowers the linearised residual by
         # NEWTON_DESCENT: then it is a descent direction of ||R|| (inexact Newton, Eisenstat &
         # Walker 1994), and the line search and the next step make up the rest
-        if not np.isfinite(res.residual) or res.residual > max(10 * rtol, self.NEWTON_DESCENT):
+        if not np.isfinite(res.residual) or \
+                res.residual > max(self.ACCEPT * rtol, self.NEWTON_DESCENT):
             raise ConvergenceError("oxygen BiCGStab/GMRES (Newton on the limited flux)", its,
                                    res.residual, rtol)
         return res.x

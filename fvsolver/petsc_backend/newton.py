@@ -161,6 +161,7 @@ class PetscSolver:
         self.rebuild_after, self.maxiter = LinearSolver.REBUILD_AFTER, maxiter
         self.newton_maxiter = LinearSolver.NEWTON_MAXITER
         self.newton_descent = LinearSolver.NEWTON_DESCENT
+        self.accept = LinearSolver.ACCEPT
         self.iterations: list[int] = []
         self.ksp = PETSc.KSP().create(comm=comm)
         self.ksp.setType("gmres")
@@ -182,7 +183,7 @@ class PetscSolver:
 
     def __call__(self, A, rhs: np.ndarray, changed: bool = True,
                  rtol: float | None = None) -> np.ndarray:
-        """dc with ||rhs - A dc|| <= 10 rtol ||rhs||; ConvergenceError otherwise."""
+        """dc with ||rhs - A dc|| <= ACCEPT rtol ||rhs||; ConvergenceError otherwise."""
         from ..errors import ConvergenceError
 
         its = 0
@@ -201,7 +202,7 @@ class PetscSolver:
             self.ksp.setOperators(A, A)
             self.ksp.setFromOptions()
         dc, more, rel = self._run(rhs, rtol, self.maxiter)
-        if not (np.isfinite(rel) and rel <= 10 * rtol):
+        if not (np.isfinite(rel) and rel <= self.accept * rtol):
             raise ConvergenceError("oxygen GMRES (PETSc)", its + more, rel, rtol)
         self.iterations.append(int(its + more))
         return dc
@@ -210,7 +211,8 @@ class PetscSolver:
         try:
             x, its, *_ = krylov(J, rhs, "gmres", self.pc, rtol, self.newton_maxiter,
                                 "oxygen GMRES (PETSc, Newton on the limited flux)", self.comm,
-                                self.PETSc, P=P, accept=max(10 * rtol, self.newton_descent))
+                                self.PETSc, P=P, accept=max(self.accept * rtol,
+                                                                 self.newton_descent))
         finally:
             J.destroy()
             P.destroy()

@@ -64,6 +64,7 @@ from ..flow import (
 )
 from ..flow.cross_section import plane_operator
 from ..linalg import SolveInfo
+from ..linalg.saddle import coarse_lu
 from .coarse import piece_chain
 from .comm import (
     GHOST,
@@ -262,13 +263,10 @@ def solve_flow_petsc(geometry, case, gather: bool = False):
     phi_rows, phi = _plane_solutions(geometry, system, lo, num_z,
                                      owned[n_u - system.sizes[2]:n_u], amg(case, True),
                                      comm, PETSc)
-    from scipy.sparse.linalg import splu
 
     T, p_piece = piece_chain(geometry, slab, system, lo, x0, x1, phi_rows, phi, conds, comm,
                              PETSc)
-    T = T * (s * s * mu)
-    T_lu = splu((T + sp.identity(T.shape[0], format="csc")
-                 * (1e-12 * abs(T.diagonal()).max())).tocsc())
+    T_lu = coarse_lu(T * (s * s * mu))
     schur = SchurPC(1.0 / schur_diag, p_piece, T_lu, comm, PETSc)
     t_setup = time.perf_counter()
     x, its, rel = _solve_fieldsplit(K, rhs, n_u_own, num.kind_start(0), schur, case, comm,
