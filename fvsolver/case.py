@@ -25,9 +25,8 @@ from typing import Any
 from .backends import check_case as check_backend
 from .case_toml import load_raw  # noqa: F401  (part of this module's API)
 from .errors import CaseError
-from .geometry import VESSELS, Vessel, vessel_class
-from .oxygen.schemes import SCHEMES
 from .params import parse_sweep, rows, section, sweep_points
+from .registries import SCHEMES, VESSELS
 from .sections import (  # noqa: F401  (the section classes are part of this module's API)
     SECTIONS,
     WALL_LAYER_DEPTH,
@@ -72,7 +71,7 @@ class Case:
     vessel (:mod:`fvsolver.geometry.vessel`): its kind and its [geometry] keys."""
 
     name: str = "case"
-    geometry: Vessel = field(default_factory=lambda: VESSELS[DEFAULT_KIND]())
+    geometry: Any = field(default_factory=lambda: VESSELS[DEFAULT_KIND]())  # a Vessel
     robots: RobotsConfig = RobotsConfig()
     population: PopulationConfig = PopulationConfig()
     flow: FlowConfig = FlowConfig()
@@ -140,6 +139,14 @@ def _has_dotted(raw: dict, key: str) -> bool:
     return True
 
 
+def _vessel_class(kind: Any):
+    """The registered vessel class of ``kind`` (:data:`fvsolver.registries.VESSELS`), or
+    CaseError naming ``geometry.kind``."""
+    if not isinstance(kind, str) or kind not in VESSELS:
+        raise CaseError("geometry.kind", f"must be one of {', '.join(VESSELS)} (got {kind!r})")
+    return VESSELS[kind]
+
+
 def _build(raw: dict, explicit: dict) -> Case:
     raw = copy.deepcopy(raw)
     if "loop" in raw:
@@ -152,7 +159,7 @@ def _build(raw: dict, explicit: dict) -> Case:
     geo = raw.get("geometry", {})
     if not isinstance(geo, dict):
         raise CaseError("geometry", "must be a table")
-    vessel = vessel_class(geo.get("kind", DEFAULT_KIND))
+    vessel = _vessel_class(geo.get("kind", DEFAULT_KIND))
     # the kind's paper values, under the keys the case sets
     for key, value in vessel.case_defaults.items():
         if not _has_dotted(explicit, key):

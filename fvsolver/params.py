@@ -22,8 +22,9 @@ Check = Callable[[Any], "str | None"]
 Parse = Callable[[str, Any], Any]
 
 
-def param(default, check: Check | None = None, doc: str = "", parse: Parse | None = None):
-    """A dataclass field declaring one case key (see the module docstring)."""
+def param(default, check: Check | None = None, doc="", parse: Parse | None = None):
+    """A dataclass field declaring one case key (see the module docstring); ``doc`` is its
+    meaning, or a function returning it when the key table is made."""
     return field(default=default, metadata={"check": check, "doc": doc, "parse": parse})
 
 
@@ -112,7 +113,11 @@ def section(name: str, cls, raw: dict, *, ignore: tuple[str, ...] = (), what: st
 
 def rows(name: str, cls) -> list[tuple[str, Any, str]]:
     """(dotted key, default, meaning) of every key of a section."""
-    return [(f"{name}.{f.name}", f.default, f.metadata.get("doc", "")) for f in fields(cls)]
+    def doc(f):  # a meaning may be computed when read (a registry's names)
+        d = f.metadata.get("doc", "")
+        return d() if callable(d) else d
+
+    return [(f"{name}.{f.name}", f.default, doc(f)) for f in fields(cls)]
 
 
 def parse_sweep(raw: Any, sections: tuple[str, ...], example: str,

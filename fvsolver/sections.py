@@ -13,8 +13,8 @@ from typing import Any
 
 from .backends import check_backend_name
 from .errors import CaseError
-from .oxygen.schemes import SCHEMES
 from .params import fraction, nonnegative, number_list, one_of, param, positive
+from .registries import SCHEMES, names_doc, registered
 
 LAYOUTS = ("uniform", "quadratic", "gaps", "explicit")
 STRATEGIES = ("full", "wall_avoid", "fraction")
@@ -108,9 +108,9 @@ class OxygenConfig:
                             "robots (replaces inlet; needs red_cells)")
     red_cells: bool = param(False, None, "red-cell equilibrium model")
     hematocrit: Any = param("pries", None, '"pries" or a number in [0, 1)', parse=_hematocrit)
-    scheme: str = param("auto", one_of(["auto", *SCHEMES]), "convection scheme: "
-                        + ", ".join(SCHEMES) + "; auto: by the grid mode, the red cells "
-                        "and the flow's direction (docs/interface.md)")
+    scheme: str = param("auto", registered(SCHEMES, "auto"),
+                        names_doc("convection scheme: ", SCHEMES, "; auto: by the grid mode, "
+                                  "the red cells and the flow's direction (docs/interface.md)"))
     c_max: float = param(1e25, nonnegative, "O2 in a saturated red cell [molecules/m^3]")
     c_half: float = param(2.1875e22, positive, "P50 / H [molecules/m^3]")
     hill_n: float = param(2.7, positive, "Hill exponent n")

@@ -7,15 +7,27 @@ import pathlib
 import fvsolver
 from fvsolver.geometry import VESSELS
 
-# case.py assembles the case schema from the registries of the stages (vessel kinds,
-# convection schemes, backends), so it follows them; the stages read a case duck-typed and
-# never import case.py.  The backends' registry (backends) names the stages of each backend
-# and mode by module path and imports none of them; the backends themselves (serial: scipy,
-# petsc_backend) sit after the stages they run and before the pipeline that runs them.
-STAGES = ["errors", "params", "backends", "grid", "geometry", "linalg", "result", "flow", "oxygen",
-          "sections", "case_toml", "case", "resources", "post", "io", "summary", "axisymmetric",
-          "walllayer", "serial", "petsc_backend", "pipeline", "study_files", "study",
-          "placement", "optimize", "loop", "gallery", "validate", "bench", "cli"]
+# The design, in order: the case (its schema reads the registries the stages fill, and
+# imports no stage), then the physics stages geometry -> flow -> oxygen -> post, then io
+# and the run's result, then the backends (serial: scipy, petsc_backend) beside the stages
+# they implement, the pipeline that runs them by the backends' registry, and what drives
+# the pipeline (studies, the optimiser, the loop, validation, benchmarks, the CLI).  Every
+# module imports only from its own stage or earlier ones.
+STAGES = [
+    # foundations: errors, the key machinery, the registries the schema reads
+    "errors", "params", "registries", "backends",
+    # the case
+    "sections", "case_toml", "case", "resources",
+    # the physics stages
+    "grid", "geometry", "linalg", "result", "flow", "oxygen", "post", "axisymmetric",
+    "walllayer",
+    # io and the run's result
+    "io", "summary",
+    # the backends beside the stages they implement
+    "serial", "petsc_backend",
+    # the forward pass, and what drives it
+    "pipeline", "study_files", "study", "placement", "optimize", "loop", "gallery",
+    "validate", "bench", "cli"]
 PKG = pathlib.Path(fvsolver.__file__).parent
 
 

@@ -33,6 +33,7 @@ from dataclasses import dataclass
 from typing import Any, ClassVar
 
 from ..errors import CaseError
+from ..registries import VESSELS as _VESSELS
 
 #: per-run figures: "flow_slice", "concentration_slice", "wall_profile"
 BASIC_FIGURES = frozenset({"flow_slice", "concentration_slice"})
@@ -67,7 +68,7 @@ class Vessel:
         return None
 
 
-VESSELS: dict[str, type[Vessel]] = {}
+VESSELS: dict[str, type[Vessel]] = _VESSELS  # the case schema reads it (fvsolver.registries)
 
 
 def register(cls: type[Vessel]) -> type[Vessel]:

@@ -43,6 +43,7 @@ from typing import Callable
 
 import numpy as np
 
+from ..registries import SCHEMES
 from .faceblocks import add_counts, face_blocks
 
 
@@ -110,7 +111,8 @@ class Scheme:
         return self.limiter is not None or self.smooth
 
 
-SCHEMES = {s.name: s for s in (
+# by name; the case schema reads the names (fvsolver.registries)
+SCHEMES.update({s.name: s for s in (
     Scheme("upwind", upwind, doc="first order, bounded"),
     Scheme("exponential", exponential, linear_only=True,
            doc="exact for 1-D convection-diffusion; plasma-only problems"),
@@ -120,7 +122,7 @@ SCHEMES = {s.name: s for s in (
            doc="bounded second order (van Albada limiter)"),
     Scheme("vanalbada_smooth", upwind, smooth=True,
            doc="second order, smooth van Albada slope limiter, Newton"),
-)}
+)})
 
 SMOOTH_EPS = 1e-2  # vanalbada_smooth: the limiter is linear below 1 % of the local values
 SMOOTH_FLOOR = 1e-6  # ... and below 1e-6 of the inlet value (where the values vanish)
