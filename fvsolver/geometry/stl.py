@@ -1,9 +1,13 @@
-"""A user's closed STL lumen, axis along z: inlet at its min z, outlet at its max z.
+"""A user's closed lumen surface, axis along z: inlet at its min z, outlet at its max z.
 
 The lumen is cut by the planes z_min + dz and z_max - dz of its bounding box, so the open ends
 are flat grid planes; that axial extent is divided into whole voxels
-(:func:`~fvsolver.geometry.domain.fitted_grid`).  trimesh reads the file; the signed distance
-comes from VTK's implicit poly-data distance (through pyvista).  Both are imported here only.
+(:func:`~fvsolver.geometry.domain.fitted_grid`).  trimesh reads STL, OBJ, PLY, OFF and glTF
+surfaces; every other surface format meshio reads (VTK .vtk / .vtu / .vtp, Gmsh .msh,
+Medit .mesh, Abaqus .inp, Exodus, XDMF, ...: what VMTK, Gmsh, FEniCS and OpenFOAM users
+have) is read by meshio, its triangles (quadrilaterals split in two) becoming the surface.
+The signed distance comes from VTK's implicit poly-data distance (through pyvista).  All
+three are imported here only.
 """
 
 from __future__ import annotations
@@ -42,14 +46,42 @@ class MeshLumen:
         return np.asarray(cloud["implicit_distance"]).reshape(shape)
 
 
+#: the surface formats trimesh reads itself; meshio reads the others
+TRIMESH_FORMATS = (".stl", ".obj", ".ply", ".off", ".glb", ".gltf")
+
+
+def _read_meshio(path: Path):
+    """The triangles of a surface file meshio reads (quadrilaterals split along a
+    diagonal), as a trimesh.Trimesh with duplicate vertices merged."""
+    import meshio
+    import trimesh
+
+    m = meshio.read(path)
+    tris = [c.data for c in m.cells if c.type == "triangle"]
+    tris += [q[:, [0, 1, 2]] for c in m.cells if c.type == "quad" for q in (c.data,)]
+    tris += [q[:, [0, 2, 3]] for c in m.cells if c.type == "quad" for q in (c.data,)]
+    if not tris:
+        kinds = sorted({c.type for c in m.cells}) or ["none"]
+        raise GeometryError("geometry.path", f"{path} holds no surface triangles or "
+                            f"quadrilaterals (cells: {', '.join(kinds)}); give the lumen's "
+                            "closed boundary surface")
+    return trimesh.Trimesh(np.asarray(m.points, float)[:, :3], np.concatenate(tris),
+                           process=True)
+
+
 def _load(path: Path):
     import trimesh
 
     if not path.is_file():
         raise GeometryError("geometry.path", f"file not found: {path}")
     try:
-        mesh = trimesh.load(path, force="mesh")
-    except Exception as err:  # trimesh raises many types for unreadable files
+        if path.suffix.lower() in TRIMESH_FORMATS:
+            mesh = trimesh.load(path, force="mesh")
+        else:
+            mesh = _read_meshio(path)
+    except GeometryError:
+        raise
+    except Exception as err:  # the readers raise many types for unreadable files
         raise GeometryError("geometry.path", f"cannot read {path}: {err}") from None
     if not hasattr(mesh, "faces") or len(mesh.faces) == 0:
         raise GeometryError("geometry.path", f"cannot read {path}: no triangles found")
@@ -66,7 +98,8 @@ class StlLumen(Vessel):
     kind = "stl"
     case_defaults = {"robots.count": 0}
     grid_aligned_flow: ClassVar[bool] = False
-    path: str = param("", None, "closed STL surface of the lumen (inlet at min z)")
+    path: str = param("", None, "closed surface of the lumen, inlet at min z: STL, OBJ, "
+                      "PLY, or any surface format meshio reads (.vtk, .vtu, .msh, ...)")
 
     def check(self, case) -> None:
         if not self.path:

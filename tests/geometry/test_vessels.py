@@ -9,7 +9,7 @@ import pytest
 
 from fvsolver import run_case
 from fvsolver.case import case_from_dict, parameter_table
-from fvsolver.errors import CaseError
+from fvsolver.errors import CaseError, GeometryError
 from fvsolver.geometry import Geometry, Vessel, build_geometry, register, unregister
 from fvsolver.geometry.domain import fitted_grid
 from fvsolver.geometry.shapes import Box
@@ -136,3 +136,57 @@ def test_y_vein_with_a_robot_reports_its_own_empty_vessel_drop():
     assert 1.05 < ratio < 3.0
     empty = run_case(case.with_overrides({"robots.count": 0, "robots.centers": []}))
     assert s.flow.pressure_drop_empty == pytest.approx(empty.flow.pressure_drop, rel=1e-7)
+
+
+@pytest.mark.parametrize("suffix", [".vtu", ".msh", ".vtk"])
+def test_a_lumen_surface_in_another_format_is_the_stl_one(tmp_path, suffix):
+    """The lumen's surface written by meshio as VTK XML, Gmsh or legacy VTK voxelizes to
+    the STL's geometry: the same fluid cells and hydraulic diameter."""
+    import meshio
+    import trimesh
+
+    from fvsolver.geometry.surface import export_stl
+
+    tube = build_geometry(case_from_dict({"geometry": {"kind": "straight_vein",
+                                                       "length": 2e-3},
+                                          "grid": {"spacing": 0.25e-3}}))
+    stl = export_stl(tube, tmp_path / "vein.stl")
+    mesh = trimesh.load(stl, force="mesh")
+    cells = [("triangle", np.asarray(mesh.faces))]
+    other = tmp_path / f"vein{suffix}"
+    meshio.write(other, meshio.Mesh(np.asarray(mesh.vertices), cells),
+                 **({"file_format": "gmsh22", "binary": False} if suffix == ".msh" else {}))
+    a, b = (build_geometry(case_from_dict({"geometry": {"kind": "stl", "path": str(p)},
+                                           "grid": {"spacing": 0.25e-3}}))
+            for p in (stl, other))
+    assert a.fluid_cells == b.fluid_cells > 0
+    assert np.array_equal(a.fluid_mask(), b.fluid_mask())
+    assert b.hydraulic_diameter == pytest.approx(a.hydraulic_diameter, rel=1e-12)
+
+
+def test_a_volume_mesh_without_its_surface_is_refused_naming_the_path(tmp_path):
+    import meshio
+
+    path = tmp_path / "tet.vtu"
+    pts = np.array([[0, 0, 0], [1e-3, 0, 0], [0, 1e-3, 0], [0, 0, 1e-3]], float)
+    meshio.write(path, meshio.Mesh(pts, [("tetra", np.array([[0, 1, 2, 3]]))]))
+    case = case_from_dict({"geometry": {"kind": "stl", "path": str(path)},
+                           "grid": {"spacing": 0.25e-3}})
+    with pytest.raises(GeometryError, match="tetra") as err:
+        build_geometry(case)
+    assert err.value.key == "geometry.path"
+
+
+def test_quadrilateral_surfaces_are_split_into_a_closed_triangulation(tmp_path):
+    import meshio
+
+    from fvsolver.geometry.stl import _read_meshio
+
+    pts = np.array([[x, y, z] for z in (0, 1) for y in (0, 1) for x in (0, 1)], float)
+    quads = np.array([[0, 2, 3, 1], [4, 5, 7, 6], [0, 1, 5, 4], [2, 6, 7, 3], [0, 4, 6, 2],
+                      [1, 3, 7, 5]])  # the unit cube, outward normals
+    path = tmp_path / "cube.vtk"
+    meshio.write(path, meshio.Mesh(pts, [("quad", quads)]))
+    mesh = _read_meshio(path)
+    assert len(mesh.faces) == 12 and mesh.is_watertight
+    assert abs(mesh.volume) == pytest.approx(1.0, rel=1e-12)
