@@ -84,7 +84,17 @@ def balanced_slabs(geometry, comm, PETSc) -> np.ndarray:
     x0, x1 = int(even[me]), int(even[me + 1])
     counts = np.zeros(nx)
     counts[x0:x1] = geometry.slab(x0, x1).fluid_mask().sum(axis=(1, 2))
-    cum = np.cumsum(allsum(counts, comm, PETSc))
+    return balance_layers(allsum(counts, comm, PETSc), size)
+
+
+def balance_layers(counts: np.ndarray, size: int) -> np.ndarray:
+    """Boundaries (size + 1,) of ``size`` slabs of consecutive layers with ``counts`` fluid
+    cells each: each cut where the cumulative count first reaches r / size of the total,
+    then moved so that every slab keeps at least one layer."""
+    nx = len(counts)
+    if size > nx:
+        raise ValueError(f"{size} slabs of {nx} layers: fewer layers than ranks")
+    cum = np.cumsum(counts)
     cuts = np.searchsorted(cum, cum[-1] * np.arange(1, size) / size) + 1
     bounds = np.concatenate([[0], cuts, [nx]]).astype(int)
     for r in range(1, size + 1):  # at least one layer each
