@@ -1,13 +1,6 @@
 """The shipped cases at coarse grids, pinned: a change to any of these numbers is a change in
-what fvsolver computes and must be deliberate (its commit says which number moved and why).
-
-Moved once, deliberately, by the oxygen stage's cut-cell vessel wall (face apertures and cell
-merging instead of a staircase of control volumes): capillary uptakes by -0.8 to +0.6 %
-(before, theta 0: 1.7101472e-14, 1.0168234e-14, 7.1106969e-15, 5.0490399e-15, 3.8160266e-15;
-theta 180: 1.7675450e-14, 1.2675107e-14, 7.8429576e-15, 4.9976534e-15, 3.2196482e-15), the
-vein profiles (straight vein cup-mixed 4.760590e21, 3.852535e21, 9.133286e20, wall 4.311182e21,
-8.447339e20; Y-vein cup-mixed 4.296751e21, 2.267642e21, 1.364208e21, sink 1.00071844e15 and
-straight vein sink 6.6675228e14 before); the flows and the sphere in a box did not move.
+what fvsolver computes and must be deliberate (its commit says which number moved and why;
+the numbers' history is in docs/solver-notes.md, "The pinned numbers and why they moved").
 
 Tolerance 1e-6 relative: far above the solver tolerances (Stokes 1e-9, oxygen 1e-10), far
 below any modelling or discretisation change.
@@ -73,14 +66,8 @@ def test_straight_vein_axisymmetric(root):
 
 
 def test_y_vein(root):
-    """Moved once, deliberately, by the one spacing rule of all kinds (fitted_grid): the axial
-    extent is now divided into whole voxels (75 of 0.19904 mm) instead of being rounded to
-    whole 0.2 mm voxels (75, extent 15.0 mm instead of 14.928 mm).  Before: split 0.5467168 /
-    0.4532832, dp 0.2787563 Pa, cup-mixed 4.289644e21, 2.257196e21, 1.360626e21, sink
-    1.0025917e15.  Moved again, deliberately, by the limited scheme's geometric far neighbours
-    (a merged control volume's faces took one far neighbour per side from the face list,
-    which broke the mirror symmetry of the solution): cup-mixed +0.012, +0.034, +0.054 %
-    (before 4.2713902e21, 2.2256768e21, 1.3446200e21), sink -0.004 % (1.00196035e15)."""
+    """The Y-vein at 0.2 mm: its axial extent in whole voxels (75), the branch split, the
+    pressure drop, the cup-mixed profile and the sink."""
     s = _run(root, "y_vein", **{"grid.spacing": 0.2e-3})
     assert s.geometry.grid.shape[2] == 75
     assert s.geometry.grid.spacing[2] == pytest.approx((8e-3 + 8e-3 * np.cos(np.pi / 6)) / 75)

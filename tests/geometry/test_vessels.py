@@ -102,8 +102,8 @@ def test_y_vein_branch_is_its_length_and_hydraulic_diameter_is_the_main_vessel()
 
 
 def test_pries_hematocrit_uses_the_vessel_hydraulic_diameter(tmp_path):
-    """Bug: "pries" read case.geometry.diameter whatever the kind, so an STL lumen of 2 mm
-    got the 8 um capillary's 0.34 (pries(8e-6) = 0.3385).  Now: pries(4 A / P) = 0.45."""
+    """"pries" reads the hydraulic diameter of the vessel (4 A / P), whatever the kind: a
+    2 mm STL lumen gets pries(2 mm) = 0.45, not the capillary's pries(8 um) = 0.34."""
     from fvsolver.geometry.surface import export_stl
     from fvsolver.oxygen.blood import pries_hematocrit
 
@@ -124,8 +124,8 @@ def test_pries_hematocrit_uses_the_vessel_hydraulic_diameter(tmp_path):
 
 
 def test_y_vein_with_a_robot_reports_its_own_empty_vessel_drop():
-    """Bug: a Y-vein with robots reported dp0 = dp (ratio exactly 1.0).  Now the vessel is
-    solved again without its robots: the robot raises the resistance."""
+    """A Y-vein with a robot reports its own empty-vessel drop (the vessel solved again
+    without its robots): the robot raises the resistance."""
     case = case_from_dict({"geometry": {"kind": "y_vein"}, "grid": {"spacing": 0.2e-3},
                            "robots": {"count": 1, "layout": "explicit", "radius": 0.8e-3,
                                       "centers": [[0.0, 0.0, 4e-3]]},

@@ -377,7 +377,7 @@ def test_fields_too_large_for_rank_0_are_not_gathered(tmp_path):
 
 def test_a_foreign_output_folder_ends_every_rank_with_exit_2(tmp_path):
     """Rank 0 alone checks and claims the folder; its refusal ends the other ranks too
-    (before, every rank checked it, and one could see rank 0's claim in progress)."""
+    (none checks it itself: it could see rank 0's claim in progress)."""
     path = _write_case(tmp_path, "sphere_in_box", CASES["sphere_in_box"])
     out = tmp_path / "out"
     out.mkdir()
