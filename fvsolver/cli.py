@@ -87,6 +87,11 @@ def _parser() -> argparse.ArgumentParser:
         sp.add_argument("--max-memory", metavar="SIZE",
                         help="refuse runs estimated to need more (e.g. 8G; default 80%% of "
                              "this machine's memory)")
+        # how the run executes, not what it computes: outside the case hash
+        sp.add_argument("--backend", metavar="NAME",
+                        help="the solver backend (sets solver.backend: scipy, petsc, ...)")
+        sp.add_argument("--workers", type=int, metavar="N",
+                        help="processes of the Stokes solve (sets flow.workers; 1 or 2)")
     for name, helptext in (("validate", "verification cases: measured vs expected"),
                            ("bench", "time the standard workloads")):
         sp = sub.add_parser(name, help=helptext)
@@ -108,6 +113,10 @@ def _load(args):
     from .resources import parse_size
 
     overrides = dict(parse_override(s) for s in args.set)
+    if getattr(args, "backend", None) is not None:
+        overrides["solver.backend"] = args.backend
+    if getattr(args, "workers", None) is not None:
+        overrides["flow.workers"] = args.workers
     limit = parse_size("--max-memory", args.max_memory) if args.max_memory else None
     case = load_case(args.case, overrides)
     return case, Path(args.out) if args.out else Path("output") / case.name, limit

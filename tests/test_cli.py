@@ -125,3 +125,28 @@ def test_bench_unknown_workload_exits_2(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("fvsolver: error: --only: unknown workload")
     assert not (tmp_path / "b").exists()
+
+
+def test_backend_and_workers_options_set_their_keys_and_keep_the_hash(root, tmp_path):
+    import json
+    import subprocess
+    import sys
+
+    out = tmp_path / "run"
+
+    def run(*extra):
+        args = [sys.executable, "-m", "fvsolver", "run", str(root / "cases" / "capillary.toml"),
+                "--out", str(out), "--quiet", "--set", "output.vtk=false",
+                "--set", "output.plots=false", "--set", "geometry.length=8e-6",
+                "--set", "robots.count=0", "--set", "grid.spacing=0.5e-6", *extra]
+        return subprocess.run(args, capture_output=True, text=True)
+
+    assert run("--workers", "1").returncode == 0
+    d = json.loads((out / "summary.json").read_text())
+    assert d["case"]["flow"]["workers"] == 1 and d["case"]["solver"]["backend"] == "scipy"
+    first = json.loads((out / "manifest.json").read_text())["case_hash"]
+    assert run("--workers", "2", "--backend", "scipy").returncode == 0
+    assert json.loads((out / "summary.json").read_text())["case"]["flow"]["workers"] == 2
+    assert json.loads((out / "manifest.json").read_text())["case_hash"] == first
+    bad = run("--backend", "nope")
+    assert bad.returncode == 2 and "solver.backend" in bad.stderr
