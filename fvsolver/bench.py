@@ -240,8 +240,11 @@ def main(*, quick: bool = False, out: str | None = None, only=(), repeat: int = 
     total time (the lower middle one for an even count) is reported, and every run's total
     is kept in ``bench.json`` (``all_seconds``)."""
     from .errors import CaseError
+    from .io.outdir import OutputFolder
     from .io.results import write_json
 
+    out_dir = Path(out) if out else Path("output") / "bench"
+    folder = OutputFolder(out_dir)  # refused before any workload runs
     if repeat < 1:
         raise CaseError("--repeat", f"must be >= 1, not {repeat}")
     for name in only:
@@ -279,9 +282,7 @@ def main(*, quick: bool = False, out: str | None = None, only=(), repeat: int = 
             extra[f"{a.rsplit('_', 1)[0]}_time_exponent"] = e
             print(f"{a.rsplit('_', 1)[0]}: time grows as N^{e:.2f} between {ra['cells']} and "
                   f"{rb['cells']} cells")
-    out_dir = Path(out) if out else Path("output") / "bench"
-    out_dir.mkdir(parents=True, exist_ok=True)
-    write_json(out_dir / "bench.json", {"quick": quick, "repeat": repeat, "machine": ref,
-                                        "workloads": results,
-                                        **extra})
+    data = {"quick": quick, "repeat": repeat, "machine": ref, "workloads": results, **extra}
+    folder.publish({"command": "bench", "quick": quick, "only": sorted(only)},
+                   lambda staging: [write_json(staging / "bench.json", data)])
     return 0

@@ -24,7 +24,7 @@ from typing import Any
 
 from .backends import check_case as check_backend
 from .case_toml import load_raw  # noqa: F401  (part of this module's API)
-from .errors import CaseError
+from .errors import CaseError, GeometryError
 from .params import parse_sweep, rows, section, sweep_points
 from .registries import SCHEMES, VESSELS
 from .sections import (  # noqa: F401  (the section classes are part of this module's API)
@@ -270,6 +270,7 @@ def _check_consistency(case: Case) -> None:
         raise CaseError("robots.gaps", f"has {len(r.gaps)} gaps but robots.count = {r.count} "
                         f"needs {r.count - 1}")
     case.geometry.check(case)
+    _check_robot_capacity(case)
     wl = case.wall_layer
     if wl.wall_spacing >= 0.1 * (wl.depth or WALL_LAYER_DEPTH):
         raise CaseError("wall_layer.wall_spacing", f"{wl.wall_spacing:g} m: must be below a "
@@ -296,6 +297,25 @@ def _check_consistency(case: Case) -> None:
     if case.flow.inlet == "pressure" and case.flow.outlet == "pressure":
         raise CaseError("flow.outlet", "one of flow.inlet / flow.outlet must be 'profile' "
                         "(it sets the flow rate)")
+
+
+def _check_robot_capacity(case: Case) -> None:
+    """Refuse more resolved robots than the vessel's box holds by volume (before anything
+    is placed or allocated: 1e8 robots in a capillary would fill the machine's memory)."""
+    r = case.robots
+    if not r.count or case.grid.mode != "voxel":
+        return
+    g = case.geometry.grid(case)
+    box = math.prod(u - o for u, o in zip(g.upper, g.origin))
+    width = min(g.upper[a] - g.origin[a] for a in (0, 1))
+    if 2 * r.radius >= width:  # (the geometry's own check, before any robot is placed)
+        raise GeometryError("robots.radius", f"a robot of radius {r.radius:g} m is wider than "
+                            f"the vessel ({width:.3g} m across)")
+    capacity = int(box / (4.0 / 3.0 * math.pi * r.radius ** 3))
+    if r.count > capacity:
+        raise CaseError("robots.count", f"{r.count} robots of radius {r.radius:g} m do not "
+                        f"fit in the vessel's {box:.3g} m^3 box (at most {capacity} by "
+                        "volume)")
 
 
 def parse_override(text: str) -> tuple[str, Any]:

@@ -37,9 +37,22 @@ def _deep_merge(base: dict, top: dict) -> dict:
     return out
 
 
-def load_raw(path: str | Path) -> dict:
-    """Read a case file and merge its ``include`` (a path or list, relative to the file)."""
+#: includes nested deeper than this are refused (a chain, not a cycle, that long is an error)
+MAX_INCLUDE_DEPTH = 16
+
+
+def load_raw(path: str | Path, _chain: tuple = ()) -> dict:
+    """Read a case file and merge its ``include`` (a path or list, relative to the file).
+    An include cycle (a file including itself, directly or through others) or a chain
+    deeper than MAX_INCLUDE_DEPTH is refused naming ``include`` and the files."""
     path = Path(path)
+    key = path.resolve()
+    if key in _chain:
+        cycle = " -> ".join(p.name for p in (*_chain[_chain.index(key):], key))
+        raise CaseError("include", f"includes form a cycle: {cycle}")
+    if len(_chain) >= MAX_INCLUDE_DEPTH:
+        raise CaseError("include", f"nested more than {MAX_INCLUDE_DEPTH} files deep "
+                        f"(from {_chain[0].name})")
     raw = _read_toml(path)
     includes = raw.pop("include", [])
     if isinstance(includes, str):
@@ -50,5 +63,5 @@ def load_raw(path: str | Path) -> dict:
     for inc in includes:
         if not isinstance(inc, str):
             raise CaseError("include", f"must be a path string (got {inc!r})")
-        merged = _deep_merge(merged, load_raw(path.parent / inc))
+        merged = _deep_merge(merged, load_raw(path.parent / inc, (*_chain, key)))
     return _deep_merge(merged, raw)

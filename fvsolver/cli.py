@@ -17,6 +17,7 @@ import threading
 from pathlib import Path
 
 from . import __version__  # noqa: F401  (argparse --version)
+from .cli_report import placement, print_loop, print_summary
 from .errors import CaseError, ConvergenceError, GeometryError
 from .resources import mpi_launch
 
@@ -142,14 +143,43 @@ def _one_process_unless_petsc(command: str, case=None) -> None:
                         "solver.backend = 'petsc'")
 
 
-def _run(args, progress) -> int:
-    from .io.outdir import OutputFolder
-    from .pipeline import run_case
+def _writing(out: Path, force: bool):
+    """The output folder's lock for a command's work (:meth:`OutputFolder.locked`): held by
+    the process that writes (rank 0 under mpiexec), before any work is done."""
+    import contextlib
 
+    from .io.outdir import OutputFolder
+
+    if mpi_launch().rank != 0:
+        return contextlib.nullcontext()
+    return OutputFolder(out, force=force).locked()
+
+
+def _run(args, progress) -> int:
     case, out, limit = _load(args)
     _one_process_unless_petsc("run", case)
     if args.compare and not case.sweep:
         raise CaseError("--compare", "is for studies (a case with a [sweep] table)")
+    _study_options_need_a_sweep(args, case)
+    with _writing(out, args.force):
+        return _run_locked(args, progress, case, out, limit)
+
+
+def _study_options_need_a_sweep(args, case) -> None:
+    """--jobs and --scheduler say where a study's points run: refused for one case (they
+    would be ignored)."""
+    if case.sweep:
+        return
+    for key, value in (("--jobs", args.jobs), ("--scheduler", args.scheduler)):
+        if value is not None:
+            raise CaseError(key, "is for studies (a case with a [sweep] table); this case "
+                            "is one run")
+
+
+def _run_locked(args, progress, case, out, limit) -> int:
+    from .io.outdir import OutputFolder
+    from .pipeline import run_case
+
     if case.sweep:
         from .study import run_study
 
@@ -172,7 +202,7 @@ def _run(args, progress) -> int:
         if mpi_launch().rank != 0:  # the PETSc backend's other ranks: rank 0 writes and prints
             return 0
         if not args.quiet:
-            _print_summary(case.name, summary)
+            print_summary(case.name, summary)
     for p in written:
         log.info("wrote %s", p)
     return code
@@ -183,8 +213,9 @@ def _optimize(args) -> int:
 
     args.study = True
     case, out, limit = _load(args)
-    r = run_optimize(case, out, jobs=args.jobs, scheduler=args.scheduler, force=args.force,
-                     max_memory=limit, quiet=args.quiet)
+    with _writing(out, args.force):
+        r = run_optimize(case, out, jobs=args.jobs, scheduler=args.scheduler,
+                         force=args.force, max_memory=limit, quiet=args.quiet)
     if not args.quiet:
         print(f"{case.name}: {r['evaluations']} evaluations ({r['computed']} solved, "
               f"{r['reused']} finished before, {r['failed']} failed), {r['seconds']:.1f} s")
@@ -194,7 +225,7 @@ def _optimize(args) -> int:
             best = max((v["objective"] or 0.0) for v in run["references"].values())
             print(f"  {run['label']}: {case.optimize.objective} {run['objective'] * 1e12:.3f} "
                   f"pW ({100 * run['gain_over_best_reference']:+.1f} % over the best paper "
-                  f"layout, {best * 1e12:.3f} pW) at {_placement(run['optimum'])}")
+                  f"layout, {best * 1e12:.3f} pW) at {placement(run['optimum'])}")
     for p in r["written"]:
         log.info("wrote %s", p)
     missing = [run["label"] for run in r["runs"] if run["objective"] is None]
@@ -207,11 +238,19 @@ def _optimize(args) -> int:
 
 def _loop(args) -> int:
     from .case import parse_override
-    from .io.outdir import OutputFolder
-    from .loop import load_loop_case, run_loop
+    from .loop import load_loop_case
 
     case = load_loop_case(args.case, dict(parse_override(s) for s in args.set))
     out = Path(args.out) if args.out else Path("output") / case.name
+    _study_options_need_a_sweep(args, case)
+    with _writing(out, args.force):
+        return _loop_locked(args, case, out)
+
+
+def _loop_locked(args, case, out) -> int:
+    from .io.outdir import OutputFolder
+    from .loop import run_loop
+
     if case.sweep:
         from .loop.study import run_loop_study
 
@@ -231,50 +270,10 @@ def _loop(args) -> int:
     result = run_loop(case)
     written = result.write(out, force=args.force)
     if not args.quiet:
-        _print_loop(case, result)
+        print_loop(case, result)
     for p in written:
         log.info("wrote %s", p)
     return 0
-
-
-def _print_loop(case, result) -> None:
-    """Table "power" beside the paper's, on stdout."""
-    def pw(v):
-        return "none" if v is None else f"{v * 1e12:.0f} pW"
-
-    print(f"{case.name}: circulation loop, {case.loop.period:g} s, transit {case.loop.transit}"
-          f", {result.seconds:.2f} s")
-    rows = result.scenario_rows()
-    note = ("   (paper in brackets)" if any("paper" in r for r in rows) else
-            "   (not the paper's parameters: its table is not shown)")
-    print(f"  {'robots':>8}  {'average':>17}  {'minimum':>17}  {'dissipation':>15}{note}")
-    for row in rows:
-        paper = row.get("paper", {})
-        avg = f"{pw(row['average_power'])} ({pw(paper['average_power'])})" if paper else pw(
-            row["average_power"])
-        low = f"{pw(row['minimum_power'])} ({pw(paper['minimum_power'])})" if paper else pw(
-            row["minimum_power"])
-        dis = f"{row['dissipation']:.1f} W" + (f" ({paper['dissipation']:g} W)" if paper else "")
-        print(f"  {row['robots']:8.0e}  {avg:>17}  {low:>17}  {dis:>15}")
-    for v in result.vein_inlet():
-        if v["robots"] > 0:
-            print(f"  {v['robots']:.0e} robots: c = {v['c']:.3e} where a "
-                  f"{v['diameter'] * 1e3:.2f} mm vein starts (t = {v['time']:.1f} s)")
-
-
-def _placement(values: dict) -> str:
-    out = []
-    for k, v in values.items():
-        if k == "robots.layout":
-            continue
-        name = k.split(".")[-1]
-        if isinstance(v, list):
-            out.append(f"{name} = [" + ", ".join(f"{x * 1e6:.2f}" for x in v) + "] um")
-        elif name == "standoff":
-            out.append(f"{name} = {v * 1e6:.3f} um")
-        else:
-            out.append(f"{name} = {v:.4g}")
-    return ", ".join(out)
 
 
 def _kept(args) -> str:
@@ -291,30 +290,19 @@ def _on_sigterm(signum, frame):
     raise _Terminated()
 
 
-def _print_summary(name: str, summary) -> None:
-    """The headline numbers of one run on stdout, from summary.json's content (which a
-    PETSc run has on rank 0 without the whole grid)."""
-    d = summary.to_dict()
-    f, ox = d["flow"], d["oxygen"]
-    head = f"{name}: {d['grid']['fluid_cells']} fluid cells"
-    if f is None:
-        head += ", still fluid"
-    else:
-        head += f", Q = {f['flow_rate']:.4e} m^3/s, pressure drop {f['pressure_drop']:.4e} Pa"
-        if d["robots"]:
-            head += f" ({f['pressure_drop'] / f['pressure_drop_empty']:.4f} x empty vessel)"
-        head += "".join(f", {k} {v:.4f}" for k, v in f.get("branch_split", {}).items())
-    print(head + f", {summary.timing['total']:.1f} s")
-    if ox is not None:
-        relative = ox["units"].startswith("relative")
-        if ox["robots"]:
-            print("  robot power [pW]: " + ", ".join(f"{r['power'] * 1e12:.1f}"
-                                                     for r in ox["robots"])
-                  + ("  (relative run, scaled to c_in = c_lung)" if relative else ""))
-        unit = "m^3/s per unit c_in" if relative else "molecules/s"
-        print(f"  O2: inflow {ox['inflow']:.4e}, outflow {ox['outflow']:.4e}, uptake "
-              f"{ox['total_uptake']:.4e} ({unit}), balance error "
-              f"{ox['balance_relative_error']:.1e}")
+def _where(err: BaseException) -> str:
+    """Where in fvsolver ``err`` was raised: "in <function> (<module>)", from the deepest
+    frame of the package in its traceback (what was being allocated)."""
+    import traceback
+
+    here = str(Path(__file__).resolve().parent)
+    frames = [f for f in traceback.extract_tb(err.__traceback__)
+              if str(Path(f.filename).resolve()).startswith(here)]
+    if not frames:
+        return "(outside fvsolver's code)"
+    f = frames[-1]
+    module = Path(f.filename).resolve().relative_to(Path(here).parent).with_suffix("")
+    return f"in {f.name} ({'.'.join(module.parts)})"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -340,12 +328,16 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "validate":
             from .validate import main as validate_main
 
-            return validate_main(quick=args.quick, out=args.out, progress=progress)
+            out = Path(args.out) if args.out else Path("output") / "validate"
+            with _writing(out, False):
+                return validate_main(quick=args.quick, out=out, progress=progress)
         if args.command == "bench":
             from .bench import main as bench_main
 
-            return bench_main(quick=args.quick, out=args.out, only=args.only,
-                              repeat=args.repeat)
+            out = Path(args.out) if args.out else Path("output") / "bench"
+            with _writing(out, False):
+                return bench_main(quick=args.quick, out=out, only=args.only,
+                                  repeat=args.repeat)
     except (CaseError, GeometryError) as err:
         progress.done()
         sys.stderr.write(f"fvsolver: error: {err}\n")
@@ -362,10 +354,11 @@ def main(argv: list[str] | None = None) -> int:
         progress.done()
         sys.stderr.write(f"fvsolver: terminated (SIGTERM); {_kept(args)}\n")
         return 143
-    except MemoryError:
+    except MemoryError as err:
         progress.done()
-        sys.stderr.write("fvsolver: error: grid.spacing: out of memory (the estimate fell "
-                         "short); use a coarser grid or a smaller --max-memory\n")
+        sys.stderr.write(f"fvsolver: error: out of memory {_where(err)} (the memory "
+                         "estimate fell short); use a coarser grid (grid.spacing) or "
+                         "fewer points, or a smaller --max-memory\n")
         return 2
     except OSError as err:
         progress.done()

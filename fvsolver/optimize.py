@@ -37,7 +37,6 @@ from __future__ import annotations
 
 import logging
 import math
-import os
 import time
 from pathlib import Path
 
@@ -49,7 +48,7 @@ from .io.outdir import OutputFolder, case_hash
 from .io.results import write_csv, write_json
 from .pipeline import check_points, point_name, run_case
 from .placement import GAPS, Space, gaps_from_weights  # noqa: F401  (part of this API)
-from .study import Progress, client, collect, single_process, stored_summary
+from .study import Progress, client, collect, local_workers, single_process, stored_summary
 
 log = logging.getLogger(__name__)
 
@@ -198,9 +197,9 @@ def run_optimize(case: Case, out_dir: str | Path, *, jobs: int | None = None,
             except (CaseError, GeometryError) as err:
                 raise CaseError("optimize.variables", f"the bounds allow a placement that "
                                 f"cannot be built ({err})") from None
-    jobs = jobs or os.cpu_count() or 1
     dim = len(spaces[0].de_bounds)
     popsize = max(5, opt.popsize * dim)  # scipy's population size
+    jobs = local_workers(jobs, popsize)  # a generation's evaluations run at once
     per_run = popsize * (opt.generations + 1) + opt.polish + len(refs)
     progress = Progress(per_run * len(bases), 0, quiet, unit="evaluation")
     parallel = bool(scheduler) or jobs > 1

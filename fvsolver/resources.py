@@ -34,10 +34,39 @@ cells, 1 and 2 ranks).
 
 from __future__ import annotations
 
+import logging
 import re
 from dataclasses import dataclass
 
 from .errors import CaseError
+
+log = logging.getLogger(__name__)
+
+BLOOD_DENSITY = 1.05e3  # [kg/m^3], for the Reynolds number only (the flow model has none)
+#: Stokes flow neglects inertia: past this Reynolds number the velocities are said to be
+#: approximate (the shipped veins, Re ~ 4, are within it) ...
+RE_WARN = 10.0
+#: ... and past this no steady laminar flow exists to approximate: refused
+RE_MAX = 2000.0
+
+
+def check_flow_regime(case, width: float) -> float:
+    """The Reynolds number rho U D / mu of the case's flow, D = ``width``, the vessel's
+    extent across its axis: a warning past RE_WARN, CaseError on flow.mean_speed past
+    RE_MAX.  Returns Re (0 without flow)."""
+    if case.flow.model == "none":
+        return 0.0
+    re_ = BLOOD_DENSITY * case.flow.mean_speed * width / case.flow.viscosity
+    if re_ > RE_MAX:
+        raise CaseError("flow.mean_speed", f"{case.flow.mean_speed:g} m/s in a {width:.3g} m "
+                        f"vessel is Reynolds number {re_:.3g}: far past the Stokes regime "
+                        f"(and past laminar flow, Re ~ {RE_MAX:g}); a speed in blood vessels "
+                        "is mm/s to m/s")
+    if re_ > RE_WARN:
+        log.warning("flow: Reynolds number %.3g (%.3g m/s, %.3g m): Stokes flow neglects the "
+                    "inertia that matters here; the velocities are approximate", re_,
+                    case.flow.mean_speed, width)
+    return re_
 
 BASE = 0.2e9  # interpreter, numpy, scipy, VTK [bytes]
 STOKES = 2000.0  # bytes per box cell with Stokes flow (matrices, multigrid, GMRES basis)
@@ -142,6 +171,7 @@ def check_resources(case, limit: int | None = None) -> tuple[int, int]:
     ``limit`` (None: 80 % of this machine's); returns (estimate, limit) [bytes]."""
     limit = default_limit() if limit is None else limit
     if case.grid.mode == "axisymmetric":
+        check_flow_regime(case, 2 * case.geometry.radius)
         grid = case.geometry.rz_grid(case)
         need = int(BASE + grid.n_cells * OXYGEN)
         if need > limit:
@@ -150,6 +180,7 @@ def check_resources(case, limit: int | None = None) -> tuple[int, int]:
                             f"than the limit {gb(limit)} (--max-memory to change)")
         return need, limit
     grid = case.geometry.grid(case)
+    check_flow_regime(case, min(grid.upper[a] - grid.origin[a] for a in (0, 1)))
     box = " x ".join(f"{n * h:.3g}" for n, h in zip(grid.shape, grid.spacing))
     if case.solver.backend == "petsc":
         ranks, here = mpi_ranks()

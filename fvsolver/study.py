@@ -126,6 +126,20 @@ class _SolverMemory(WorkerPlugin):
         reuse_freed_memory()
 
 
+def local_workers(jobs: int | None, tasks: int) -> int:
+    """The local worker processes of a run of ``tasks`` tasks with ``--jobs`` ``jobs``
+    (None: one per core): at least 1, at most the tasks and this machine's cores (more
+    would only start processes that wait or compete for the same cores; said once)."""
+    if jobs is not None and jobs < 1:
+        raise CaseError("--jobs", f"must be >= 1 (got {jobs})")
+    cores = os.cpu_count() or 1
+    n = max(1, min(jobs or cores, cores, max(tasks, 1)))
+    if jobs is not None and jobs > n:
+        log.warning("--jobs %d: %d local worker%s (%d task%s to run, %d cores)", jobs, n,
+                    "s" * (n > 1), tasks, "s" * (tasks != 1), cores)
+    return n
+
+
 @contextlib.contextmanager
 def client(jobs: int, scheduler: str | None):
     """A Dask client: to the scheduler at ``scheduler``, or to a LocalCluster of ``jobs``
@@ -230,9 +244,6 @@ def run_study(case: Case, out_dir: str | Path, *, jobs: int | None = None,
     other = _compared(compare)
     points = plan(case)
     check_points([p.case for p in points], max_memory)
-    if jobs is not None and jobs < 1:
-        raise CaseError("--jobs", f"must be >= 1 (got {jobs})")
-    jobs = jobs or os.cpu_count() or 1
     stored = {} if force or not folder.path.is_dir() else {
         p.name: d for p in points if (d := stored_summary(folder.path / p.file, p.hash))}
     rows = {p.name: sweep_row(p.values, d) for p, d in
@@ -244,6 +255,7 @@ def run_study(case: Case, out_dir: str | Path, *, jobs: int | None = None,
     for p in points:
         groups.setdefault(flow_key(p.case), []).append(p)
     groups = {k: m for k, m in groups.items() if any(p.name not in stored for p in m)}
+    jobs = local_workers(jobs, len(todo))
     parallel = bool(scheduler) or jobs > 1
     log.info("study: %d points, %d finished before, %d to solve in %d flow groups on %s",
              len(points), len(stored), len(todo), len(groups),

@@ -186,8 +186,13 @@ def format_table(checks: list[Check]) -> str:
 
 
 def main(*, quick: bool = False, out: str | None = None, progress=None) -> int:
+    """Run the checks, print their table, and write summary.json into ``out`` (an output
+    folder fvsolver owns, checked before any check runs)."""
+    from .io.outdir import OutputFolder
     from .io.results import write_json
 
+    out_dir = Path(out) if out else Path("output") / "validate"
+    folder = OutputFolder(out_dir)  # refused before the checks run
     t0 = time.perf_counter()
     for name in ("fvsolver.flow", "fvsolver.oxygen"):  # one table, not 50 solve logs
         logging.getLogger(name).setLevel(logging.WARNING)
@@ -196,10 +201,9 @@ def main(*, quick: bool = False, out: str | None = None, progress=None) -> int:
     failed = [c for c in checks if c.passed is False]
     print(f"\n{len(checks) - len(failed)}/{len(checks)} checks passed in "
           f"{time.perf_counter() - t0:.0f} s")
-    out_dir = Path(out) if out else Path("output") / "validate"
-    out_dir.mkdir(parents=True, exist_ok=True)
-    write_json(out_dir / "summary.json", {"quick": quick, "checks": [c.row() for c in checks],
-                                          "passed": not failed})
+    result = {"quick": quick, "checks": [c.row() for c in checks], "passed": not failed}
+    folder.publish({"command": "validate", "quick": quick},
+                   lambda staging: [write_json(staging / "summary.json", result)])
     log.info("wrote %s", out_dir / "summary.json")
     sys.stdout.flush()
     return 1 if failed else 0

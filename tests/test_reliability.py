@@ -138,7 +138,9 @@ def test_a_second_run_replaces_what_the_first_wrote(root, tmp_path):
     assert first.returncode == 0, first.stderr
     assert _listing(out) == ["concentration_slice.png", "fields.vti", "flow_slice.png",
                              "manifest.json", "summary.json"]
-    (out / ".fvsolver-staging-1").mkdir()  # left by a killed run
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    (out / f".fvsolver-staging-{dead.pid}").mkdir()  # left by a killed run (its pid gone)
     second = _fvsolver(root, *CAPILLARY, *SMALL, "--set", "robots.theta_deg=180",
                        "--set", "output.vtk=false", "--out", str(out), "--quiet")
     assert second.returncode == 0 and second.stdout == ""

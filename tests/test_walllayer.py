@@ -78,6 +78,7 @@ def test_wall_layer_of_a_coarse_voxel_solve_is_the_converged_wall():
     assert info["depth"] == 3e-4 and info["balance_relative_error"] < 1e-10
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("over", [
     {"population.strategy": "full"},
     {"population.strategy": "wall_avoid"},

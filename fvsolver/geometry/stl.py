@@ -85,6 +85,11 @@ def _load(path: Path):
         raise GeometryError("geometry.path", f"cannot read {path}: {err}") from None
     if not hasattr(mesh, "faces") or len(mesh.faces) == 0:
         raise GeometryError("geometry.path", f"cannot read {path}: no triangles found")
+    bodies = int(getattr(mesh, "body_count", 1))
+    if bodies > 1:  # overlapping tubes in one file would be voxelized as more channels
+        raise GeometryError("geometry.path", f"{path} holds {bodies} separate surfaces; give "
+                            "the lumen as one closed surface (unite overlapping parts "
+                            "first)")
     if not mesh.is_watertight:
         raise GeometryError("geometry.path", f"{path} is not a closed (watertight) surface")
     if mesh.volume < 0:

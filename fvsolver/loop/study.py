@@ -13,7 +13,6 @@ vessel studies are (:mod:`fvsolver.study`):
 
 from __future__ import annotations
 
-import os
 import time
 from pathlib import Path
 
@@ -21,7 +20,7 @@ from ..errors import CaseError
 from ..io.outdir import OutputFolder, case_hash
 from ..io.results import write_csv, write_json
 from ..pipeline import point_name
-from ..study import Point, Progress, client, collect, stored_summary
+from ..study import Point, Progress, client, collect, local_workers, stored_summary
 from .report import run_loop
 
 
@@ -64,7 +63,7 @@ def run_loop_study(case, out_dir, *, jobs: int | None = None, scheduler: str | N
     todo = [p for p in points if p.name not in stored]
     progress = Progress(len(points), len(stored), quiet)
     if todo:
-        with client(jobs or min(os.cpu_count() or 1, len(todo)), scheduler) as dask:
+        with client(local_workers(jobs, len(todo)), scheduler) as dask:
             folder.claim()
             futures = {dask.submit(_task, p.case, p.hash, key=f"loop-{p.name}"): p
                        for p in todo}

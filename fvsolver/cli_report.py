@@ -1,0 +1,70 @@
+"""What the command line prints after a run: the one-case summary, the loop's table
+"power", a placement (:mod:`fvsolver.cli`)."""
+
+from __future__ import annotations
+
+
+def print_summary(name: str, summary) -> None:
+    """The headline numbers of one run on stdout, from summary.json's content (which a
+    PETSc run has on rank 0 without the whole grid)."""
+    d = summary.to_dict()
+    f, ox = d["flow"], d["oxygen"]
+    head = f"{name}: {d['grid']['fluid_cells']} fluid cells"
+    if f is None:
+        head += ", still fluid"
+    else:
+        head += f", Q = {f['flow_rate']:.4e} m^3/s, pressure drop {f['pressure_drop']:.4e} Pa"
+        if d["robots"]:
+            head += f" ({f['pressure_drop'] / f['pressure_drop_empty']:.4f} x empty vessel)"
+        head += "".join(f", {k} {v:.4f}" for k, v in f.get("branch_split", {}).items())
+    print(head + f", {summary.timing['total']:.1f} s")
+    if ox is not None:
+        relative = ox["units"].startswith("relative")
+        if ox["robots"]:
+            print("  robot power [pW]: " + ", ".join(f"{r['power'] * 1e12:.1f}"
+                                                     for r in ox["robots"])
+                  + ("  (relative run, scaled to c_in = c_lung)" if relative else ""))
+        unit = "m^3/s per unit c_in" if relative else "molecules/s"
+        print(f"  O2: inflow {ox['inflow']:.4e}, outflow {ox['outflow']:.4e}, uptake "
+              f"{ox['total_uptake']:.4e} ({unit}), balance error "
+              f"{ox['balance_relative_error']:.1e}")
+
+
+def print_loop(case, result) -> None:
+    """Table "power" beside the paper's, on stdout."""
+    def pw(v):
+        return "none" if v is None else f"{v * 1e12:.0f} pW"
+
+    print(f"{case.name}: circulation loop, {case.loop.period:g} s, transit {case.loop.transit}"
+          f", {result.seconds:.2f} s")
+    rows = result.scenario_rows()
+    note = ("   (paper in brackets)" if any("paper" in r for r in rows) else
+            "   (not the paper's parameters: its table is not shown)")
+    print(f"  {'robots':>8}  {'average':>17}  {'minimum':>17}  {'dissipation':>15}{note}")
+    for row in rows:
+        paper = row.get("paper", {})
+        avg = f"{pw(row['average_power'])} ({pw(paper['average_power'])})" if paper else pw(
+            row["average_power"])
+        low = f"{pw(row['minimum_power'])} ({pw(paper['minimum_power'])})" if paper else pw(
+            row["minimum_power"])
+        dis = f"{row['dissipation']:.1f} W" + (f" ({paper['dissipation']:g} W)" if paper else "")
+        print(f"  {row['robots']:8.0e}  {avg:>17}  {low:>17}  {dis:>15}")
+    for v in result.vein_inlet():
+        if v["robots"] > 0:
+            print(f"  {v['robots']:.0e} robots: c = {v['c']:.3e} where a "
+                  f"{v['diameter'] * 1e3:.2f} mm vein starts (t = {v['time']:.1f} s)")
+
+
+def placement(values: dict) -> str:
+    out = []
+    for k, v in values.items():
+        if k == "robots.layout":
+            continue
+        name = k.split(".")[-1]
+        if isinstance(v, list):
+            out.append(f"{name} = [" + ", ".join(f"{x * 1e6:.2f}" for x in v) + "] um")
+        elif name == "standoff":
+            out.append(f"{name} = {v * 1e6:.3f} um")
+        else:
+            out.append(f"{name} = {v:.4g}")
+    return ", ".join(out)

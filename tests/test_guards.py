@@ -1,0 +1,221 @@
+"""Every command guarded like `run` (issue: reliability, second round), through the command
+line: exit 2 with one line naming the key, no traceback, nothing written."""
+
+import os
+import subprocess
+import sys
+
+import pytest
+
+from fvsolver.io.outdir import STAGING_PREFIX, OutputFolder
+
+CASE = ["--set", "geometry.length=8e-6", "--set", "robots.count=0",
+        "--set", "grid.spacing=0.5e-6", "--set", "output.vtk=false",
+        "--set", "output.plots=false"]
+
+
+def _fvsolver(root, *args):
+    return subprocess.run([sys.executable, "-m", "fvsolver", *args], cwd=root,
+                          capture_output=True, text=True, timeout=300)
+
+
+def _refused(r, key):
+    lines = r.stderr.strip().splitlines()
+    assert r.returncode == 2, r.stderr
+    assert len(lines) == 1 and "Traceback" not in r.stderr, r.stderr
+    assert lines[0].startswith(f"fvsolver: error: {key}"), lines[0]
+
+
+def _dead_pid():
+    p = subprocess.Popen([sys.executable, "-c", "pass"])
+    p.wait()
+    return p.pid
+
+
+def test_an_include_cycle_is_refused_naming_include(root, tmp_path):
+    (tmp_path / "a.toml").write_text('include = "b.toml"\nname = "a"\n')
+    (tmp_path / "b.toml").write_text('include = "a.toml"\n')
+    out = tmp_path / "out"
+    r = _fvsolver(root, "run", str(tmp_path / "a.toml"), "--out", str(out))
+    _refused(r, "include")
+    assert "a.toml -> b.toml -> a.toml" in r.stderr and not out.exists()
+    (tmp_path / "self.toml").write_text('include = "self.toml"\n')
+    _refused(_fvsolver(root, "run", str(tmp_path / "self.toml"), "--out", str(out)),
+             "include")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("command", [["validate", "--quick"], ["bench", "--quick"]])
+def test_validate_and_bench_check_their_folder_before_any_work(root, tmp_path, command):
+    a_file = tmp_path / "a_file"
+    a_file.write_text("x")
+    theirs = tmp_path / "theirs"
+    theirs.mkdir()
+    (theirs / "notes.txt").write_text("mine")
+    for out in (a_file, a_file / "below", theirs, "/", "/proc/fvsolver-probe"):
+        r = _fvsolver(root, *command, "--out", str(out), "--quiet")
+        _refused(r, "--out")
+        assert "checks passed" not in r.stdout and "machine reference" not in r.stdout
+    assert sorted(p.name for p in theirs.iterdir()) == ["notes.txt"]
+    assert not os.path.exists("/summary.json") and not os.path.exists("/bench.json")
+
+
+def test_a_second_writer_is_refused_at_once_naming_the_holder(root, tmp_path):
+    out = tmp_path / "run"
+    lock = OutputFolder(out).lock_path
+    lock.parent.mkdir(parents=True, exist_ok=True)
+    lock.write_text(f"{os.getpid()} {out}\n")  # a live holder: this test's process
+    try:
+        r = _fvsolver(root, "run", "cases/capillary.toml", "--out", str(out), *CASE)
+        _refused(r, "--out")
+        assert f"pid {os.getpid()}" in r.stderr and not out.exists()
+        lock.write_text(f"{_dead_pid()} {out}\n")  # a killed run's lock is taken over
+        r = _fvsolver(root, "run", "cases/capillary.toml", "--out", str(out), *CASE,
+                      "--quiet")
+        assert r.returncode == 0, r.stderr
+        assert (out / "summary.json").is_file() and not lock.exists()
+    finally:
+        lock.unlink(missing_ok=True)
+
+
+def test_two_runs_into_one_folder_at_once_one_refused_the_other_complete(root, tmp_path):
+    out = tmp_path / "run"
+    args = [sys.executable, "-m", "fvsolver", "run", "cases/capillary.toml", "--out",
+            str(out), *CASE, "--quiet"]
+    procs = [subprocess.Popen(args, cwd=root, stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True) for _ in range(2)]
+    results = [(p.wait(timeout=300), p.stderr.read()) for p in procs]
+    for p in procs:
+        p.stdout.close()
+        p.stderr.close()
+    codes = sorted(c for c, _ in results)
+    assert codes in ([0, 0], [0, 2]), results  # (the first may finish before the second)
+    if codes == [0, 2]:
+        assert "being written by another fvsolver process" in \
+            next(e for c, e in results if c == 2)
+    assert (out / "summary.json").is_file() and not list(out.glob(STAGING_PREFIX + "*"))
+
+
+def test_a_run_refused_after_claiming_a_new_folder_leaves_nothing(root, tmp_path):
+    out = tmp_path / "new"
+    r = _fvsolver(root, "run", "cases/capillary.toml", "--out", str(out), *CASE,
+                  "--set", "robots.count=1", "--set", "robots.radius=5e-6")
+    _refused(r, "robots.radius")
+    assert not out.exists()
+
+
+def test_publish_removes_a_killed_runs_staging_but_not_a_live_ones(tmp_path):
+    out = tmp_path / "run"
+    OutputFolder(out).publish({"name": "t"}, lambda staging: [])
+    live = out / f"{STAGING_PREFIX}{os.getpid() + 0}"
+    other_live = out / f"{STAGING_PREFIX}{os.getppid()}"
+    dead = out / f"{STAGING_PREFIX}{_dead_pid()}"
+    for d in (other_live, dead):
+        d.mkdir()
+        (d / "summary.json").write_text("{}")
+    OutputFolder(out).publish({"name": "t"}, lambda staging: [])
+    assert other_live.is_dir() and not dead.exists() and not live.exists()
+
+
+def test_a_folder_that_cannot_take_a_file_is_refused(tmp_path):
+    from fvsolver.errors import CaseError
+
+    with pytest.raises(CaseError, match="cannot write"):
+        OutputFolder("/proc/fvsolver-probe/run")
+
+
+@pytest.mark.parametrize("option", [["--jobs", "2"], ["--scheduler", "tcp://127.0.0.1:1"]])
+def test_study_options_on_one_run_are_refused(root, tmp_path, option):
+    r = _fvsolver(root, "run", "cases/capillary.toml", "--out", str(tmp_path / "o"), *CASE,
+                  *option)
+    _refused(r, option[0])
+    assert not (tmp_path / "o").exists()
+
+
+def test_jobs_are_capped_at_the_tasks_and_cores(caplog):
+    from fvsolver.errors import CaseError
+    from fvsolver.study import local_workers
+
+    cores = os.cpu_count() or 1
+    assert local_workers(None, 100) == cores and local_workers(None, 1) == 1
+    assert local_workers(1000, 2) == min(2, cores)
+    assert "--jobs 1000" in caplog.text
+    with pytest.raises(CaseError, match="--jobs"):
+        local_workers(0, 5)
+
+
+@pytest.mark.parametrize("count", ["100000000", "1000000000000000000000000000000"])
+def test_more_robots_than_the_vessel_holds_are_refused_before_any_allocation(root, tmp_path,
+                                                                            count):
+    out = tmp_path / "o"
+    r = _fvsolver(root, "run", "cases/capillary.toml", "--out", str(out), "--set",
+                  f"robots.count={count}")
+    _refused(r, "robots.count")
+    assert "at most" in r.stderr and not out.exists()
+
+
+def test_an_out_of_memory_error_names_where_it_was_allocated():
+    from fvsolver.cli import _where
+
+    def allocate():
+        raise MemoryError
+
+    try:
+        allocate()
+    except MemoryError as err:
+        assert _where(err) == "(outside fvsolver's code)"  # this test's own frame
+    import numpy as np
+
+    from fvsolver.petsc_backend.comm import balance_layers
+
+    with pytest.raises(ValueError) as info:
+        balance_layers(np.ones(3), 4)
+    assert _where(info.value) == "in balance_layers (fvsolver.petsc_backend.comm)"
+
+
+def test_a_speed_far_past_the_stokes_regime_is_refused_and_one_past_it_warned(root,
+                                                                              tmp_path):
+    out = tmp_path / "o"
+    r = _fvsolver(root, "run", "cases/capillary.toml", "--out", str(out),
+                  "--set", "flow.mean_speed=1e6")
+    _refused(r, "flow.mean_speed")
+    assert "Reynolds number" in r.stderr and not out.exists()
+    from fvsolver import load_case
+    from fvsolver.resources import check_flow_regime
+
+    vein = load_case(root / "cases" / "straight_vein.toml")
+    assert 1 < check_flow_regime(vein, 2e-3) < 10  # the paper's vein: no warning
+    fast = load_case(root / "cases" / "straight_vein.toml", {"flow.mean_speed": 0.05})
+    import logging
+
+    class Seen(logging.Handler):
+        messages = []
+
+        def emit(self, record):
+            self.messages.append(record.getMessage())
+
+    h = Seen()
+    logging.getLogger("fvsolver.resources").addHandler(h)
+    try:
+        assert check_flow_regime(fast, 2e-3) > 10
+    finally:
+        logging.getLogger("fvsolver.resources").removeHandler(h)
+    assert any("Reynolds number" in m for m in h.messages)
+
+
+def test_a_surface_of_two_separate_bodies_is_refused(tmp_path):
+    import trimesh
+
+    from fvsolver.case import case_from_dict
+    from fvsolver.errors import GeometryError
+    from fvsolver.geometry import build_geometry
+
+    a = trimesh.creation.cylinder(radius=1e-3, height=6e-3)
+    b = a.copy()
+    b.apply_translation((0.5e-3, 0, 0))  # two overlapping closed tubes in one file
+    path = tmp_path / "two.stl"
+    trimesh.util.concatenate([a, b]).export(path)
+    with pytest.raises(GeometryError, match="2 separate surfaces") as err:
+        build_geometry(case_from_dict({"geometry": {"kind": "stl", "path": str(path)},
+                                       "grid": {"spacing": 0.25e-3}}))
+    assert err.value.key == "geometry.path"
