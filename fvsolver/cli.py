@@ -167,8 +167,12 @@ def _run(args, progress) -> int:
 
 def _study_options_need_a_sweep(args, case) -> None:
     """--jobs and --scheduler say where a study's points run: refused for one case (they
-    would be ignored)."""
+    would be ignored); a scheduler address that is none is refused before any work."""
     if case.sweep:
+        if args.scheduler is not None:
+            from .study import check_address
+
+            check_address(args.scheduler)
         return
     for key, value in (("--jobs", args.jobs), ("--scheduler", args.scheduler)):
         if value is not None:

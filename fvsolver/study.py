@@ -25,6 +25,7 @@ import contextlib
 import json
 import logging
 import os
+import re
 import sys
 import time
 from dataclasses import dataclass, replace
@@ -126,6 +127,48 @@ class _SolverMemory(WorkerPlugin):
         reuse_freed_memory()
 
 
+#: a scheduler address: [protocol://]host:port
+ADDRESS = re.compile(r"^(?:(?:tcp|tls|ws|wss|ucx)://)?(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9._-]+)"
+                     r":(\d{1,5})$")
+CONNECT_SECONDS = 20  # the scheduler must answer within this, whatever is listening
+
+
+def check_address(scheduler: str) -> None:
+    """CaseError naming --scheduler unless ``scheduler`` is [protocol://]host:port."""
+    m = ADDRESS.match(scheduler)
+    if m is None or not 0 < int(m.group(2)) < 65536:
+        raise CaseError("--scheduler", f"{scheduler!r} is not a scheduler address such as "
+                        "tcp://host:8786")
+
+
+def _connect(scheduler: str):
+    """A Client of the scheduler at ``scheduler``, or CaseError naming --scheduler: for an
+    address that is none (tcp://host:port), one that refuses, and one where something
+    that is not a Dask scheduler listens (its handshake never completes: the connection
+    runs in a thread that is given up after CONNECT_SECONDS + 5 s)."""
+    import threading
+
+    from distributed import Client
+
+    check_address(scheduler)
+    box: dict = {}
+
+    def connect():
+        try:
+            box["client"] = Client(scheduler, timeout=f"{CONNECT_SECONDS}s")
+        except Exception as err:  # (OSError, TimeoutError, a protocol error: all say no)
+            box["error"] = err
+
+    t = threading.Thread(target=connect, name="fvsolver-connect", daemon=True)
+    t.start()
+    t.join(CONNECT_SECONDS + 5)
+    if "client" in box:
+        return box["client"]
+    why = f": {box['error']}" if "error" in box else \
+        f" (no answer within {CONNECT_SECONDS + 5} s: is a Dask scheduler listening there?)"
+    raise CaseError("--scheduler", f"cannot reach a Dask scheduler at {scheduler}{why}")
+
+
 def local_workers(jobs: int | None, tasks: int) -> int:
     """The local worker processes of a run of ``tasks`` tasks with ``--jobs`` ``jobs``
     (None: one per core): at least 1, at most the tasks and this machine's cores (more
@@ -148,11 +191,7 @@ def client(jobs: int, scheduler: str | None):
     from distributed import Client, LocalCluster
 
     if scheduler:
-        try:
-            client = Client(scheduler, timeout="20s")
-        except (OSError, TimeoutError) as err:
-            raise CaseError("--scheduler", f"cannot reach a Dask scheduler at {scheduler}: "
-                            f"{err}") from None
+        client = _connect(scheduler)
         with client:
             client.register_plugin(_SolverMemory())
             yield client

@@ -4,6 +4,7 @@ line: exit 2 with one line naming the key, no traceback, nothing written."""
 import os
 import subprocess
 import sys
+import time
 
 import pytest
 
@@ -219,3 +220,55 @@ def test_a_surface_of_two_separate_bodies_is_refused(tmp_path):
         build_geometry(case_from_dict({"geometry": {"kind": "stl", "path": str(path)},
                                        "grid": {"spacing": 0.25e-3}}))
     assert err.value.key == "geometry.path"
+
+
+SWEEP = [*CASE, "--set", 'sweep."flow.mean_speed"=[1e-3, 2e-3]']
+
+
+@pytest.mark.parametrize("address", ["not an address", "tcp://host", "tcp://h:99999",
+                                     "http://127.0.0.1:8786/x"])
+def test_a_malformed_scheduler_address_is_refused(root, tmp_path, address):
+    out = tmp_path / "o"
+    r = _fvsolver(root, "run", "cases/capillary.toml", "--out", str(out), *SWEEP,
+                  "--scheduler", address)
+    _refused(r, "--scheduler")
+    assert "not a scheduler address" in r.stderr and not out.exists()
+
+
+@pytest.mark.slow
+def test_a_server_that_is_not_dask_is_given_up_in_bounded_time(root, tmp_path):
+    """Something listens and accepts but never speaks Dask's protocol: refused naming
+    --scheduler within the connect bound, not a hang."""
+    import socket
+    import threading
+
+    server = socket.socket()
+    server.bind(("127.0.0.1", 0))
+    server.listen()
+    held = []
+    stop = threading.Event()
+
+    def accept():
+        server.settimeout(0.5)
+        while not stop.is_set():
+            try:
+                held.append(server.accept()[0])  # accepted, never answered
+            except OSError:
+                pass
+
+    t = threading.Thread(target=accept, daemon=True)
+    t.start()
+    try:
+        t0 = time.monotonic()
+        r = _fvsolver(root, "run", "cases/capillary.toml", "--out", str(tmp_path / "o"),
+                      *SWEEP, "--quiet",
+                      "--scheduler", f"tcp://127.0.0.1:{server.getsockname()[1]}")
+        took = time.monotonic() - t0
+    finally:
+        stop.set()
+        t.join()
+        for c in held:
+            c.close()
+        server.close()
+    _refused(r, "--scheduler")
+    assert took < 60, took
