@@ -38,27 +38,65 @@ def _draw_robots(plt, ax, centers, radii, y: float, scale: float, **style):
 
 
 def flow_figure(plane: dict, path: str | Path, name: str = "") -> Path:
-    """Speed on the mid plane (x-z) with robot outlines, and the mean pressure along z, from
-    the arrays of ``plane`` (:meth:`fvsolver.summary.Summary.flow_plane`: x, z, y, speed,
-    fluid, robot_centers, robot_radii, mean_pressure)."""
+    """The figure of :func:`flow_panels`, written to ``path``."""
+    return _save(_plt(), flow_panels(plane, name), path)
+
+
+def flow_panels(plane: dict, name: str = ""):
+    """Speed on the mid plane (x-z) with robot outlines, and below it the mean pressure
+    along z on the same z axis, from the arrays of ``plane``
+    (:meth:`fvsolver.summary.Summary.flow_plane`: x, z, y, speed, fluid, robot_centers,
+    robot_radii, mean_pressure, length).  Returns the matplotlib figure.
+
+    The speed panel is drawn at equal scale.  Both panels keep the figure's width and one
+    z range (the plane's cell edges), so the panel's height is what equal scale needs: it
+    is measured after a first layout and the figure made taller where the plane would not
+    fit (up to 8 in; a taller plane narrows the panel instead), and the limits across are
+    the plane's with the margins equal scale leaves."""
     plt = _plt()
     x, z, y = plane["x"], plane["z"], float(plane["y"])
-    fig, (ax, bx) = plt.subplots(2, 1, figsize=(9, 6), gridspec_kw={"height_ratios": [2, 1]})
+    hx = float(x[1] - x[0]) if len(x) > 1 else 1.0
+    hz = float(z[1] - z[0]) if len(z) > 1 else 1.0
     scale, unit = _length_unit(plane["length"])
+    x_lo, x_hi = (x[0] - hx / 2) * scale, (x[-1] + hx / 2) * scale
+    z_lo, z_hi = (z[0] - hz / 2) * scale, (z[-1] + hz / 2) * scale
+    fig, (ax, bx) = plt.subplots(2, 1, figsize=(9, 4.7), sharex=True,
+                                 gridspec_kw={"height_ratios": [1.5, 2.0]})
     im = ax.pcolormesh(z * scale, x * scale, np.where(plane["fluid"], plane["speed"], np.nan)
                        * 1e3, shading="auto", cmap="viridis")
     _draw_robots(plt, ax, plane["robot_centers"], plane["robot_radii"], y, scale, fill=False,
                  color="w", lw=1)
-    ax.set_aspect("equal")
-    ax.set_xlabel(f"z [{unit}]")
     ax.set_ylabel(f"x [{unit}]")
-    fig.colorbar(im, ax=ax, label="|u| [mm/s]")
+    # the colour bar beside the speed panel only (an inset: the panels stay aligned in z)
+    fig.colorbar(im, cax=ax.inset_axes([1.01, 0.0, 0.02, 1.0]), label="|u| [mm/s]")
     ax.set_title(f"{name}: speed on the plane y = {y * scale:.3g} {unit}")
     bx.plot(z * scale, plane["mean_pressure"], "k-")
+    bx.set_xlim(z_lo, z_hi)
+    ax.set_ylim(x_lo, x_hi)
     bx.set_xlabel(f"z [{unit}]")
-    bx.set_ylabel("mean pressure [Pa]")
+    bx.set_ylabel("pressure [Pa]")
+    bx.set_title("mean pressure over each z-layer's fluid cells", fontsize=9)
     bx.grid(alpha=0.3)
-    return _save(plt, fig, path)
+    fig.tight_layout()
+    fig.canvas.draw()
+    box = ax.get_window_extent().transformed(fig.dpi_scale_trans.inverted())
+    needed = box.width * (x_hi - x_lo) / (z_hi - z_lo)  # inches at equal scale
+    grow = min(needed, 8.0) - box.height
+    if grow > 0:
+        h = fig.get_figheight() + grow
+        fig.set_figheight(h)
+        top, bottom = box.height + grow, fig.get_figheight() - box.height - grow
+        ax.get_gridspec().set_height_ratios([top, max(bottom - 1.2, 1.5)])
+        fig.tight_layout()
+    if needed > 8.0:  # too tall for the page: the panel narrows at equal scale
+        ax.set_aspect("equal", adjustable="box")
+        return fig
+    fig.canvas.draw()  # equal scale by the limits across: the plane plus margins
+    box = ax.get_window_extent().transformed(fig.dpi_scale_trans.inverted())
+    half = 0.5 * (z_hi - z_lo) * box.height / box.width
+    mid = 0.5 * (x_lo + x_hi)
+    ax.set_ylim(mid - max(half, 0.5 * (x_hi - x_lo)), mid + max(half, 0.5 * (x_hi - x_lo)))
+    return fig
 
 
 def _draw_slice(plt, ax, sl: dict, title: str, *, stream_color="w"):
