@@ -48,15 +48,12 @@ def flow_panels(plane: dict, name: str = ""):
     (:meth:`fvsolver.summary.Summary.flow_plane`: x, z, y, speed, fluid, robot_centers,
     robot_radii, mean_pressure, length).  Returns the matplotlib figure.
 
-    The speed panel is drawn at equal scale.  Both panels keep the figure's width and one
-    z range (the plane's cell edges), so the panel's height is what equal scale needs: it
-    is measured after a first layout and the figure made taller where the plane would not
-    fit (up to 8 in; a taller plane narrows the panel instead), and the limits across are
-    the plane's with the margins equal scale leaves."""
+    Equal scale, both panels the figure's width over one z range: the speed panel's
+    height is measured after a first layout and the figure grown to fit the plane (up to
+    8 in; a taller one narrows the panel), the margins across what equal scale leaves."""
     plt = _plt()
     x, z, y = plane["x"], plane["z"], float(plane["y"])
-    hx = float(x[1] - x[0]) if len(x) > 1 else 1.0
-    hz = float(z[1] - z[0]) if len(z) > 1 else 1.0
+    hx, hz = (float(a[1] - a[0]) if len(a) > 1 else 1.0 for a in (x, z))
     scale, unit = _length_unit(plane["length"])
     x_lo, x_hi = (x[0] - hx / 2) * scale, (x[-1] + hx / 2) * scale
     z_lo, z_hi = (z[0] - hz / 2) * scale, (z[-1] + hz / 2) * scale
