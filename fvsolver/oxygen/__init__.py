@@ -29,6 +29,24 @@ __all__ = ["AUTO_TABLE", "BALANCE_TOL", "C_LUNG", "OxygenField", "blood_model",
            "build_problem", "isolated_uptake", "resolve_scheme", "solve_oxygen"]
 
 
+def _default_solver(mesh, blood, ox, D_eff: float, shape) -> LinearSolver:
+    """The multigrid-preconditioned Krylov solver the cell Peclet number calls for: the
+    geometric hierarchy where diffusion dominates (max |F| / G <= 2), else classical AMG.
+    The Jacobian convects dq = F'(c) dc: with red cells the cell Peclet number is that of
+    the plasma times max F'(c) over [0, c_in] (~100 at the capillary's hematocrit, where
+    the geometric hierarchy, built for diffusion, was measured to make GMRES diverge)."""
+    G = D_eff * mesh.g
+    carriage = float(np.max(blood.dF(np.linspace(0.0, ox.inlet, 513)))) if ox.red_cells \
+        else 1.0
+    peclet = float(np.max(np.abs(mesh.F) / G)) * carriage if len(G) else 0.0
+    del G  # face-sized: not kept through the iteration
+    fluid = None  # the box-sized mask only for the geometric hierarchy
+    if peclet <= 2.0:
+        fluid = np.zeros(shape, bool)
+        fluid.flat[mesh.cell_index] = True
+    return LinearSolver(fluid, ox.rtol, geometric=fluid is not None)
+
+
 def solve_oxygen(geometry, flow, case, *, callback=None, mesh=None,
                  solver=None) -> OxygenField:
     """Solve the steady O2 field of ``case`` in ``geometry`` with ``flow`` (None: still fluid).
@@ -50,21 +68,8 @@ def solve_oxygen(geometry, flow, case, *, callback=None, mesh=None,
     problem = build_problem(mesh, geometry, ox, K, "voxel", open_ends=geometry.open_ends)
     system, blood, h, D_eff = problem.system, problem.blood, problem.hematocrit, problem.D_eff
     ox = replace(ox, scheme=problem.scheme.name)
-    G = D_eff * mesh.g
-    # the Jacobian convects dq = F'(c) dc: with red cells the cell Peclet number is that of
-    # the plasma times max F'(c) over [0, c_in] (~100 at the capillary's hematocrit, where
-    # the geometric hierarchy, built for diffusion, was measured to make GMRES diverge)
-    carriage = float(np.max(blood.dF(np.linspace(0.0, ox.inlet, 513)))) if ox.red_cells \
-        else 1.0
-    peclet = float(np.max(np.abs(mesh.F) / G)) * carriage if len(G) else 0.0
-    del G  # face-sized: not kept through the iteration
     if solver is None:
-        fluid = None  # the box-sized mask only for the geometric hierarchy
-        if peclet <= 2.0:
-            fluid = np.zeros(grid.shape, bool)
-            fluid.flat[mesh.cell_index] = True
-        solver = LinearSolver(fluid, ox.rtol, geometric=fluid is not None)
-        del fluid
+        solver = _default_solver(mesh, blood, ox, D_eff, grid.shape)
     # the start (c_in, 0 in dead pockets) is handed over, not kept here: iterate frees it
     c, history = iterate(NumpySpace(system, mesh, blood), np.where(system.dead, 0.0, ox.inlet),
                          solver,
