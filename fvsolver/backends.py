@@ -34,6 +34,9 @@ class Stages(Protocol):
     """The solving stages of one backend in one mode, for one run (a new instance per run:
     an instance may keep what one stage hands the next, such as a rank's slab of the flow).
 
+    ``check_geometry(case)``
+        build the domain only to refuse (GeometryError) what cannot be built, before a
+        study solves anything (no cell counts, no log).
     ``geometry(case)``
         the discretised domain: a :class:`~fvsolver.geometry.Geometry` or the mode's own.
     ``flow(case, geometry, progress)``
@@ -50,6 +53,8 @@ class Stages(Protocol):
     ``result(case, geometry, flow, oxygen, timing, peak_memory)``
         the run's result, a :class:`~fvsolver.summary.Summary`.
     """
+
+    def check_geometry(self, case) -> None: ...
 
     def geometry(self, case): ...
 

@@ -104,7 +104,7 @@ def check_points(cases, max_memory: int | None = None) -> None:
     for c in cases:
         if (key := flow_key(c)) not in checked:
             check_resources(c, max_memory)
-            stages_for(c, RunOptions(max_memory)).geometry(c)
+            stages_for(c, RunOptions(max_memory)).check_geometry(c)
             checked.add(key)
 
 

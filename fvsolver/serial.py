@@ -49,6 +49,9 @@ class VoxelStages:
     def __init__(self, options=None):
         self.options = options
 
+    def check_geometry(self, case) -> None:
+        build_geometry(case)  # (what a geometry can refuse, before any solve)
+
     def geometry(self, case) -> Geometry:
         geometry = build_geometry(case)
         log.info("geometry: %s, grid %s, %d fluid cells, %d robots", geometry.kind,
@@ -93,6 +96,9 @@ class AxisymmetricStages:
 
     def __init__(self, options=None):
         self.options = options
+
+    def check_geometry(self, case) -> None:
+        axisymmetric.build_rz(case)
 
     def geometry(self, case):
         geometry = axisymmetric.build_rz(case)

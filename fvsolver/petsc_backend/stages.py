@@ -79,6 +79,9 @@ class PetscStages:
             self._gather = _gathers(case, geometry, self.max_memory)
         return self._gather
 
+    def check_geometry(self, case) -> None:
+        build_geometry(case)
+
     def geometry(self, case):
         return build_geometry(case)
 
