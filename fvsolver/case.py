@@ -253,10 +253,19 @@ def _loop_inlet(case: Case) -> float:
         raise CaseError(key, f"cannot read a loop run's summary.json at {path} ({err}); "
                         "run `fvsolver loop` first") from None
     n = case.population.count
-    for e in entries:
-        if math.isclose(e["robots"], n, rel_tol=1e-9, abs_tol=0.5):
-            return float(e["c"])
-    have = ", ".join(f"{e['robots']:g}" for e in entries)
+    try:
+        found = [e["c"] for e in entries
+                 if math.isclose(e["robots"], n, rel_tol=1e-9, abs_tol=0.5)]
+        have = ", ".join(f"{e['robots']:g}" for e in entries)
+    except (KeyError, TypeError) as err:
+        raise CaseError(key, f"{path} is not a loop run's summary.json (vein_inlet: "
+                        f"{err!r})") from None
+    if found:  # the value the case would have typed, through oxygen.inlet's own checks
+        try:
+            return section("oxygen", OxygenConfig, {"inlet": found[0]}).inlet
+        except CaseError as err:
+            raise CaseError(key, f"{path} gives the inlet {found[0]!r} for {n:g} robots: "
+                            f"{err.problem}") from None
     raise CaseError(key, f"{path} has no scenario with population.count = {n:g} robots "
                     f"(it has {have})")
 

@@ -11,6 +11,8 @@
 from __future__ import annotations
 
 import copy
+import logging
+import math
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -34,6 +36,13 @@ from ..sections import OxygenConfig
 OXYGEN_KEYS = ("diffusivity", "c_max", "c_half", "hill_n", "hematocrit_systemic",
                "energy_per_glucose", "efficiency")
 PLACEMENTS = ("circulating", "capillaries")
+# robots' volume as a fraction of the blood's past which a warning says the loop's blood
+# (robots change neither its flow nor its hematocrit) is no longer a fair model; 1e12 robots
+# of the paper's 1 um radius are 0.08 %
+ROBOT_VOLUME_WARN = 0.01
+
+log = logging.getLogger(__name__)
+
 # [loop] keys whose values come from the paper's parameter table
 PAPER_LOOP_KEYS = ("robot_radius", "blood_volume", "c_lung", "capillary_diameter")
 
@@ -156,9 +165,27 @@ def loop_case_from_dict(raw: dict, overrides: dict[str, Any] | None = None) -> L
     if case.oxygen.hematocrit_systemic <= 0 or case.oxygen.hematocrit_systemic >= 1:
         raise CaseError("oxygen.hematocrit_systemic", "must be in (0, 1) for the loop "
                         f"(got {case.oxygen.hematocrit_systemic})")
+    _check_robot_volume(case)
     sweep = parse_sweep(sweep_raw, ("loop", "tissue", "oxygen"), "oxygen.hematocrit_systemic",
                         lambda key, v: loop_case_from_dict(raw, {key: v}))
     return replace(case, sweep=sweep)
+
+
+def _check_robot_volume(case: LoopCase) -> None:
+    """The robots ride in the plasma: their volume N (4/3) pi a^3 cannot exceed the plasma's,
+    (1 - h_full) V_blood (refused); past ROBOT_VOLUME_WARN of the blood's, a warning."""
+    lp = case.loop
+    n = max(lp.robots)
+    volume = n * 4 / 3 * math.pi * lp.robot_radius ** 3
+    plasma = (1 - case.oxygen.hematocrit_systemic) * lp.blood_volume
+    if volume > plasma:
+        raise CaseError("loop.robots", f"{n:g} robots of radius {lp.robot_radius:g} m fill "
+                        f"{volume:.3g} m^3, more than the plasma they ride in ({plasma:.3g} "
+                        "m^3 = (1 - oxygen.hematocrit_systemic) x loop.blood_volume)")
+    if volume > ROBOT_VOLUME_WARN * lp.blood_volume:
+        log.warning("loop.robots: %g robots are %.1f %% of the blood's volume; the loop "
+                    "assumes they change neither its flow nor its hematocrit", n,
+                    100 * volume / lp.blood_volume)
 
 
 def load_loop_case(path: str | Path, overrides: dict[str, Any] | None = None) -> LoopCase:

@@ -25,8 +25,18 @@ the body capillaries (``placement = "capillaries"``) are n_r = nu / capillary_fr
 (nu = N / V_blood; the paper's "20 times denser") and absent elsewhere; that scenario is
 integrated in blood time through the capillary.
 
-The state is the plasma concentration c (what robots and tissue see), integrated as
-dc/dtau = (dG/dtau) / G'(c) (G' >= 1 - h_full > 0) together with the per-robot uptake
+The state is the plasma concentration c (what robots and tissue see), carried as its
+logarithm u = ln(c / c_lung): with dc/dtau = (dG/dtau) / G'(c) (G' >= 1 - h_full > 0) and
+both sinks proportional to c,
+
+    du/dtau = -[N / (T_r Q) 4 pi D a + rho beta q_max / (c_t + c)] / G'(c),
+
+a bounded right-hand side whatever the robot number.  So c = c_lung e^u > 0 by construction
+(a depleted stretch is c decaying exponentially, reaching 0 only by underflow; no sample is
+ever negative), and the equation is not stiff: in c, an explicit method's step is bounded by
+1 / k and the run time grew with the robot number; in u, the step is set by how fast G'
+changes, and a thousand times more robots cost no more steps.  Integrated with u are the
+per-robot uptake
 E = int 4 pi D a c dtau, the tissue uptake per unit blood flow U = int rho beta q_t dtau and
 the capillary's int c / (c_t + c) dtau (the tissue's power relative to unlimited oxygen).
 Each segment is one call of scipy's DOP853 (8th-order Runge-Kutta, dense output) from the
@@ -125,7 +135,7 @@ def solve_scenario(case, segments, scenario: Scenario, *, subdivide: int = 1) ->
     c0 = lp.c_lung
     scale_e = k1 * c0 * lp.period
     scale_u = float(blood.F(c0))
-    y = np.array([1.0, 0.0, 0.0, 0.0])  # c / c_lung, E / scale_e, U / scale_u, int P_t/P_max
+    y = np.array([0.0, 0.0, 0.0, 0.0])  # ln(c / c_lung), E / scale_e, U / scale_u, int P_t/P_max
     ts, cs, segs = [], [], []
     t = 0.0
     span = (0.0, 0.0)
@@ -134,10 +144,10 @@ def solve_scenario(case, segments, scenario: Scenario, *, subdivide: int = 1) ->
         w = rho * beta * q_max if seg.capillary else 0.0
 
         def rhs(_, v, w=w):
-            c = v[0] * c0
-            qt = w * c / (c_t + c) if w else 0.0
-            dc = -(k * c + qt) / float(blood.dF(c))
-            return [dc / c0, k1 * c / scale_e, qt / scale_u, c / (c_t + c) if w else 0.0]
+            c = c0 * math.exp(v[0])
+            sink = k + (w / (c_t + c) if w else 0.0)  # (robots + tissue) uptake per unit c
+            return [-sink / float(blood.dF(c)), k1 * c / scale_e, (sink - k) * c / scale_u,
+                    c / (c_t + c) if w else 0.0]
 
         duration = seg.blood_time / rho
         if seg.capillary:
@@ -152,12 +162,12 @@ def solve_scenario(case, segments, scenario: Scenario, *, subdivide: int = 1) ->
             m = max(MIN_SAMPLES // subdivide + 1, math.ceil((b - a) / SAMPLE_DT) + 1)
             tt = np.linspace(a, b, m)
             ts.append(tt)
-            cs.append(sol.sol(tt)[0] * c0)
+            cs.append(c0 * np.exp(sol.sol(tt)[0]))
             segs.append(np.full(m, j))
             y = sol.y[:, -1]
         t += duration
     t_all, c_all, seg_all = np.concatenate(ts), np.concatenate(cs), np.concatenate(segs)
-    c_end = y[0] * c0
+    c_end = c0 * math.exp(y[0])
     E, U = y[1] * scale_e, y[2] * scale_u
     per_molecule = ox.efficiency * ox.energy_per_glucose / 6
     power = per_molecule * k1 * c_all

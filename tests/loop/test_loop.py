@@ -25,14 +25,38 @@ def _circulating(case, n):
     return segs, solve_scenario(case, segs, Scenario("", n))
 
 
-def test_plasma_only_robots_decay_exponentially():
-    """No red cells, no tissue: (1 - h_full) dc/dt = -(N 4 pi D a / (T Q)) c."""
+@pytest.mark.parametrize("robots", [1e10, 1e12])
+def test_plasma_only_robots_decay_exponentially(robots):
+    """No red cells, no tissue: (1 - h_full) dc/dt = -(N 4 pi D a / (T Q)) c; 1e12 robots
+    take c down 500 e-folds (to 1e-194 molecules/m^3), at relative accuracy all the way
+    (integrated in c, it went negative at 1e-12 of c_lung)."""
     case = _case(**{"oxygen.c_max": 0.0, "tissue.power_max": 0.0})
-    _, tr = _circulating(case, 1e10)
+    _, tr = _circulating(case, robots)
     lp = case.loop
-    k = 1e10 * 4 * math.pi * 2e-9 * lp.robot_radius / lp.blood_volume  # T_r Q = V_blood
+    k = robots * 4 * math.pi * 2e-9 * lp.robot_radius / lp.blood_volume  # T_r Q = V_blood
     exact = lp.c_lung * np.exp(-k * tr.t / (1 - case.oxygen.hematocrit_systemic))
     assert np.max(np.abs(tr.c - exact) / exact) < 1e-8
+
+
+def test_depleting_robots_leave_no_negative_concentration(tmp_path, root):
+    """1e12 robots or more empty the blood before the lung: every sample c >= 0 and power
+    >= 0 (the shipped case wrote 152 negative rows), the balance held, through the command;
+    more robots than the plasma holds are refused naming loop.robots."""
+    out = tmp_path / "deplete"
+    r = _cli("loop", str(root / "cases" / "circulation.toml"), "--set",
+             "loop.robots=[1e12, 1e13]", "--set", 'loop.placements=["circulating"]',
+             "--out", str(out), "--quiet", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    lines = (out / "loop.csv").read_text().splitlines()
+    header, rows = lines[0].split(","), [line.split(",") for line in lines[1:]]
+    cols = [i for i, h in enumerate(header) if h.startswith(("c_", "power_"))]
+    values = [float(row[i]) for row in rows for i in cols if row[i]]
+    assert len(values) > 1000 and min(values) >= 0.0
+    assert min(float(row[header.index("c_1e+13")]) for row in rows) < 1e-20 * 7e22
+    huge = _cli("loop", str(root / "cases" / "circulation.toml"), "--set",
+                "loop.robots=[1e16]", "--out", str(tmp_path / "huge"), cwd=tmp_path)
+    assert huge.returncode == 2 and huge.stderr.startswith("fvsolver: error: loop.robots")
+    assert len(huge.stderr.splitlines()) == 1 and not (tmp_path / "huge").exists()
 
 
 def test_saturated_tissue_removes_a_fixed_amount():
@@ -187,6 +211,13 @@ def test_a_vein_case_takes_its_inlet_from_a_loop_run(tmp_path):
         v["c"] for v in result.vein_inlet() if v["robots"] == 1e11)
     with pytest.raises(CaseError, match="oxygen.inlet_from"):
         case_from_dict({**raw, "population": {"count": 3e11}})
+    d = json.loads(summary.read_text())  # a value handed on goes through inlet's checks
+    for bad, problem in ((-5e21, "must be > 0"), ("7e22", "must be a number"),
+                         (None, "must be a number")):
+        d["loop"]["vein_inlet"][-1]["c"] = bad
+        summary.write_text(json.dumps(d))
+        with pytest.raises(CaseError, match=f"oxygen.inlet_from.*{problem}"):
+            case_from_dict(raw)
     with pytest.raises(CaseError, match="oxygen.inlet_from"):
         case_from_dict({**raw, "oxygen": {"red_cells": True,
                                           "inlet_from": str(tmp_path / "none.json")}})
