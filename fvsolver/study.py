@@ -26,7 +26,9 @@ import json
 import logging
 import os
 import re
+import signal
 import sys
+import threading
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -113,6 +115,8 @@ class _DieWithDriver(WorkerPlugin):
         from .linalg.blocks import die_with_parent
 
         die_with_parent(os.getppid())
+        if threading.current_thread() is threading.main_thread():
+            signal.signal(signal.SIGINT, signal.SIG_IGN)  # the driver's to handle (_sigint_held)
 
 
 class _SolverMemory(WorkerPlugin):
@@ -197,14 +201,35 @@ def client(jobs: int, scheduler: str | None):
             yield client
         return
     logging.getLogger("distributed").setLevel(logging.ERROR)  # its start/stop chatter
-    # worker processes may fork the Stokes multigrid helpers: they must not be daemons
-    with dask.config.set({"distributed.worker.daemon": False}):
-        cluster = LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True,
-                               dashboard_address=None, silence_logs=logging.ERROR)
-    with cluster, Client(cluster) as client:
+    with contextlib.ExitStack() as stack:
+        # worker processes may fork the Stokes multigrid helpers: they must not be daemons
+        with _sigint_held(), dask.config.set({"distributed.worker.daemon": False}):
+            cluster = stack.enter_context(LocalCluster(
+                n_workers=jobs, threads_per_worker=1, processes=True,
+                dashboard_address=None, silence_logs=logging.ERROR))
+        client = stack.enter_context(Client(cluster))
         client.register_plugin(_DieWithDriver())
         client.register_plugin(_SolverMemory())
         yield client
+
+
+@contextlib.contextmanager
+def _sigint_held():
+    """SIGINT ignored in this process while the local cluster starts: the worker processes
+    spawned meanwhile inherit the ignored disposition (it survives exec, where a handler or a
+    blocked mask does not), so a Ctrl-C, which the terminal sends to every process of the
+    group, reaches only the driver, which stops the cluster and reports one line (a worker
+    that saw it printed its own tracebacks, ~45 lines for two).  A worker started later (a
+    restart) ignores it from its plugin's setup on.  The cost: a Ctrl-C in the second or two
+    of the start is not seen; the next one is."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
 
 
 def collect(futures: dict, done, failed) -> None:

@@ -2,6 +2,7 @@
 
 import json
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -158,6 +159,33 @@ def test_a_killed_study_resumes_where_it_stopped(root, serial, tmp_path):
     assert (study["computed"], study["reused"]) == (4 - done, done)
     assert (out / "sweep.csv").read_text() == (serial / "sweep.csv").read_text()
     assert not list(out.rglob(".*.tmp-*"))
+
+
+def test_ctrl_c_ends_a_study_with_one_line_and_keeps_the_finished_points(root, tmp_path):
+    """SIGINT to the whole process group, as a terminal's Ctrl-C: the driver stops the
+    cluster and says one line; the workers say nothing (each printed ~20 lines of
+    traceback); no process survives; the finished points are kept."""
+    out = tmp_path / "c"
+    proc = psutil.Popen([sys.executable, "-m", "fvsolver", *TINY, "--jobs", "2", "--out",
+                         str(out), "--quiet"], cwd=root, env=_env(root),
+                        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                        start_new_session=True)
+    deadline = time.time() + 120
+    while not list(out.glob("runs/*/summary.json")) and time.time() < deadline:
+        assert proc.poll() is None
+        time.sleep(0.05)
+    kids = {k.pid for k in proc.children(recursive=True)}
+    assert len(kids) >= 2  # the workers are up
+    os.killpg(proc.pid, signal.SIGINT)
+    stdout, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 130, stderr
+    assert stderr.splitlines() == ["fvsolver: interrupted; finished points are kept: rerun "
+                                   "the command to go on"], stderr
+    assert list(out.glob("runs/*/summary.json"))
+    time.sleep(2)
+    alive = [p.pid for p in psutil.process_iter() if p.pid in kids
+             and p.status() != psutil.STATUS_ZOMBIE]
+    assert not alive, "workers of the interrupted study survived"
 
 
 def test_a_failing_point_is_recorded_and_the_others_finish(root, tmp_path):
