@@ -188,8 +188,8 @@ def run_optimize(case: Case, out_dir: str | Path, *, jobs: int | None = None,
     spaces = [Space.of(opt, b) for b in bases]
     refs = {lay: {"robots.layout": lay, "robots.theta_deg": 0.0}
             for lay in ("uniform", "quadratic")}
-    check_points([*bases, *(b.with_overrides(r) for b in bases for r in refs.values())],
-                 max_memory)
+    largest = check_points([*bases, *(b.with_overrides(r) for b in bases
+                                      for r in refs.values())], max_memory)
     for b, s in zip(bases, spaces):  # the bounds' corners must make placements too
         for corner in ([lo for lo, _ in s.de_bounds], [hi for _, hi in s.de_bounds]):
             try:
@@ -199,7 +199,8 @@ def run_optimize(case: Case, out_dir: str | Path, *, jobs: int | None = None,
                                 f"cannot be built ({err})") from None
     dim = len(spaces[0].de_bounds)
     popsize = max(5, opt.popsize * dim)  # scipy's population size
-    jobs = local_workers(jobs, popsize)  # a generation's evaluations run at once
+    # a generation's evaluations run at once
+    jobs = local_workers(jobs, popsize, 0 if scheduler else largest, max_memory)
     per_run = popsize * (opt.generations + 1) + opt.polish + len(refs)
     progress = Progress(per_run * len(bases), 0, quiet, unit="evaluation")
     parallel = bool(scheduler) or jobs > 1

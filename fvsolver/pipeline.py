@@ -96,16 +96,17 @@ def point_name(point: dict) -> str:
     return "_".join(parts).replace("/", "-")
 
 
-def check_points(cases, max_memory: int | None = None) -> None:
+def check_points(cases, max_memory: int | None = None) -> int:
     """Refuse a study whose point cannot run (CaseError / GeometryError: too large for the
     memory, a geometry that cannot be built) before anything is solved; each geometry and
-    flow is checked once."""
-    checked = set()
+    flow is checked once.  Returns the largest point's estimated peak memory [bytes]."""
+    checked, largest = set(), 0
     for c in cases:
         if (key := flow_key(c)) not in checked:
-            check_resources(c, max_memory)
+            largest = max(largest, check_resources(c, max_memory)[0])
             stages_for(c, RunOptions(max_memory)).check_geometry(c)
             checked.add(key)
+    return largest
 
 
 def run_sweep(case: Case, *, progress: Progress | None = None,

@@ -47,6 +47,7 @@ from .pipeline import (
     shared_stages,
     sweep_row,
 )
+from .resources import default_limit, gb
 from .study_files import capillary_files, cell_robot_files, vein_files
 
 log = logging.getLogger(__name__)
@@ -131,6 +132,10 @@ class _SolverMemory(WorkerPlugin):
         reuse_freed_memory()
 
 
+#: a study's memory beside its points' (measured: 85 MB PSS for the driver with its client
+#: and cluster, 89 MB for an idle worker with the solvers imported), rounded up
+DRIVER_MEMORY, WORKER_MEMORY = 0.2e9, 0.1e9
+
 #: a scheduler address: [protocol://]host:port
 ADDRESS = re.compile(r"^(?:(?:tcp|tls|ws|wss|ucx)://)?(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9._-]+)"
                      r":(\d{1,5})$")
@@ -173,10 +178,14 @@ def _connect(scheduler: str):
     raise CaseError("--scheduler", f"cannot reach a Dask scheduler at {scheduler}{why}")
 
 
-def local_workers(jobs: int | None, tasks: int) -> int:
+def local_workers(jobs: int | None, tasks: int, task_memory: int = 0,
+                  max_memory: int | None = None) -> int:
     """The local worker processes of a run of ``tasks`` tasks with ``--jobs`` ``jobs``
     (None: one per core): at least 1, at most the tasks and this machine's cores (more
-    would only start processes that wait or compete for the same cores; said once)."""
+    would only start processes that wait or compete for the same cores), and no more than
+    fit in the memory limit (``max_memory``, None: the default) when each holds a task of
+    ``task_memory`` bytes (the largest point's estimate) beside a Dask worker's own
+    WORKER_MEMORY, with the driver's DRIVER_MEMORY; a cap below --jobs is said once."""
     if jobs is not None and jobs < 1:
         raise CaseError("--jobs", f"must be >= 1 (got {jobs})")
     cores = os.cpu_count() or 1
@@ -184,6 +193,14 @@ def local_workers(jobs: int | None, tasks: int) -> int:
     if jobs is not None and jobs > n:
         log.warning("--jobs %d: %d local worker%s (%d task%s to run, %d cores)", jobs, n,
                     "s" * (n > 1), tasks, "s" * (tasks != 1), cores)
+    if task_memory:
+        limit = default_limit() if max_memory is None else max_memory
+        fit = max(1, int((limit - DRIVER_MEMORY) // (task_memory + WORKER_MEMORY)))
+        if fit < n:
+            log.warning("memory: %d local worker%s of an estimated %s each (the largest "
+                        "point) fit in the limit %s; running %d", n, "s" * (n > 1),
+                        gb(task_memory + WORKER_MEMORY), gb(limit), fit)
+            n = fit
     return n
 
 
@@ -307,7 +324,7 @@ def run_study(case: Case, out_dir: str | Path, *, jobs: int | None = None,
     folder = OutputFolder(out_dir, force=force)
     other = _compared(compare)
     points = plan(case)
-    check_points([p.case for p in points], max_memory)
+    largest = check_points([p.case for p in points], max_memory)
     stored = {} if force or not folder.path.is_dir() else {
         p.name: d for p in points if (d := stored_summary(folder.path / p.file, p.hash))}
     rows = {p.name: sweep_row(p.values, d) for p, d in
@@ -319,7 +336,7 @@ def run_study(case: Case, out_dir: str | Path, *, jobs: int | None = None,
     for p in points:
         groups.setdefault(flow_key(p.case), []).append(p)
     groups = {k: m for k, m in groups.items() if any(p.name not in stored for p in m)}
-    jobs = local_workers(jobs, len(todo))
+    jobs = local_workers(jobs, len(todo), 0 if scheduler else largest, max_memory)
     parallel = bool(scheduler) or jobs > 1
     log.info("study: %d points, %d finished before, %d to solve in %d flow groups on %s",
              len(points), len(stored), len(todo), len(groups),

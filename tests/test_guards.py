@@ -145,6 +145,31 @@ def test_jobs_are_capped_at_the_tasks_and_cores(caplog):
         local_workers(0, 5)
 
 
+def test_local_workers_are_no_more_than_fit_in_memory(caplog):
+    """Each worker holds a point (the largest's estimate) beside a Dask worker's own memory,
+    with the driver's: a limit for one such worker runs one, said once."""
+    from fvsolver.study import DRIVER_MEMORY, WORKER_MEMORY, local_workers
+
+    cores = os.cpu_count() or 1
+    one = int(DRIVER_MEMORY + 1.5 * (1e9 + WORKER_MEMORY))
+    assert local_workers(None, 100, int(1e9), one) == 1
+    assert "memory: " in caplog.text and "running 1" in caplog.text
+    assert local_workers(None, 100, int(1e9), 100 * one) == cores
+    assert local_workers(None, 100, 0, 1) == cores  # no estimate (a scheduler's cluster)
+
+
+@pytest.mark.slow
+def test_a_study_runs_as_many_workers_as_fit_in_its_memory_limit(root, tmp_path):
+    """--jobs 2 under a --max-memory that holds the largest point once: one worker, said."""
+    out = tmp_path / "study"
+    r = _fvsolver(root, "run", "cases/capillary.toml", *CASE, "--set",
+                  'sweep."flow.mean_speed"=[2e-4, 1e-3]', "--jobs", "2", "--max-memory",
+                  "700M", "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    assert "fit in the limit" in r.stderr and "running 1" in r.stderr
+    assert "on 1 local worker" in r.stderr
+
+
 @pytest.mark.parametrize("count", ["100000000", "1000000000000000000000000000000"])
 def test_more_robots_than_the_vessel_holds_are_refused_before_any_allocation(root, tmp_path,
                                                                             count):

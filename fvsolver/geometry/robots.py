@@ -88,6 +88,12 @@ def tube_robots(robots_cfg, tube_radius: float, length: float) -> tuple[Robot, .
                             f"{r.standoff:g} m does not fit in a vessel of radius "
                             f"{tube_radius:g} m")
     zs = axial_positions(r.count, length, r.layout, r.spacing, r.first_gap, r.gaps)
+    extent = float(zs[-1] - zs[0]) + 2 * r.radius
+    if extent > length * (1 + 1e-9):
+        key = "robots.gaps" if r.layout == "gaps" else "robots.count"
+        how = "the gaps" if r.layout == "gaps" else f"robots.spacing {r.spacing:g} m"
+        raise GeometryError(key, f"{r.count} robots spread over {extent:.3g} m (by {how}), "
+                            f"more than the vessel's length {length:.3g} m")
     phis = np.deg2rad(r.theta_deg) * np.arange(r.count)
     return tuple(Robot(k, (float(rc * np.cos(p)), float(rc * np.sin(p)), float(z)), r.radius)
                  for k, (p, z) in enumerate(zip(phis, zs)))
