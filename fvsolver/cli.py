@@ -170,7 +170,7 @@ def _study_options_need_a_sweep(args, case) -> None:
     would be ignored); a scheduler address that is none is refused before any work."""
     if case.sweep:
         if args.scheduler is not None:
-            from .study import check_address
+            from .cluster import check_address
 
             check_address(args.scheduler)
         return

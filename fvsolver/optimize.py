@@ -43,12 +43,13 @@ from pathlib import Path
 import numpy as np
 
 from .case import Case
+from .cluster import client, collect, local_workers
 from .errors import CaseError, GeometryError
 from .io.outdir import OutputFolder, case_hash
 from .io.results import write_csv, write_json
 from .pipeline import check_points, point_name, run_case
 from .placement import GAPS, Space, gaps_from_weights  # noqa: F401  (part of this API)
-from .study import Progress, client, collect, local_workers, single_process, stored_summary
+from .study import Progress, single_process, stored_summary
 
 log = logging.getLogger(__name__)
 
@@ -289,7 +290,7 @@ def _history_row(label, i, phase, h, d, ev, opt) -> dict:
 
 def _files(out: Path, summary: dict, history: list[dict]) -> list[Path]:
     written = [write_json(out / "optimum.json", summary), write_csv(out / "history.csv", history)]
-    from .io.plots import optimize_convergence_figure, optimum_powers_figure
+    from .io.study_plots import optimize_convergence_figure, optimum_powers_figure
 
     written.append(optimize_convergence_figure(history, out / "convergence.png"))
     written.append(optimum_powers_figure(summary["runs"], out / "optimum_powers.png"))

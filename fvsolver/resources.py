@@ -201,6 +201,39 @@ def check_resources(case, limit: int | None = None) -> tuple[int, int]:
     return need, limit
 
 
+#: rough solve times per box cell on this machine (two cores), for a study's time estimate
+#: only: ``fvsolver bench`` (2026-12-21) C1 Stokes 16.5 s and plasma oxygen 9.1 s at 1.1e6
+#: cells, the straight vein's red-cell Newton 26 s at 1.3e6 voxels; rounded
+STOKES_SECONDS, OXYGEN_SECONDS, RED_CELL_SECONDS = 15e-6, 8e-6, 20e-6
+
+
+def solve_seconds(case) -> tuple[float, float]:
+    """(flow, oxygen) seconds one point of ``case`` should take here, from the box's cells
+    (the r-z rings in the axisymmetric mode) and the rates above: a guess to within a
+    factor of two, for saying how long a study will run before it starts."""
+    if case.grid.mode == "axisymmetric":
+        cells = case.geometry.rz_grid(case).n_cells
+    else:
+        cells = case.geometry.grid(case).n_cells
+        fraction = case.geometry.fluid_fraction(case)
+        if fraction is not None:
+            cells *= fraction / FITTED_FLUID
+    flow = cells * STOKES_SECONDS if case.flow.model == "stokes" else 0.0
+    rate = RED_CELL_SECONDS if case.oxygen.red_cells else OXYGEN_SECONDS
+    return flow, cells * rate if case.oxygen.enabled else 0.0
+
+
+def duration(seconds: float) -> str:
+    """'40 s', '12 min', '3.1 h', '2.5 days'."""
+    if seconds < 90:
+        return f"{seconds:.0f} s"
+    if seconds < 5400:
+        return f"{seconds / 60:.0f} min"
+    if seconds < 2 * 86400:
+        return f"{seconds / 3600:.1f} h"
+    return f"{seconds / 86400:.1f} days"
+
+
 #: glibc mallopt parameters (malloc.h)
 _M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3
 

@@ -47,8 +47,8 @@ def capillary_files(out: Path, case, finished, runs, folder: Path,
     """relative_power.csv, and with plots relative_power.png, relative_power_<layout>.png,
     concentration_panels_<layout>.png (theta = 180 above 0, slow speed left of fast) and,
     given another study ``other`` = (name, rows), power_vs_<name>_<layout>.png."""
-    from .io.plots import (
-        concentration_panels,
+    from .io.plots import concentration_panels
+    from .io.study_plots import (
         power_comparison_figure,
         relative_power_figure,
         relative_power_layout_figure,
@@ -87,7 +87,7 @@ def capillary_files(out: Path, case, finished, runs, folder: Path,
 def cell_robot_files(out: Path, case, finished, runs, folder: Path) -> list[Path]:
     """uptake_vs_gap.csv (per point: gap, robot uptake, the same over 4 pi D a c_in, the
     cell's release) and, with plots, uptake_vs_gap.png and concentration_slices.png."""
-    from .io.plots import cell_robot_figure, gap_uptake_figure
+    from .io.study_plots import cell_robot_figure, gap_uptake_figure
     from .oxygen import isolated_uptake
 
     rows = []

@@ -134,8 +134,8 @@ def test_study_options_on_one_run_are_refused(root, tmp_path, option):
 
 
 def test_jobs_are_capped_at_the_tasks_and_cores(caplog):
+    from fvsolver.cluster import local_workers
     from fvsolver.errors import CaseError
-    from fvsolver.study import local_workers
 
     cores = os.cpu_count() or 1
     assert local_workers(None, 100) == cores and local_workers(None, 1) == 1
@@ -148,7 +148,7 @@ def test_jobs_are_capped_at_the_tasks_and_cores(caplog):
 def test_local_workers_are_no_more_than_fit_in_memory(caplog):
     """Each worker holds a point (the largest's estimate) beside a Dask worker's own memory,
     with the driver's: a limit for one such worker runs one, said once."""
-    from fvsolver.study import DRIVER_MEMORY, WORKER_MEMORY, local_workers
+    from fvsolver.cluster import DRIVER_MEMORY, WORKER_MEMORY, local_workers
 
     cores = os.cpu_count() or 1
     one = int(DRIVER_MEMORY + 1.5 * (1e9 + WORKER_MEMORY))

@@ -233,7 +233,7 @@ def _faults_per_array():
 def test_workers_reuse_freed_memory():
     """Dask starts workers with MALLOC_TRIM_THRESHOLD_=65536, under which every temporary
     array is a fresh mmap (1024 page faults per 4 MB); the worker plugin undoes that."""
-    from fvsolver.study import client
+    from fvsolver.cluster import client
 
     with client(1, None) as c:
         faults = list(c.run(_faults_per_array).values())[0]

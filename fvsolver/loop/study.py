@@ -16,11 +16,12 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
+from ..cluster import client, collect, local_workers
 from ..errors import CaseError
 from ..io.outdir import OutputFolder, case_hash
 from ..io.results import write_csv, write_json
 from ..pipeline import point_name
-from ..study import Point, Progress, client, collect, local_workers, stored_summary
+from ..study import Point, Progress, stored_summary
 from .report import run_loop
 
 

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from fvsolver import load_case, run_case, run_sweep
-from fvsolver.io.plots import relative_power_figure
+from fvsolver.io.study_plots import relative_power_figure
 from fvsolver.post import relative_power_rows
 
 pytestmark = pytest.mark.slow
