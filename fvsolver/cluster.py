@@ -103,6 +103,8 @@ def local_workers(jobs: int | None, tasks: int, task_memory: int = 0,
         raise CaseError("--jobs", f"must be >= 1 (got {jobs})")
     cores = os.cpu_count() or 1
     n = max(1, min(jobs or cores, cores, max(tasks, 1)))
+    if tasks == 0:  # nothing to run: no worker starts, nothing to say
+        return n
     if jobs is not None and jobs > n:
         log.warning("--jobs %d: %d local worker%s (%d task%s to run, %d cores)", jobs, n,
                     "s" * (n > 1), tasks, "s" * (tasks != 1), cores)

@@ -42,7 +42,17 @@ def _draw_robots(plt, ax, centers, radii, y: float, scale: float, **style) -> st
             off += 1
             ax.add_patch(plt.Circle(at, r * scale, fill=False, ls="--", lw=0.8,
                                     color=style.get("color", "w")))
-    return f"; dashed: {off} of {len(radii)} robots off the plane" if off else ""
+    return f"; dashed: {off} of {len(radii)} robots off the plane, projected" if off else ""
+
+
+def _log_if_decades(ax, values, decades: float = 1.5, floor: float = 1e-6) -> None:
+    """A log y axis where the positive ``values`` span more than ``decades`` decades (the
+    depleted wall values a vein's profile exists for sat on zero on a linear one), down to
+    ``floor`` x the largest."""
+    pos = values[np.isfinite(values) & (values > 0)]
+    if pos.size and pos.max() > 10 ** decades * pos.min():
+        ax.set_yscale("log")
+        ax.set_ylim(max(pos.min(), floor * pos.max()) / 2, 2 * pos.max())
 
 
 def flow_figure(plane: dict, path: str | Path, name: str = "") -> Path:
@@ -104,10 +114,37 @@ def flow_panels(plane: dict, name: str = ""):
     return fig
 
 
+def _stretch(sl: dict, longest: float = 3.0) -> float:
+    """How much a slice's x axis is stretched so that it shows no longer than ``longest``
+    : 1 along z: 1 (equal scale) up to that, else the largest of 2, 5, 10, 20, ... that
+    keeps it within (the straight vein, 40 by 2 mm, was a 1:20 strip at equal scale)."""
+    aspect = (sl["z"][-1] - sl["z"][0]) / max(sl["x"][-1] - sl["x"][0], 1e-30)
+    nice = [m * 10 ** e for e in range(4) for m in (1, 2, 5)]
+    return max(k for k in nice if k <= max(aspect / longest, 1.0))
+
+
+def _panel_size(sl: dict, width: float) -> tuple[float, float]:
+    """(width, height) [in] of one slice panel ``width`` wide: the plane at its shown
+    aspect (:func:`_stretch`) plus room for its title and axis labels, so a grid of panels
+    has no empty bands between them."""
+    aspect = (sl["z"][-1] - sl["z"][0]) / max(sl["x"][-1] - sl["x"][0], 1e-30) / _stretch(sl)
+    return width, width / aspect + 0.9
+
+
+def _fit_height(fig, ax, rows: int, room: float = 0.7, top: float = 0.4) -> None:
+    """Set the height of a figure of ``rows`` rows of equal-aspect panels (constrained
+    layout) to what they use: the first panel's drawn height plus ``room`` for its title and
+    labels per row, ``top`` for the figure's title (the width fixes each panel's height)."""
+    fig.canvas.draw()
+    drawn = ax.get_window_extent().transformed(fig.dpi_scale_trans.inverted()).height
+    fig.set_figheight(rows * (drawn + room) + top)
+
+
 def _draw_slice(plt, ax, sl: dict, title: str, *, stream_color="w"):
     """One concentration panel from the arrays of a plane slice
     (:meth:`~fvsolver.summary.Summary.plane_slice`): c on
-    the plane with the streamlines of the in-plane O2 flux and the robots it cuts."""
+    the plane with the streamlines of the in-plane O2 flux and the robots it cuts; a long
+    vessel's x axis stretched (:func:`_stretch`), said in the title."""
     x, z, y = sl["x"], sl["z"], float(sl["y"])
     scale, unit = _length_unit(max(z[-1] - z[0], x[-1] - x[0]))
     im = ax.pcolormesh(z * scale, x * scale, np.where(sl["fluid"], sl["c"], np.nan),
@@ -126,9 +163,10 @@ def _draw_slice(plt, ax, sl: dict, title: str, *, stream_color="w"):
         pass
     off = _draw_robots(plt, ax, sl["robot_centers"], sl["robot_radii"], y, scale, fill=True,
                        color="0.6", lw=0)
-    ax.set_aspect("equal")
+    stretch = _stretch(sl)
+    ax.set_aspect(stretch)
     ax.set_xlabel(f"z [{unit}]")
-    ax.set_ylabel(f"x [{unit}]")
+    ax.set_ylabel(f"x [{unit}]" + (f", stretched {stretch:g}x" if stretch > 1 else ""))
     ax.set_title(title + off, fontsize=9)
     return im
 
@@ -140,7 +178,7 @@ def concentration_figure(sl: dict, path: str | Path, name: str = "",
     robots, as the paper draws them), from the arrays of ``sl``
     (:meth:`fvsolver.summary.Summary.plane_slice`); ``relative``: c in units of c_in."""
     plt = _plt()
-    aspect = (sl["z"][-1] - sl["z"][0]) / max(sl["x"][-1] - sl["x"][0], 1e-30)
+    aspect = (sl["z"][-1] - sl["z"][0]) / max(sl["x"][-1] - sl["x"][0], 1e-30) / _stretch(sl)
     fig, ax = plt.subplots(figsize=(10, max(2.5, min(8, 10 / aspect + 1.2))))
     scale, unit = _length_unit(max(sl["z"][-1] - sl["z"][0], sl["x"][-1] - sl["x"][0]))
     im = _draw_slice(plt, ax, sl, f"{name}: O2 on the plane y = "
@@ -163,14 +201,16 @@ def panels_figure(panels: dict, title: str):
     plt = _plt()
     rows = sorted({r for r, _ in panels}, reverse=True)
     cols = sorted({c for _, c in panels})
-    fig, axes = plt.subplots(len(rows), len(cols), figsize=(6 * len(cols), 2.6 * len(rows)),
-                             squeeze=False)
+    width, height = _panel_size(next(iter(panels.values()))[0], 5.0)
+    fig, axes = plt.subplots(len(rows), len(cols), squeeze=False, layout="constrained",
+                             figsize=(width * len(cols) + 1.0, height * len(rows) + 0.4))
     im = None
     for (r, c), (sl, label) in panels.items():
         im = _draw_slice(plt, axes[rows.index(r)][cols.index(c)], {**sl, "c_scale": 1.0},
                          label)
     fig.suptitle(title)
     fig.colorbar(im, ax=axes, label="c / c_in", shrink=0.8)
+    _fit_height(fig, axes[0][0], len(rows))
     return fig
 
 
@@ -181,6 +221,7 @@ def wall_profile_figure(runs, path: str | Path, title: str = "") -> Path:
     wall samples dotted beside it; else the voxels' (solid)."""
     plt = _plt()
     fig, ax = plt.subplots(figsize=(9.5, 4))
+    shown = []
     for label, d in runs:
         prof = d["oxygen"]["profiles"]
         layer = prof.get("wall_layer")
@@ -191,6 +232,8 @@ def wall_profile_figure(runs, path: str | Path, title: str = "") -> Path:
                     color=line.get_color(), label=f"wall on the voxels, {label}")
         ax.plot(np.asarray(prof["cup_mixed"]["s"]) * 1e3, prof["cup_mixed"]["c"], "--",
                 color=line.get_color(), label=f"cup-mixed, {label}")
+        shown += [wall["c"], prof["cup_mixed"]["c"]]
+    _log_if_decades(ax, np.concatenate([np.ravel(v) for v in shown]))
     ax.set_xlabel("distance along the vessel [mm]")
     ax.set_ylabel("plasma O2 [molecules/m^3]")
     ax.set_title(title)
@@ -205,12 +248,15 @@ def slices_figure(slices: list, path: str | Path, title: str = "") -> Path:
     largest c of all), stacked for long thin vessels, side by side otherwise."""
     plt = _plt()
     sl0 = slices[0][1]
-    aspect = (sl0["z"][-1] - sl0["z"][0]) / max(sl0["x"][-1] - sl0["x"][0], 1e-30)
     n = len(slices)
-    stacked = aspect > 3
+    width, height = _panel_size(sl0, 9.0)
+    stacked = width / height > 2
+    if not stacked:
+        width, height = _panel_size(sl0, 4.0)
     fig, axes = plt.subplots(n if stacked else 1, 1 if stacked else n, squeeze=False,
-                             figsize=(10, 1.2 + n * min(3.0, 10 / aspect + 0.8)) if stacked
-                             else (4.5 * n, 5))
+                             layout="constrained", figsize=(
+                                 (width + 1.0, 0.4 + n * height) if stacked
+                                 else (n * width + 1.0, height + 0.4)))
     top = max(float(np.nanmax(np.where(s["fluid"], s["c"], np.nan))) for _, s in slices)
     im = None
     for i, (ax, (label, sl)) in enumerate(zip(axes.ravel(), slices)):
@@ -219,6 +265,7 @@ def slices_figure(slices: list, path: str | Path, title: str = "") -> Path:
             ax.set_ylabel("")  # side by side: one axis label, on the left panel
     fig.suptitle(title)
     fig.colorbar(im, ax=axes, label="plasma O2 [molecules/m^3]", shrink=0.8)
+    _fit_height(fig, axes[0][0], n if stacked else 1)
     return _save_untight(plt, fig, path)
 
 

@@ -31,8 +31,8 @@ def _legend(ax, lines: int, beside=None) -> None:
 
 
 def _capillary_lines(ax, tr):
-    for t in tr.capillary_span:
-        ax.axvline(t, color="0.8", lw=0.8, zorder=0)
+    """The body capillary's time on the axis, shaded and named in the legend."""
+    ax.axvspan(*tr.capillary_span, color="0.88", lw=0, zorder=0, label="body capillary")
 
 
 def power_figure(result, path) -> Path:
@@ -43,7 +43,7 @@ def power_figure(result, path) -> Path:
     _capillary_lines(ax, result.circulating[0])
     ax.set(xlabel="time since leaving the lung [s]", ylabel="robot power [pW]",
            title="Power per robot during a circulation loop", ylim=(0, None))
-    _legend(ax, len(result.circulating) - 1)
+    _legend(ax, len(result.circulating))  # (and the capillary)
     return _save(plt, fig, path)
 
 
@@ -59,7 +59,7 @@ def oxygen_figure(result, path) -> Path:
         ax.set_xlabel("time since leaving the lung [s]")
     a.set(ylabel="plasma O$_2$ [$10^{22}$ molecules/m$^3$]", title="(a) plasma", ylim=(0, None))
     b.set(ylabel="red-cell saturation", title="(b) saturation", ylim=(0, 1))
-    _legend(a, len(result.circulating), beside=b)  # (b)'s lines carry no labels
+    _legend(a, len(result.circulating) + 1, beside=b)  # (b)'s lines carry no labels
     return _save(plt, fig, path)
 
 
@@ -136,10 +136,11 @@ def robots_figure(result, path) -> Path:
                color="C1", label="average, in capillaries")
     paper = [r for r in rows if "paper" in r]
     if paper:
-        for key, name in (("average_power", "average"), ("minimum_power", "minimum")):
+        for key, name, mark in (("average_power", "average", "kx"),
+                                ("minimum_power", "minimum", "k+")):
             pts = [(r["robots"], r["paper"][key]) for r in paper if r["paper"][key]]
-            a.plot([x for x, _ in pts], [v * 1e12 for _, v in pts], "kx", ms=8,
-                   label=f"paper, {name}" if key == "average_power" else None)
+            a.plot([x for x, _ in pts], [v * 1e12 for _, v in pts], mark, ms=9,
+                   label=f"paper, {name}")
         b.plot([r["robots"] for r in paper], [r["paper"]["dissipation"] for r in paper],
                "kx", ms=8, label="paper")
     b.plot(n, [r["dissipation"] for r in rows], "o-", color="C0", label="circulating robots")
