@@ -8,6 +8,7 @@ import time
 
 import pytest
 
+from fvsolver.errors import GeometryError
 from fvsolver.io.outdir import STAGING_PREFIX, OutputFolder
 
 CASE = ["--set", "geometry.length=8e-6", "--set", "robots.count=0",
@@ -245,6 +246,39 @@ def test_a_surface_of_two_separate_bodies_is_refused(tmp_path):
         build_geometry(case_from_dict({"geometry": {"kind": "stl", "path": str(path)},
                                        "grid": {"spacing": 0.25e-3}}))
     assert err.value.key == "geometry.path"
+
+
+def test_a_self_intersecting_surface_of_one_body_is_refused(tmp_path):
+    """Two overlapping closed tubes sharing a vertex: one body, watertight, but the overlap
+    enclosed twice; refused naming geometry.path.  The tubes apart (no overlap) pass."""
+    import trimesh
+
+    from fvsolver.geometry.stl import _check_simple
+
+    a = trimesh.creation.cylinder(radius=1e-3, height=6e-3, sections=64)
+
+    def glued(shift):
+        b = a.copy()
+        b.apply_translation((shift, 0, 0))
+        m = trimesh.util.concatenate([a, b])
+        v = m.vertices.copy()
+        v[len(a.vertices)] = v[0]  # one vertex shared: a single connected body
+        return trimesh.Trimesh(v, m.faces, process=True)
+
+    for shift in (0.5e-3, 1.9e-3):  # overlaps of 75 % and 5 % of the width
+        m = glued(shift)
+        assert m.body_count == 1 and m.is_watertight
+        with pytest.raises(GeometryError, match="self-intersecting") as err:
+            _check_simple(m, "x.stl")
+        assert err.value.key == "geometry.path"
+    _check_simple(a, "a.stl")
+    _check_simple(trimesh.creation.icosphere(4, 1e-3), "s.stl")
+    glued(0.5e-3).export(tmp_path / "glued.stl")  # through the command line
+    (tmp_path / "glued.toml").write_text('[geometry]\nkind = "stl"\npath = "glued.stl"\n'
+                                         '[grid]\nspacing = 0.25e-3\n')
+    r = _fvsolver(tmp_path, "run", "glued.toml", "--out", str(tmp_path / "o"))
+    _refused(r, "geometry.path")
+    assert "self-intersecting" in r.stderr and not (tmp_path / "o").exists()
 
 
 SWEEP = [*CASE, "--set", 'sweep."flow.mean_speed"=[1e-3, 2e-3]']

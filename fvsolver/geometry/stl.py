@@ -12,6 +12,7 @@ three are imported here only.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from pathlib import Path
 from typing import ClassVar
@@ -70,10 +71,19 @@ def _read_meshio(path: Path):
 
 
 def _load(path: Path):
-    import trimesh
-
+    """The checked surface in ``path`` (read once per file version: the grid and the build
+    both ask for it)."""
     if not path.is_file():
         raise GeometryError("geometry.path", f"file not found: {path}")
+    st = path.stat()
+    return _read(str(path.resolve()), st.st_mtime_ns, st.st_size)
+
+
+@functools.lru_cache(maxsize=4)
+def _read(name: str, _mtime: int, _size: int):
+    import trimesh
+
+    path = Path(name)
     try:
         if path.suffix.lower() in TRIMESH_FORMATS:
             mesh = trimesh.load(path, force="mesh")
@@ -94,7 +104,45 @@ def _load(path: Path):
         raise GeometryError("geometry.path", f"{path} is not a closed (watertight) surface")
     if mesh.volume < 0:
         mesh.invert()
+    _check_simple(mesh, path)
     return mesh
+
+
+#: points per axis of the lattice over the bounding box on which a surface's inside is
+#: sampled, and the mismatch (in lattice spacings times the surface area) refused
+INSIDE_LATTICE, INSIDE_TOLERANCE = 40, 0.2
+
+
+def inside_volume(mesh) -> tuple[float, float]:
+    """(volume, lattice spacing h): the volume of the lattice cells over the bounding box
+    whose centres the signed distance (:class:`MeshLumen`, as the grid sees it) puts
+    inside, with h the cube root of one cell's volume."""
+    lo, hi = mesh.bounds
+    n = INSIDE_LATTICE
+    axes = [lo[k] + (hi[k] - lo[k]) * (np.arange(n) + 0.5) / n for k in range(3)]
+    phi = MeshLumen(np.asarray(mesh.vertices), np.asarray(mesh.faces))(
+        *np.meshgrid(*axes, indexing="ij"))
+    cell = float(np.prod(hi - lo)) / n ** 3
+    return float(np.count_nonzero(phi < 0)) * cell, cell ** (1 / 3)
+
+
+def _check_simple(mesh, path) -> None:
+    """Refuse a self-intersecting surface.  The enclosed volume of the divergence theorem,
+    V = (1/3) sum over triangles of (x . n) dA, is the integral of the winding number: it
+    counts a region where the surface overlaps itself twice (and one turned inside out
+    negatively), while the signed distance the grid is built from sees a region once or
+    not at all.  So the two differ by the overlap.  On a simple surface they differ only by
+    the lattice's sampling, measured below 0.05 h A (a cylinder, a sphere, 256 to 16384
+    faces; h the lattice spacing, A the area); past INSIDE_TOLERANCE h A the surface is
+    refused (two tubes overlapping by a twentieth of their width in one body: 0.62 h A).
+    An overlap smaller than that goes unseen."""
+    seen, h = inside_volume(mesh)
+    mismatch = abs(seen - mesh.volume)
+    if mismatch > INSIDE_TOLERANCE * h * mesh.area:
+        raise GeometryError("geometry.path", f"{path} is a self-intersecting surface: it "
+                            f"encloses {mesh.volume:.3g} m^3 counting overlaps twice, "
+                            f"{seen:.3g} m^3 as the grid sees it; unite the overlapping "
+                            "parts into one lumen first")
 
 
 @register
