@@ -11,11 +11,12 @@ import os
 import re
 import signal
 import threading
+import warnings
 
 from distributed import WorkerPlugin
 
 from .errors import CaseError
-from .resources import default_limit, gb
+from .resources import default_limit, duration, gb
 
 log = logging.getLogger(__name__)
 
@@ -134,8 +135,13 @@ def client(jobs: int, scheduler: str | None):
         return
     logging.getLogger("distributed").setLevel(logging.ERROR)  # its start/stop chatter
     with contextlib.ExitStack() as stack:
-        # worker processes may fork the Stokes multigrid helpers: they must not be daemons
-        with _sigint_held(), dask.config.set({"distributed.worker.daemon": False}):
+        # worker processes may fork the Stokes multigrid helpers: they must not be daemons.
+        # The scheduler's HTTP server (health routes, even without a dashboard) tries port
+        # 8787 first: a second study on the machine would print Dask's warning that it is
+        # in use before taking another
+        with _sigint_held(), dask.config.set({"distributed.worker.daemon": False}), \
+                warnings.catch_warnings():
+            warnings.filterwarnings("ignore", "Port .* is already in use", UserWarning)
             cluster = stack.enter_context(LocalCluster(
                 n_workers=jobs, threads_per_worker=1, processes=True,
                 dashboard_address=None, silence_logs=logging.ERROR))
@@ -179,3 +185,17 @@ def collect(futures: dict, done, failed) -> None:
         else:
             done(p, result)
         future.release()
+
+
+#: a run estimated to take longer than this is said to with a warning before it starts
+LONG_RUN_SECONDS = 3600.0
+
+
+def say_how_long(seconds: float, where: str) -> None:
+    """A study's (or a loop sweep's) estimated wall time, logged before it starts; past
+    LONG_RUN_SECONDS a warning, with how to stop and resume it."""
+    if seconds > LONG_RUN_SECONDS:
+        log.warning("study: an estimated %s on %s (a factor of two either way); Ctrl-C stops "
+                    "it, the same command resumes it", duration(seconds), where)
+    else:
+        log.info("study: an estimated %s", duration(seconds))

@@ -29,7 +29,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 from .case import Case
-from .cluster import client, collect, local_workers
+from .cluster import client, collect, local_workers, say_how_long
 from .errors import CaseError
 from .io.outdir import OutputFolder, case_hash
 from .io.results import write_csv, write_json, write_npz
@@ -41,7 +41,7 @@ from .pipeline import (
     shared_stages,
     sweep_row,
 )
-from .resources import duration, solve_seconds
+from .resources import solve_seconds
 from .study_files import capillary_files, cell_robot_files, vein_files
 
 log = logging.getLogger(__name__)
@@ -101,23 +101,18 @@ def _point_task(shared, case: Case, digest: str) -> tuple[dict, dict | None]:
     return d, sl
 
 
-#: a study estimated to take longer than this is said to with a warning before it starts
-STUDY_WARN_SECONDS = 3600.0
+#: a study of this many points says so before resolving them (10 000 points: ~45 s)
+PLAN_SAY = 1000
 
 
 def _say_how_long(groups: dict, stored: dict, workers: int, where: str) -> None:
     """The study's estimated time (:func:`~fvsolver.resources.solve_seconds`: one flow per
-    group, the oxygen of every point left), a warning past STUDY_WARN_SECONDS."""
+    group, the oxygen of every point left), said before it starts."""
     total = 0.0
     for members in groups.values():
         flow, oxygen = solve_seconds(members[0].case)
         total += flow + oxygen * sum(p.name not in stored for p in members)
-    wall = total / workers
-    if wall > STUDY_WARN_SECONDS:
-        log.warning("study: an estimated %s on %s (a factor of two either way); Ctrl-C stops "
-                    "it, the same command resumes it", duration(wall), where)
-    else:
-        log.info("study: an estimated %s", duration(wall))
+    say_how_long(total / workers, where)
 
 
 def stored_summary(path: Path, digest: str) -> dict | None:
@@ -177,6 +172,8 @@ def run_study(case: Case, out_dir: str | Path, *, jobs: int | None = None,
     t0 = time.perf_counter()
     folder = OutputFolder(out_dir, force=force)
     other = _compared(compare)
+    if (n := len(case.sweep_points())) >= PLAN_SAY:  # ~3 ms a point (resolved, hashed)
+        log.info("study: %d points: resolving and checking each before any solve", n)
     points = plan(case)
     largest = check_points([p.case for p in points], max_memory)
     stored = {} if force or not folder.path.is_dir() else {

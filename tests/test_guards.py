@@ -159,6 +159,35 @@ def test_local_workers_are_no_more_than_fit_in_memory(caplog):
     assert local_workers(None, 100, 0, 1) == cores  # no estimate (a scheduler's cluster)
 
 
+def test_a_long_study_is_announced_with_its_estimated_time(root, caplog):
+    """The 10 000-point sweep of the probes (~31 h) started without a word: one point of
+    the default capillary is estimated at 1.1 s of oxygen (1.4e5 cells; measured 0.6-0.9
+    s), so 10 000 points sharing one flow on 2 workers are estimated at 1.5 h, with a
+    warning; the shipped 56-point study at a minute (measured 65 s), without one."""
+    import logging
+
+    from fvsolver.case import load_case
+    from fvsolver.pipeline import flow_key
+    from fvsolver.study import _say_how_long, plan
+
+    point = plan(load_case(root / "cases" / "capillary.toml",
+                           {"sweep": {"flow.mean_speed": [1e-3]}}))[0]
+    with caplog.at_level(logging.INFO):
+        _say_how_long({"g": [point] * 10000}, {}, 2, "2 local workers")
+    warned = [r for r in caplog.records if r.levelno == logging.WARNING]
+    assert len(warned) == 1 and " h on 2 local workers" in warned[0].getMessage()
+    assert "resumes" in warned[0].getMessage()
+    caplog.clear()
+    points = plan(load_case(root / "cases" / "capillary_theta.toml"))
+    groups = {}
+    for p in points:
+        groups.setdefault(flow_key(p.case), []).append(p)
+    with caplog.at_level(logging.INFO):
+        _say_how_long(groups, {}, 2, "2 local workers")
+    (record,) = caplog.records
+    assert record.levelno == logging.INFO and record.getMessage().endswith((" s", " min"))
+
+
 @pytest.mark.slow
 def test_a_study_runs_as_many_workers_as_fit_in_its_memory_limit(root, tmp_path):
     """--jobs 2 under a --max-memory that holds the largest point once: one worker, said."""

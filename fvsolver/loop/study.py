@@ -16,13 +16,17 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from ..cluster import client, collect, local_workers
+from ..cluster import client, collect, local_workers, say_how_long
 from ..errors import CaseError
 from ..io.outdir import OutputFolder, case_hash
 from ..io.results import write_csv, write_json
 from ..pipeline import point_name
 from ..study import Point, Progress, stored_summary
 from .report import run_loop
+
+#: one loop point on one worker (measured: 5 points of cases/circulation_hematocrit.toml in
+#: 7.0 s on 2 workers, the cluster's start included), for the sweep's time estimate
+LOOP_POINT_SECONDS = 2.0
 
 
 def _csv(p: Point) -> str:
@@ -64,7 +68,10 @@ def run_loop_study(case, out_dir, *, jobs: int | None = None, scheduler: str | N
     todo = [p for p in points if p.name not in stored]
     progress = Progress(len(points), len(stored), quiet)
     if todo:
-        with client(local_workers(jobs, len(todo)), scheduler) as dask:
+        workers = local_workers(jobs, len(todo))
+        say_how_long(len(todo) * LOOP_POINT_SECONDS / (1 if scheduler else workers),
+                     scheduler or f"{workers} local worker{'s' * (workers > 1)}")
+        with client(workers, scheduler) as dask:
             folder.claim()
             futures = {dask.submit(_task, p.case, p.hash, key=f"loop-{p.name}"): p
                        for p in todo}
