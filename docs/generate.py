@@ -94,28 +94,32 @@ def capillary_paragraph(scratch: Path) -> str:
 PARAGRAPHS = {"capillary": ("run cases/capillary.toml", capillary_paragraph)}
 
 
-def generate(text: str, *, long: bool = False) -> tuple[str, list[str]]:
-    """README text with its console blocks and paragraphs from fresh runs; the commands run
-    (long ones only with ``long``)."""
-    done = []
+def generate(text: str, *, long: bool = False) -> tuple[dict, dict]:
+    """Fresh runs of the console blocks of ``text`` (long ones only with ``long``) and of
+    its paragraphs: ({command: what it printed}, {paragraph name: its text})."""
+    printed, paragraphs = {}, {}
     with scratch_folder() as tmp:
         scratch = Path(tmp)
-
-        def block(m):
+        for m in BLOCK.finditer(text):
             command = m.group(1)
-            if not long and any(command.endswith(c) or c in command for c in LONG):
-                return m.group(0)
-            done.append(command)
-            return f"```console\n{command}\n{run(command, scratch)}```"
-
-        text = BLOCK.sub(block, text)
+            if long or not any(c in command for c in LONG):
+                printed[command] = run(command, scratch)
         for name, (command, make) in PARAGRAPHS.items():
-            if f"{COMMAND}{command}" not in done:
-                continue
-            start, end = f"<!-- generated: {name} -->\n", f"<!-- end: {name} -->"
-            i, j = text.index(start) + len(start), text.index(end)
-            text = text[:i] + make(scratch) + text[j:]
-    return text, done
+            if f"{COMMAND}{command}" in printed:
+                paragraphs[name] = make(scratch)
+    return printed, paragraphs
+
+
+def apply(text: str, printed: dict, paragraphs: dict) -> str:
+    """``text`` with the console blocks of the commands in ``printed`` and the paragraphs
+    in ``paragraphs`` replaced (applied to the file as it is when the runs end)."""
+    text = BLOCK.sub(lambda m: f"```console\n{m.group(1)}\n{printed[m.group(1)]}```"
+                     if m.group(1) in printed else m.group(0), text)
+    for name, body in paragraphs.items():
+        start, end = f"<!-- generated: {name} -->\n", f"<!-- end: {name} -->"
+        i, j = text.index(start) + len(start), text.index(end)
+        text = text[:i] + body + text[j:]
+    return text
 
 
 def differences(old: str, new: str) -> list[str]:
@@ -128,14 +132,15 @@ def differences(old: str, new: str) -> list[str]:
 
 
 def main(argv: list[str]) -> int:
+    printed, paragraphs = generate(README.read_text(), long="--all" in argv)
     old = README.read_text()
-    new, done = generate(old, long="--all" in argv)
+    new = apply(old, printed, paragraphs)
     if "--check" in argv:
         diff = differences(old, new)
-        print("\n".join(diff) if diff else f"README.md is current ({len(done)} examples)")
+        print("\n".join(diff) if diff else f"README.md is current ({len(printed)} examples)")
         return 1 if diff else 0
     README.write_text(new)
-    print(f"README.md: {len(done)} examples regenerated")
+    print(f"README.md: {len(printed)} examples regenerated")
     return 0
 
 

@@ -17,7 +17,7 @@ import threading
 from pathlib import Path
 
 from . import __version__  # noqa: F401  (argparse --version)
-from .cli_report import placement, print_loop, print_summary
+from .cli_report import placement, print_loop, print_summary, say_written
 from .errors import CaseError, ConvergenceError, GeometryError
 from .resources import mpi_launch
 
@@ -207,8 +207,7 @@ def _run_locked(args, progress, case, out, limit) -> int:
             return 0
         if not args.quiet:
             print_summary(case.name, summary)
-    for p in written:
-        log.info("wrote %s", p)
+    say_written(written, out)
     return code
 
 
@@ -230,8 +229,7 @@ def _optimize(args) -> int:
             print(f"  {run['label']}: {case.optimize.objective} {run['objective'] * 1e12:.3f} "
                   f"pW ({100 * run['gain_over_best_reference']:+.1f} % over the best paper "
                   f"layout, {best * 1e12:.3f} pW) at {placement(run['optimum'])}")
-    for p in r["written"]:
-        log.info("wrote %s", p)
+    say_written(r["written"], out)
     missing = [run["label"] for run in r["runs"] if run["objective"] is None]
     if missing:
         sys.stderr.write(f"fvsolver: no valid optimum for {', '.join(missing)} (every "
@@ -264,8 +262,7 @@ def _loop_locked(args, case, out) -> int:
         if not args.quiet:
             print(f"{case.name}: {r['points']} points ({r['computed']} solved, {r['reused']} "
                   f"finished before, {r['failed']} failed), {r['seconds']:.1f} s")
-        for p in r["written"]:
-            log.info("wrote %s", p)
+        say_written(r["written"], out)
         if r["failed"]:
             sys.stderr.write(f"fvsolver: {r['failed']} of {r['points']} points failed (their "
                              f"errors are in {out / 'sweep.csv'})\n")
@@ -275,8 +272,7 @@ def _loop_locked(args, case, out) -> int:
     written = result.write(out, force=args.force)
     if not args.quiet:
         print_loop(case, result)
-    for p in written:
-        log.info("wrote %s", p)
+    say_written(written, out)
     return 0
 
 

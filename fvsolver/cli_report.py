@@ -68,3 +68,22 @@ def placement(values: dict) -> str:
         else:
             out.append(f"{name} = {v:.4g}")
     return ", ".join(out)
+
+
+def say_written(paths, out) -> None:
+    """The files a run wrote, one log line each; a study's per-point files under
+    ``out``/runs as one line (a 56-point study wrote 112 of them)."""
+    import logging
+    from pathlib import Path
+
+    log = logging.getLogger("fvsolver.cli")
+    runs = Path(out) / "runs"
+    points = [Path(p) for p in paths if runs in Path(p).parents]
+    for p in paths:
+        if Path(p) not in points:
+            log.info("wrote %s", p)
+    if points:
+        n = len({p.relative_to(runs).parts[0] for p in points})
+        names = sorted({p.name for p in points})
+        log.info("wrote %s/<point>/: %s for %d point%s", runs, ", ".join(names), n,
+                 "s" * (n != 1))

@@ -192,7 +192,8 @@ def run_study(case: Case, out_dir: str | Path, *, jobs: int | None = None,
     where = scheduler or f"{jobs} local worker{'s' * (jobs > 1)}"
     log.info("study: %d points, %d finished before, %d to solve in %d flow groups on %s",
              len(points), len(stored), len(todo), len(groups), where)
-    _say_how_long(groups, stored, 1 if scheduler else jobs, where)
+    if todo:
+        _say_how_long(groups, stored, 1 if scheduler else jobs, where)
     progress = Progress(len(points), len(stored), quiet)
     stokes = 0
     if todo:

@@ -32,9 +32,9 @@ def test_the_readme_examples_are_what_the_commands_print(root):
     but the times (a drift fails here: run `python docs/generate.py`)."""
     gen = _generator(root)
     old = gen.README.read_text()
-    new, done = gen.generate(old)
-    assert len(done) >= 2
-    diff = gen.differences(old, new)
+    printed, paragraphs = gen.generate(old)
+    assert len(printed) >= 2 and paragraphs
+    diff = gen.differences(old, gen.apply(old, printed, paragraphs))
     assert not diff, "README.md is stale (python docs/generate.py):\n" + "\n".join(diff)
 
 
