@@ -10,21 +10,25 @@ from pathlib import Path
 from .errors import CaseError
 
 
-def _read_toml(path: Path) -> dict:
+def _read_toml(path: Path, included_by: Path | None = None) -> dict:
+    """The TOML table in ``path``; a file that cannot be read is refused naming ``case``, or
+    ``include`` (and the file that includes it) for an included one."""
+    key = "case" if included_by is None else "include"
+    where = "" if included_by is None else f" (included by {included_by})"
     try:
         with open(path, "rb") as fh:
             return tomllib.load(fh)
     except FileNotFoundError:
-        raise CaseError("case", f"file not found: {path}") from None
+        raise CaseError(key, f"file not found: {path}{where}") from None
     except IsADirectoryError:
-        raise CaseError("case", f"{path} is a folder, not a case file") from None
+        raise CaseError(key, f"{path} is a folder, not a case file{where}") from None
     except UnicodeDecodeError as err:
-        raise CaseError("case", f"{path} is not UTF-8 text (byte {err.start}): a case file "
-                        "is TOML") from None
+        raise CaseError(key, f"{path} is not UTF-8 text (byte {err.start}): a case file "
+                        f"is TOML{where}") from None
     except OSError as err:
-        raise CaseError("case", f"cannot read {path}: {err.strerror}") from None
+        raise CaseError(key, f"cannot read {path}: {err.strerror}{where}") from None
     except tomllib.TOMLDecodeError as err:
-        raise CaseError("case", f"{path}: invalid TOML: {err}") from None
+        raise CaseError(key, f"{path}: invalid TOML: {err}{where}") from None
 
 
 def _deep_merge(base: dict, top: dict) -> dict:
@@ -53,7 +57,7 @@ def load_raw(path: str | Path, _chain: tuple = ()) -> dict:
     if len(_chain) >= MAX_INCLUDE_DEPTH:
         raise CaseError("include", f"nested more than {MAX_INCLUDE_DEPTH} files deep "
                         f"(from {_chain[0].name})")
-    raw = _read_toml(path)
+    raw = _read_toml(path, _chain[-1] if _chain else None)
     includes = raw.pop("include", [])
     if isinstance(includes, str):
         includes = [includes]

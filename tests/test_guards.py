@@ -41,6 +41,10 @@ def test_an_include_cycle_is_refused_naming_include(root, tmp_path):
     r = _fvsolver(root, "run", str(tmp_path / "a.toml"), "--out", str(out))
     _refused(r, "include")
     assert "a.toml -> b.toml -> a.toml" in r.stderr and not out.exists()
+    (tmp_path / "gone.toml").write_text('include = "nonexistent.toml"\n')
+    r = _fvsolver(root, "run", str(tmp_path / "gone.toml"), "--out", str(out))
+    _refused(r, "include")
+    assert "nonexistent.toml (included by" in r.stderr and not out.exists()
     (tmp_path / "self.toml").write_text('include = "self.toml"\n')
     _refused(_fvsolver(root, "run", str(tmp_path / "self.toml"), "--out", str(out)),
              "include")
