@@ -109,8 +109,24 @@ class Case:
         return sweep_points(self.sweep)
 
 
+def _key_parts(key: str) -> list[str]:
+    """The parts of a dotted key, with TOML's quoting: ``optimize.variables."robots.gaps"``
+    is optimize / variables / robots.gaps."""
+    if '"' not in key and "'" not in key:
+        return key.split(".")
+    try:
+        node = tomllib.loads(f"{key} = 0")
+    except tomllib.TOMLDecodeError:
+        raise CaseError("--set", f"not a dotted key: {key!r}") from None
+    parts = []
+    while isinstance(node, dict):
+        (name, node), = node.items()
+        parts.append(name)
+    return parts
+
+
 def _set_dotted(raw: dict, key: str, value: Any) -> None:
-    parts = key.split(".")
+    parts = _key_parts(key)
     node = raw
     for p in parts[:-1]:
         nxt = node.setdefault(p, {})
@@ -132,7 +148,7 @@ def apply_overrides(raw: dict, overrides: dict[str, Any] | None) -> None:
 
 def _has_dotted(raw: dict, key: str) -> bool:
     node = raw
-    for p in key.split("."):
+    for p in _key_parts(key):
         if not isinstance(node, dict) or p not in node:
             return False
         node = node[p]
@@ -179,6 +195,7 @@ def _build(raw: dict, explicit: dict) -> Case:
     def trial(key, v):  # each value must make a valid case on its own
         t = copy.deepcopy(raw)
         t.pop("sweep", None)
+        t.pop("optimize", None)  # (checked once below, naming its own keys)
         _set_dotted(t, key, v)
         _build(t, explicit=t)
 

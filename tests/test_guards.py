@@ -364,3 +364,17 @@ def test_a_server_that_is_not_dask_is_given_up_in_bounded_time(root, tmp_path):
         server.close()
     _refused(r, "--scheduler")
     assert took < 60, took
+
+
+def test_a_quoted_dotted_key_on_the_command_line_names_its_own_key(root, tmp_path):
+    """--set 'optimize.variables."robots.theta_deg"=[90, 0]': the quoted part is one key (it
+    was split at its dot), and the bad bounds are named as the optimiser's key (they were
+    blamed on the case's sweep)."""
+    out = tmp_path / "o"
+    r = _fvsolver(root, "optimize", "cases/capillary_optimize.toml", "--set",
+                  'optimize.variables."robots.theta_deg"=[90, 0]', "--out", str(out))
+    _refused(r, "optimize.variables.robots.theta_deg")
+    assert "low < high" in r.stderr and not out.exists()
+    r = _fvsolver(root, "optimize", "cases/capillary_optimize.toml", "--set",
+                  'optimize.variables."robots.theta_deg=[90, 0]', "--out", str(out))
+    _refused(r, "--set")
