@@ -17,13 +17,18 @@ import copy
 import json
 import logging
 import math
-import tomllib
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
 from .backends import check_case as check_backend
-from .case_toml import load_raw  # noqa: F401  (part of this module's API)
+from .case_toml import (  # noqa: F401  (load_raw, apply_overrides, parse_override: API)
+    _has_dotted,
+    _set_dotted,
+    apply_overrides,
+    load_raw,
+    parse_override,
+)
 from .errors import CaseError, GeometryError
 from .params import parse_sweep, rows, section, sweep_points
 from .registries import SCHEMES, VESSELS
@@ -107,52 +112,6 @@ class Case:
     def sweep_points(self) -> list[dict[str, Any]]:
         """The cartesian product of the sweep table, as a list of {dotted_key: value}."""
         return sweep_points(self.sweep)
-
-
-def _key_parts(key: str) -> list[str]:
-    """The parts of a dotted key, with TOML's quoting: ``optimize.variables."robots.gaps"``
-    is optimize / variables / robots.gaps."""
-    if '"' not in key and "'" not in key:
-        return key.split(".")
-    try:
-        node = tomllib.loads(f"{key} = 0")
-    except tomllib.TOMLDecodeError:
-        raise CaseError("--set", f"not a dotted key: {key!r}") from None
-    parts = []
-    while isinstance(node, dict):
-        (name, node), = node.items()
-        parts.append(name)
-    return parts
-
-
-def _set_dotted(raw: dict, key: str, value: Any) -> None:
-    parts = _key_parts(key)
-    node = raw
-    for p in parts[:-1]:
-        nxt = node.setdefault(p, {})
-        if not isinstance(nxt, dict):
-            raise CaseError(key, f"'{p}' is not a section")
-        node = nxt
-    node[parts[-1]] = value
-
-
-def apply_overrides(raw: dict, overrides: dict[str, Any] | None) -> None:
-    """``--set`` overrides into a raw case, in place: ``sweep.<dotted key>`` is one swept
-    key (its dots are the swept key's own), every other key a dotted path."""
-    for key, value in (overrides or {}).items():
-        if key.startswith("sweep."):
-            raw.setdefault("sweep", {})[key[len("sweep."):]] = value
-        else:
-            _set_dotted(raw, key, value)
-
-
-def _has_dotted(raw: dict, key: str) -> bool:
-    node = raw
-    for p in _key_parts(key):
-        if not isinstance(node, dict) or p not in node:
-            return False
-        node = node[p]
-    return True
 
 
 def _vessel_class(kind: Any):
@@ -342,24 +301,6 @@ def _check_robot_capacity(case: Case) -> None:
         raise CaseError("robots.count", f"{r.count} robots of radius {r.radius:g} m do not "
                         f"fit in the vessel's {box:.3g} m^3 box (at most {capacity} by "
                         "volume)")
-
-
-def parse_override(text: str) -> tuple[str, Any]:
-    """Parse ``KEY=VALUE`` where VALUE is a TOML literal (bare words are taken as strings)."""
-    if "=" not in text:
-        raise CaseError("--set", f"expected KEY=VALUE (got {text!r})")
-    key, value = text.split("=", 1)
-    key = key.strip()
-    if key.startswith('sweep.'):
-        key = "sweep." + key[len("sweep."):].strip().strip('"')
-    try:
-        parsed = tomllib.loads(f"v = {value}")["v"]
-    except tomllib.TOMLDecodeError:
-        if value.strip().replace("_", "").isalnum():
-            parsed = value.strip()
-        else:
-            raise CaseError(key, f"value is not a TOML literal: {value!r}") from None
-    return key, parsed
 
 
 def case_from_dict(raw: dict, overrides: dict[str, Any] | None = None) -> Case:

@@ -1,11 +1,12 @@
 """Reading case files: TOML text -> a raw case dict, with its ``include``d files merged
-(the including file wins)."""
+(the including file wins); dotted-key overrides (``--set KEY=VALUE``) into a raw case."""
 
 from __future__ import annotations
 
 import copy
 import tomllib
 from pathlib import Path
+from typing import Any
 
 from .errors import CaseError
 
@@ -69,3 +70,67 @@ def load_raw(path: str | Path, _chain: tuple = ()) -> dict:
             raise CaseError("include", f"must be a path string (got {inc!r})")
         merged = _deep_merge(merged, load_raw(path.parent / inc, (*_chain, key)))
     return _deep_merge(merged, raw)
+
+
+def _key_parts(key: str) -> list[str]:
+    """The parts of a dotted key, with TOML's quoting: ``optimize.variables."robots.gaps"``
+    is optimize / variables / robots.gaps."""
+    if '"' not in key and "'" not in key:
+        return key.split(".")
+    try:
+        node = tomllib.loads(f"{key} = 0")
+    except tomllib.TOMLDecodeError:
+        raise CaseError("--set", f"not a dotted key: {key!r}") from None
+    parts = []
+    while isinstance(node, dict):
+        (name, node), = node.items()
+        parts.append(name)
+    return parts
+
+
+def _set_dotted(raw: dict, key: str, value: Any) -> None:
+    parts = _key_parts(key)
+    node = raw
+    for p in parts[:-1]:
+        nxt = node.setdefault(p, {})
+        if not isinstance(nxt, dict):
+            raise CaseError(key, f"'{p}' is not a section")
+        node = nxt
+    node[parts[-1]] = value
+
+
+def apply_overrides(raw: dict, overrides: dict[str, Any] | None) -> None:
+    """``--set`` overrides into a raw case, in place: ``sweep.<dotted key>`` is one swept
+    key (its dots are the swept key's own), every other key a dotted path."""
+    for key, value in (overrides or {}).items():
+        if key.startswith("sweep."):
+            raw.setdefault("sweep", {})[key[len("sweep."):]] = value
+        else:
+            _set_dotted(raw, key, value)
+
+
+def _has_dotted(raw: dict, key: str) -> bool:
+    node = raw
+    for p in _key_parts(key):
+        if not isinstance(node, dict) or p not in node:
+            return False
+        node = node[p]
+    return True
+
+
+def parse_override(text: str) -> tuple[str, Any]:
+    """Parse ``KEY=VALUE`` where VALUE is a TOML literal (bare words are taken as strings)."""
+    if "=" not in text:
+        raise CaseError("--set", f"expected KEY=VALUE (got {text!r})")
+    key, value = text.split("=", 1)
+    key = key.strip()
+    if key.startswith('sweep.'):
+        key = "sweep." + key[len("sweep."):].strip().strip('"')
+    try:
+        parsed = tomllib.loads(f"v = {value}")["v"]
+    except tomllib.TOMLDecodeError:
+        if value.strip().replace("_", "").isalnum():
+            parsed = value.strip()
+        else:
+            raise CaseError(key, f"value is not a TOML literal: {value!r}") from None
+    return key, parsed

@@ -42,7 +42,7 @@ def test_the_readme_study_line_counts_what_the_study_plans(root):
     from fvsolver.study import plan
 
     text = (root / "README.md").read_text()
-    m = re.search(r"\$ \.venv/bin/fvsolver run cases/capillary_theta\.toml.*\n"
+    m = re.search(r"\$ \.venv/bin/fvsolver run cases/capillary_theta\.toml[^`]*?\n"
                   r"capillary_theta: (\d+) points \((\d+) solved, 0 finished before, 0 "
                   r"failed\), (\d+) Stokes solves", text)
     assert m, "the study example is missing"
