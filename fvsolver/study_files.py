@@ -13,6 +13,14 @@ from .pipeline import point_name
 from .summary import profile_title
 
 
+def study_label(case, folder: Path) -> str:
+    """What a study's figures call it: its folder's name (what --out named; by default the
+    case's name), with the case's name beside it when they differ (the same case run twice
+    with other keys into two folders: two studies a reader must tell apart)."""
+    name = Path(folder).name
+    return case.name if name == case.name else f"{name} ({case.name})"
+
+
 def _slices(finished, folder: Path) -> list:
     """[(point, slice)] of the finished points whose slice.npz exists."""
     out = []
@@ -31,7 +39,7 @@ def vein_files(out: Path, case, finished, runs, folder: Path, first) -> list[Pat
     from .post import profile_rows
 
     named = [(point_name(v), d) for v, d in runs]
-    title = profile_title(first, case.name)
+    title = profile_title(first, study_label(case, folder))
     written = [write_csv(out / "profiles.csv", profile_rows(named))]
     if not case.output.plots:
         return written
@@ -65,7 +73,7 @@ def capillary_files(out: Path, case, finished, runs, folder: Path,
                                                     out / f"relative_power_{layout}.png"))
         if other is not None:
             written.append(power_comparison_figure(
-                {case.name: table, other[0]: other[1]}, layout,
+                {study_label(case, folder): table, other[0]: other[1]}, layout,
                 out / f"power_vs_{other[0]}_{layout}.png"))
         panels = {}
         speeds = sorted({p.case.flow.mean_speed for p in finished})
@@ -80,7 +88,7 @@ def capillary_files(out: Path, case, finished, runs, folder: Path,
                     sl, f"theta = {r.theta_deg:g} deg, {p.case.flow.mean_speed * 1e3:g} mm/s")
         if panels:
             written.append(concentration_panels(panels, out / f"concentration_panels_{layout}.png",
-                                                f"{case.name}: {layout} spacing"))
+                                                f"{study_label(case, folder)}: {layout} spacing"))
     return written
 
 
@@ -102,10 +110,11 @@ def cell_robot_files(out: Path, case, finished, runs, folder: Path) -> list[Path
     written = [write_csv(out / "uptake_vs_gap.csv", rows)]
     if not case.output.plots:
         return written
+    label = study_label(case, folder)
     written.append(gap_uptake_figure(rows, out / "uptake_vs_gap.png",
-                                     f"{case.name}: a robot's uptake beside a red cell"))
+                                     f"{label}: a robot's uptake beside a red cell"))
     slices = [(p.case.geometry.gap, sl) for p, sl in _slices(finished, folder)]
     if slices:
-        title = f"{case.name}: O2 around an absorbing robot beside a red cell"
+        title = f"{label}: O2 around an absorbing robot beside a red cell"
         written.append(cell_robot_figure(slices, out / "concentration_slices.png", title))
     return written

@@ -111,3 +111,16 @@ def test_the_loops_figures_mark_the_paper_apart_and_name_the_capillary(figures, 
     loop_figures.power_figure(result, tmp_path / "p.png")
     labels = figures[1].axes[0].get_legend_handles_labels()[1]
     assert "body capillary" in labels
+
+
+def test_a_study_renamed_by_its_folder_is_called_by_it():
+    """The same case run into two folders (say with and without red cells) made figures
+    titled alike; each is now called by its folder, the case's name beside it."""
+    from pathlib import Path
+
+    from fvsolver.case import case_from_dict
+    from fvsolver.study_files import study_label
+
+    case = case_from_dict({"name": "capillary_theta"})
+    assert study_label(case, Path("output/capillary_theta")) == "capillary_theta"
+    assert study_label(case, Path("output/theta_rbc")) == "theta_rbc (capillary_theta)"
