@@ -1,10 +1,11 @@
-"""The README's worked examples, generated from real runs (so they cannot go stale).
+"""The README's worked examples and docs/loop.md's tables, generated from real runs (so they
+cannot go stale).
 
-    python docs/generate.py            rerun the quick examples, rewrite README.md
-    python docs/generate.py --all      also the study and the optimiser (~20 min)
+    python docs/generate.py            rerun the quick examples, rewrite the files
+    python docs/generate.py --all      also the study and the optimiser (~5 min)
     python docs/generate.py --check    rerun the quick examples, report what differs
 
-A console block of README.md is a fenced ``console`` block whose first line is
+A console block (of README.md or docs/loop.md) is a fenced ``console`` block whose first line is
 ``$ .venv/bin/fvsolver ARGS``: the command is run from a scratch folder that links the
 checkout's ``cases`` and ``geometries`` (so ``output/...`` in what it prints is the same as a
 reader's), with the output it prints (stderr and stdout, in order) as the block's body.
@@ -90,57 +91,141 @@ def capillary_paragraph(scratch: Path) -> str:
             "per unit inlet concentration and power at\nc_in = c_lung = 7e22 molecules/m^3.\n")
 
 
-#: generated paragraphs: name -> (the command whose run it reads, the function making it)
-PARAGRAPHS = {"capillary": ("run cases/capillary.toml", capillary_paragraph)}
+#: the loop's open choices, as in docs/loop.md's table: (label, --set overrides)
+LOOP_CHOICES = [
+    ("paper's parameters (default)", {}),
+    ('`loop.transit = "cell"`', {"loop.transit": "cell"}),
+    ("`loop.lung_capillary_time = 0`", {"loop.lung_capillary_time": 0.0}),
+    ("`loop.venous_ratio = 1`", {"loop.venous_ratio": 1.0}),
+    ("`loop.small_diameter = 2e-3`", {"loop.small_diameter": 2e-3}),
+    ("`loop.period = 64.8` (5 L/min)", {"loop.period": 64.8}),
+    ("`loop.capillary_time = 0.5`", {"loop.capillary_time": 0.5}),
+    ("`loop.capillary_time = 2`", {"loop.capillary_time": 2.0}),
+    ("`tissue.power_max = 1.6e3` (0.4x)", {"tissue.power_max": 1.6e3}),
+]
 
 
-def generate(text: str, *, long: bool = False) -> tuple[dict, dict]:
-    """Fresh runs of the console blocks of ``text`` (long ones only with ``long``) and of
-    its paragraphs: ({command: what it printed}, {paragraph name: its text})."""
+def _loop_rows(over: dict) -> dict:
+    from fvsolver.loop import load_loop_case, run_loop
+
+    case = load_loop_case(ROOT / "cases" / "circulation.toml",
+                          {"loop.placements": ["circulating"], **over})
+    return {r["robots"]: r for r in run_loop(case).scenario_rows()}
+
+
+def loop_choices_table(_scratch: Path) -> str:
+    """docs/loop.md's table of table "power" under each open choice of the loop."""
+    from fvsolver.loop.report import PAPER_POWER
+
+    def cells(avg, low, heat):
+        low = "none" if low is None else f"{low * 1e12:.0f}"
+        return [f"{avg * 1e12:.0f}", low, f"{heat:.1f}"]
+
+    head = ["run"] + [f"{k} {n}" for n in ("1e10", "1e11", "1e12")
+                      for k in ("avg", "min", "heat")]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    paper = [x for n in (1e10, 1e11, 1e12) for x in cells(*PAPER_POWER[n][:2], 0.0)]
+    for i, n in enumerate((1e10, 1e11, 1e12)):
+        paper[3 * i + 2] = f"{PAPER_POWER[n][2]:g}"
+    lines.append("| **paper** | " + " | ".join(paper) + " |")
+    for label, over in LOOP_CHOICES:
+        rows = _loop_rows(over)
+        vals = [x for n in (1e10, 1e11, 1e12) for x in cells(
+            rows[n]["average_power"], rows[n]["minimum_power"], rows[n]["dissipation"])]
+        lines.append(f"| {label} | " + " | ".join(vals) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def loop_paper_table(_scratch: Path) -> str:
+    """docs/loop.md's table of our table "power" beside the paper's, with the differences."""
+    from fvsolver.loop.report import PAPER_POWER
+
+    rows = _loop_rows({})
+    lines = ["| number | paper | ours | difference | within 5 % |", "|---|---|---|---|---|"]
+    within = 0
+    for n in (1e10, 1e11, 1e12):
+        avg, low, heat = PAPER_POWER[n]
+        ours = rows[n]
+        for name, theirs, mine, unit, scale in (
+                ("average", avg, ours["average_power"], "pW", 1e12),
+                ("minimum", low, ours["minimum_power"], "pW", 1e12),
+                ("heat", heat, ours["dissipation"], "W", 1.0)):
+            if theirs is None:
+                lines.append(f"| {n:.0e} {name} | none | "
+                             f"{'none' if mine is None else f'{mine * scale:.0f} {unit}'} | | "
+                             "yes (not counted) |")
+                continue
+            d = mine / theirs - 1
+            within += abs(d) <= 0.05
+            fmt = ".0f" if unit == "pW" else ".1f"
+            lines.append(f"| {n:.0e} {name} | {theirs * scale:g} {unit} | "
+                         f"{mine * scale:{fmt}} {unit} | {100 * d:+.1f} % | "
+                         f"{'yes' if abs(d) <= 0.05 else 'no'} |")
+    return "\n".join(lines) + f"\n\nSo the 5 % goal is met for {within} of the 8 numbers.\n"
+
+
+#: generated paragraphs: name -> (file, the command whose run it reads or None, the function
+#: making it from the scratch folder)
+PARAGRAPHS = {"capillary": (README, "run cases/capillary.toml", capillary_paragraph),
+              "loop-paper": (ROOT / "docs" / "loop.md", None, loop_paper_table),
+              "loop-choices": (ROOT / "docs" / "loop.md", None, loop_choices_table)}
+FILES = (README, ROOT / "docs" / "loop.md")
+
+
+def generate(texts: dict, *, long: bool = False) -> tuple[dict, dict]:
+    """Fresh runs of the console blocks of ``texts`` ({file: text}; long ones only with
+    ``long``) and of their paragraphs: ({command: what it printed}, {name: its text})."""
     printed, paragraphs = {}, {}
     with scratch_folder() as tmp:
         scratch = Path(tmp)
-        for m in BLOCK.finditer(text):
-            command = m.group(1)
-            if long or not any(c in command for c in LONG):
-                printed[command] = run(command, scratch)
-        for name, (command, make) in PARAGRAPHS.items():
-            if f"{COMMAND}{command}" in printed:
+        for text in texts.values():
+            for m in BLOCK.finditer(text):
+                command = m.group(1)
+                if command not in printed and (long or not any(c in command for c in LONG)):
+                    printed[command] = run(command, scratch)
+        for name, (path, command, make) in PARAGRAPHS.items():
+            if path in texts and (command is None or f"{COMMAND}{command}" in printed):
                 paragraphs[name] = make(scratch)
     return printed, paragraphs
 
 
 def apply(text: str, printed: dict, paragraphs: dict) -> str:
     """``text`` with the console blocks of the commands in ``printed`` and the paragraphs
-    in ``paragraphs`` replaced (applied to the file as it is when the runs end)."""
+    in ``paragraphs`` it has replaced (applied to the file as it is when the runs end)."""
     text = BLOCK.sub(lambda m: f"```console\n{m.group(1)}\n{printed[m.group(1)]}```"
                      if m.group(1) in printed else m.group(0), text)
     for name, body in paragraphs.items():
         start, end = f"<!-- generated: {name} -->\n", f"<!-- end: {name} -->"
-        i, j = text.index(start) + len(start), text.index(end)
-        text = text[:i] + body + text[j:]
+        if start in text:
+            i, j = text.index(start) + len(start), text.index(end)
+            text = text[:i] + body + text[j:]
     return text
 
 
-def differences(old: str, new: str) -> list[str]:
+def differences(old: str, new: str, name="README.md") -> list[str]:
     """Lines of ``old`` that differ from ``new`` once normalised (what a check reports)."""
     import difflib
 
     a, b = normalised(old).splitlines(), normalised(new).splitlines()
-    return [line for line in difflib.unified_diff(a, b, "README.md", "a fresh run", n=0,
+    return [line for line in difflib.unified_diff(a, b, str(name), "a fresh run", n=0,
                                                   lineterm="")]
 
 
 def main(argv: list[str]) -> int:
-    printed, paragraphs = generate(README.read_text(), long="--all" in argv)
-    old = README.read_text()
-    new = apply(old, printed, paragraphs)
+    printed, paragraphs = generate({f: f.read_text() for f in FILES}, long="--all" in argv)
+    diff = []
+    for f in FILES:
+        old = f.read_text()
+        new = apply(old, printed, paragraphs)
+        if "--check" in argv:
+            diff += differences(old, new, f.relative_to(ROOT))
+        else:
+            f.write_text(new)
     if "--check" in argv:
-        diff = differences(old, new)
-        print("\n".join(diff) if diff else f"README.md is current ({len(printed)} examples)")
+        print("\n".join(diff) if diff else f"current ({len(printed)} examples, "
+              f"{len(paragraphs)} generated parts)")
         return 1 if diff else 0
-    README.write_text(new)
-    print(f"README.md: {len(printed)} examples regenerated")
+    print(f"{len(printed)} examples and {len(paragraphs)} parts regenerated")
     return 0
 
 

@@ -28,14 +28,15 @@ def test_normalising_keeps_every_number_but_times_and_the_limit(root):
 
 @pytest.mark.slow
 def test_the_readme_examples_are_what_the_commands_print(root):
-    """The capillary run (with its paragraph) and the loop, rerun: every number the same
-    but the times (a drift fails here: run `python docs/generate.py`)."""
+    """The capillary run (with its paragraph), the loop and docs/loop.md's tables, rerun:
+    every number the same but the times (a drift fails here: `python docs/generate.py`)."""
     gen = _generator(root)
-    old = gen.README.read_text()
-    printed, paragraphs = gen.generate(old)
-    assert len(printed) >= 2 and paragraphs
-    diff = gen.differences(old, gen.apply(old, printed, paragraphs))
-    assert not diff, "README.md is stale (python docs/generate.py):\n" + "\n".join(diff)
+    texts = {f: f.read_text() for f in gen.FILES}
+    printed, paragraphs = gen.generate(texts)
+    assert len(printed) >= 2 and len(paragraphs) == len(gen.PARAGRAPHS)
+    diff = [line for f, old in texts.items()
+            for line in gen.differences(old, gen.apply(old, printed, paragraphs), f.name)]
+    assert not diff, "stale (python docs/generate.py):\n" + "\n".join(diff)
 
 
 def test_the_readme_study_line_counts_what_the_study_plans(root):

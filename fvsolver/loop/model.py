@@ -86,13 +86,15 @@ class Trajectory:
     segment: np.ndarray
     average_power: float | None  # W, over the robot's time with robots present
     minimum_power: float | None  # W
-    dissipation: float  # W, all robots' full reaction energy
+    dissipation: float  # W: (e/6) x (robot_uptake + the lung's robots' uptake)
     robot_uptake: float  # molecules/s, all robots
     tissue_uptake: float  # molecules/s
     tissue_relative_power: float  # time-average of P_t / P_max over the capillary
     lost: float  # molecules/s: Q [G(c_lung) - G(c_end)]
     balance_relative_error: float
     capillary_span: tuple  # (t0, t1) of the body capillary on the t axis
+    robots_held: float = 0.0  # robots in the integrated blood at any time
+    robots_in_lung: float = 0.0  # robots in a lung capillary at any time (circulating)
 
     def at(self, t: float) -> float:
         """Plasma concentration at time ``t`` (linear between samples)."""
@@ -124,13 +126,15 @@ def solve_scenario(case, segments, scenario: Scenario, *, subdivide: int = 1) ->
     cap = next(s for s in segments if s.capillary)
     if on_capillaries:  # robots per unit capillary volume, nu / capillary_fraction
         run, density = [cap], scenario.robots / (lp.capillary_fraction * lp.blood_volume)
-        period = cap.blood_time
+        period, in_lung = cap.blood_time, 0.0
     else:  # robots cross every section at N / T_r: N / (T_r Q) per unit blood volume flowing
         run = list(segments)
         # a robot's loop period: the modelled segments plus the lung capillary
         period = sum(s.blood_time / _clock_ratio(case, s, "circulating") for s in segments)
-        period += lp.lung_capillary_time / _clock_ratio(case, cap, "circulating")
+        lung = lp.lung_capillary_time / _clock_ratio(case, cap, "circulating")
+        period += lung
         density = scenario.robots / (period * Q)
+        in_lung = scenario.robots * lung / period  # robots in a lung capillary at any time
     k = density * k1  # the robot sink on the plasma, dG/dtau = -k c - ..., on every segment run
     c0 = lp.c_lung
     scale_e = k1 * c0 * lp.period
@@ -175,6 +179,12 @@ def solve_scenario(case, segments, scenario: Scenario, *, subdivide: int = 1) ->
     # over its time in what was integrated (the loop, or the capillary it is anchored in)
     robot_rate = density * Q * E
     tissue_rate = Q * U
+    # the robots the integrated blood holds at any time (all but those in the lung, or, in
+    # capillaries, those at that density in the blood a capillary transit holds), and the
+    # heat: every robot's full reaction energy on what it takes, (e/6) x (the loop's robot
+    # uptake + the robots in the lung capillary at c_lung, oxygen the lung replaces)
+    held = density * Q * t
+    heat = ox.energy_per_glucose / 6 * (robot_rate + in_lung * k1 * c0)
     lost = Q * float(blood.F(c0) - blood.F(c_end))
     err = abs(lost - robot_rate - tissue_rate) / max(lost, 1e-300)
     if lost > 0 and err > max(1e-8, 1e3 * lp.rtol):
@@ -187,6 +197,6 @@ def solve_scenario(case, segments, scenario: Scenario, *, subdivide: int = 1) ->
         avg = minimum = None
     tissue_rel = float(y[3] / (span[1] - span[0]))
     return Trajectory(scenario, t_all, c_all, blood.saturation(c_all), power, seg_all,
-                      avg, minimum, (avg or 0.0) * scenario.robots / ox.efficiency,
-                      robot_rate, tissue_rate, tissue_rel, lost, err, span)
+                      avg, minimum, heat, robot_rate, tissue_rate, tissue_rel, lost, err, span,
+                      held, in_lung)
 

@@ -133,6 +133,7 @@ def _power_row(case, tr: Trajectory) -> dict:
            "minimum_power": None if depleted else tr.minimum_power,
            "final_power": float(tr.power[-1]) if tr.scenario.robots > 0 else None,
            "dissipation": tr.dissipation, "robot_uptake": tr.robot_uptake,
+           "robots_held": tr.robots_held, "robots_in_lung": tr.robots_in_lung,
            "tissue_uptake": tr.tissue_uptake,
            "tissue_relative_power": tr.tissue_relative_power,
            "c_end": float(tr.c[-1]), "saturation_end": float(tr.saturation[-1]),

@@ -184,8 +184,10 @@ def test_loop_command_writes_the_table_and_refuses_bad_input(tmp_path, root):
     assert rows[1e12]["minimum_power"] is None  # depleted before the lung: the paper's "none"
     assert rows[1e10]["average_power"] > rows[1e11]["average_power"] > rows[1e12][
         "average_power"]
-    for s in d["loop"]["scenarios"]:
-        assert s["dissipation"] == pytest.approx(s["average_power"] * s["robots"] / 0.5)
+    for s in d["loop"]["scenarios"]:  # the paper's rule, plus the lung's robots above it
+        lung = s["robots_in_lung"] * (586.2e-12 - s["average_power"]) / 0.5
+        assert s["dissipation"] == pytest.approx(
+            s["average_power"] * s["robots"] / 0.5 + lung, rel=1e-3)
     header = (tmp_path / "loop" / "loop.csv").read_text().splitlines()[0].split(",")
     assert header[:2] == ["time", "part"] and "power_1e+12" in header
     for f in ("power.png", "oxygen.png", "tissue.png", "capillary.png", "capillary.csv"):
@@ -269,3 +271,27 @@ def test_power_falls_and_heat_grows_with_the_robot_number(tmp_path, root):
     written = result.write(tmp_path / "out")
     assert tmp_path / "out" / "power_vs_robots.png" in written
     assert _label(3e10) == r"$3 \times 10^{10}$ robots" and _label(1e12) == "$10^{12}$ robots"
+
+
+@pytest.mark.parametrize("over", [{}, {"loop.transit": "cell"},
+                                  {"loop.capillary_fraction": 1 / 60}])
+def test_the_heat_is_the_oxygen_the_robots_take_times_its_energy(over):
+    """For every placement: heat = (e/6) x (the loop's robot uptake, which the oxygen
+    balance checks, + the lung capillary's robots at c_lung); = average power x the robots
+    held / f.  Anchored in capillaries at the paper's 5 % the loop's capillary holds a third
+    of them (it reported the heat of all: 446 W at 1e12 where 149 W of oxygen went); at
+    capillary_fraction = 1 s / 60 s, all of them."""
+    case = _case(**over)
+    result = run_loop(case)
+    e6 = case.oxygen.energy_per_glucose / 6
+    k1 = 4 * math.pi * case.oxygen.diffusivity * case.loop.robot_radius
+    for tr in result.circulating[1:] + result.capillaries:
+        lung = tr.robots_in_lung * k1 * case.loop.c_lung
+        assert tr.dissipation == pytest.approx(e6 * (tr.robot_uptake + lung), rel=1e-12)
+        assert tr.dissipation - e6 * lung == pytest.approx(
+            tr.average_power * tr.robots_held / case.oxygen.efficiency, rel=1e-9)
+        assert tr.robot_uptake == pytest.approx(tr.lost - tr.tissue_uptake, rel=1e-7)
+    for tr in result.capillaries:
+        share = case.loop.capillary_time / (case.loop.capillary_fraction * case.loop.period)
+        assert tr.robots_in_lung == 0
+        assert tr.robots_held == pytest.approx(min(share, 1.0) * tr.scenario.robots, rel=1e-9)
