@@ -33,9 +33,13 @@ COMMAND = "$ .venv/bin/fvsolver "
 #: examples too long to rerun on every check: the study and the optimiser
 LONG = ("run cases/capillary_theta.toml", "optimize cases/capillary_optimize.toml")
 BLOCK = re.compile(r"```console\n(\$ \.venv/bin/fvsolver [^\n]*)\n(.*?)```", re.S)
-# what differs between runs: durations, the machine's memory limit, a study's progress
+# what differs between runs: durations, the machine's memory limit, a study's progress, and
+# residuals and balance errors at round-off (below 1e-8: their digits move with the memory
+# alignment of numpy's SIMD sums, 1.216e-12 here and 1.220e-12 in a fresh environment)
 _VARIABLE = [(re.compile(r"\b\d+(\.\d+)? s\b"), "<t> s"),
-             (re.compile(r"\(limit [0-9.]+ GB\)"), "(limit <m> GB)")]
+             (re.compile(r"\(limit [0-9.]+ GB\)"), "(limit <m> GB)"),
+             (re.compile(r"(residual|balance error) -?\d(\.\d+)?e-(0?9|[1-9]\d)\b"),
+              r"\1 <round-off>")]
 _PROGRESS = re.compile(r"^\d+/\d+ (points|evaluations) .*$\n?", re.M)
 
 
@@ -164,11 +168,35 @@ def loop_paper_table(_scratch: Path) -> str:
     return "\n".join(lines) + f"\n\nSo the 5 % goal is met for {within} of the 8 numbers.\n"
 
 
+def loop_limits_table(_scratch: Path) -> str:
+    """docs/loop.md's table of cases/circulation_limits.toml: every limit for 1e12 robots."""
+    from fvsolver.loop import load_loop_case, run_loop
+
+    case = load_loop_case(ROOT / "cases" / "circulation_limits.toml")
+    res = run_loop(case)
+    free = next(tr for tr in res.circulating if tr.scenario.robots == 1e12)
+
+    def pw(v):
+        return "none" if v is None else f"{v * 1e12:.0f} pW"
+
+    lines = ["| 1e12 robots | average per robot | minimum (active circuit) | power at the "
+             "loop's end | heat | plasma at the loop's end |", "|---|---|---|---|---|---|",
+             f"| unlimited | {pw(free.average_power)} | none | {pw(free.power[-1])} | "
+             f"{free.dissipation:.1f} W | {free.c[-1]:.2e} |"]
+    for r in res.limited:
+        row = r.row(case)
+        lines.append(f"| {row['limit']} | {pw(row['average_power'])} | "
+                     f"{pw(row['minimum_power'])} | {pw(row['final_power'])} | "
+                     f"{row['dissipation']:.1f} W | {row['c_end']:.2e} |")
+    return "\n".join(lines) + "\n"
+
+
 #: generated paragraphs: name -> (file, the command whose run it reads or None, the function
 #: making it from the scratch folder)
 PARAGRAPHS = {"capillary": (README, "run cases/capillary.toml", capillary_paragraph),
               "loop-paper": (ROOT / "docs" / "loop.md", None, loop_paper_table),
-              "loop-choices": (ROOT / "docs" / "loop.md", None, loop_choices_table)}
+              "loop-choices": (ROOT / "docs" / "loop.md", None, loop_choices_table),
+              "loop-limits": (ROOT / "docs" / "loop.md", None, loop_limits_table)}
 FILES = (README, ROOT / "docs" / "loop.md")
 
 

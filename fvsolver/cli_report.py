@@ -53,6 +53,12 @@ def print_loop(case, result) -> None:
         if v["robots"] > 0:
             print(f"  {v['robots']:.0e} robots: c = {v['c']:.3e} where a "
                   f"{v['diameter'] * 1e3:.2f} mm vein starts (t = {v['time']:.1f} s)")
+    if result.limited:
+        print(f"  {'limited robots':<42} {'robots':>6}  {'average':>8}  {'min (on)':>8}  "
+              f"{'heat':>7}  {'c_end':>9}")
+    for r in (x.row(case) for x in result.limited):
+        print(f"  {r['limit']:<42} {r['robots']:6.0e}  {pw(r['average_power']):>8}  "
+              f"{pw(r['minimum_power']):>8}  {r['dissipation']:5.1f} W  {r['c_end']:9.3e}")
 
 
 def placement(values: dict) -> str:

@@ -24,6 +24,8 @@ def test_normalising_keeps_every_number_but_times_and_the_limit(root):
                                     "iterations, <t> s, <t> s loop")
     assert gen.differences("a 74 iterations 1.0 s\n", "a 33 iterations 2.0 s\n")
     assert not gen.differences("a 33 iterations 1.0 s\n", "a 33 iterations 2.0 s\n")
+    assert gen.normalised("residual 1.216e-12, balance error -5.8e-12, residual 2.1e-03") == \
+        "residual <round-off>, balance error <round-off>, residual 2.1e-03"
 
 
 @pytest.mark.slow

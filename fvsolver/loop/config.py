@@ -32,6 +32,7 @@ from ..params import (
     sweep_points,
 )
 from ..sections import OxygenConfig
+from .limits import parse_limits
 
 OXYGEN_KEYS = ("diffusivity", "c_max", "c_half", "hill_n", "hematocrit_systemic",
                "energy_per_glucose", "efficiency")
@@ -105,11 +106,14 @@ class LoopCase:
     tissue: TissueConfig = TissueConfig()
     oxygen: OxygenConfig = field(default_factory=OxygenConfig)
     sweep: tuple = ()  # ((dotted_key, (values...)), ...): a study, one loop run per point
+    limits: tuple = ()  # Limit per [[loop.limits]] table (:mod:`.limits`)
 
     def to_dict(self) -> dict:
         ox = asdict(self.oxygen)
         d = {"name": self.name, "loop": asdict(self.loop), "tissue": asdict(self.tissue),
              "oxygen": {k: ox[k] for k in OXYGEN_KEYS}}
+        if self.limits:
+            d["loop"]["limits"] = [asdict(lim) for lim in self.limits]
         if self.sweep:
             d["sweep"] = {k: list(v) for k, v in self.sweep}
         return d
@@ -156,7 +160,12 @@ def loop_case_from_dict(raw: dict, overrides: dict[str, Any] | None = None) -> L
             if key not in OXYGEN_KEYS:
                 raise CaseError(f"oxygen.{key}", "not a key of the loop model (known: "
                                 f"{', '.join(OXYGEN_KEYS)})")
-    case = LoopCase(name, section("loop", LoopConfig, raw.get("loop", {})),
+    loop_raw = raw.get("loop", {})
+    limits = ()
+    if isinstance(loop_raw, dict) and "limits" in loop_raw:
+        loop_raw = dict(loop_raw)
+        limits = parse_limits(loop_raw.pop("limits"))
+    case = LoopCase(name, section("loop", LoopConfig, loop_raw),
                     section("tissue", TissueConfig, raw.get("tissue", {})),
                     section("oxygen", OxygenConfig, ox_raw))
     if case.tissue.radius <= case.loop.capillary_diameter / 2:
@@ -168,7 +177,7 @@ def loop_case_from_dict(raw: dict, overrides: dict[str, Any] | None = None) -> L
     _check_robot_volume(case)
     sweep = parse_sweep(sweep_raw, ("loop", "tissue", "oxygen"), "oxygen.hematocrit_systemic",
                         lambda key, v: loop_case_from_dict(raw, {key: v}))
-    return replace(case, sweep=sweep)
+    return replace(case, sweep=sweep, limits=limits)
 
 
 def _check_robot_volume(case: LoopCase) -> None:

@@ -155,6 +155,81 @@ def robots_figure(result, path) -> Path:
     return _save(plt, fig, path)
 
 
+def _unlimited(result, n):
+    return next(tr for tr in result.circulating if tr.scenario.robots == n)
+
+
+def _steady(result, n):
+    """The limits without a duty cycle for ``n`` robots (duty cycles: :func:`duty_figure`)."""
+    return [r for r in result.limited if r.robots == n and r.limit.duty_every == 1]
+
+
+def limited_power_figure(result, path) -> Path:
+    """The paper's figure "limited power": per robot number, the power of unlimited robots
+    and of each limit (solid), with each limit's available power (dashed: what one robot
+    would get using all oxygen reaching it); the body capillary shaded."""
+    plt = _plt()
+    numbers = sorted({r.robots for r in result.limited})
+    fig, axes = plt.subplots(1, len(numbers), figsize=(6.5 * len(numbers), 4.2),
+                             squeeze=False)
+    for ax, n in zip(axes[0], numbers):
+        free = _unlimited(result, n)
+        ax.plot(free.t, free.power * 1e12, color="k", label="unlimited")
+        for i, r in enumerate(_steady(result, n)):
+            tr = r.active
+            line, = ax.plot(tr.t, tr.power * 1e12, color=f"C{i}", label=r.limit.name)
+            ax.plot(tr.t, tr.available * 1e12, "--", lw=1, color=line.get_color(),
+                    label=f"available, {r.limit.name}")
+        _capillary_lines(ax, free)
+        ax.set(xlabel="time since leaving the lung [s]", ylabel="robot power [pW]",
+               title=f"Power for {_label(n)}", ylim=(0, None))
+        _legend(ax, len(ax.get_lines()) + 1)
+    return _save(plt, fig, path)
+
+
+def limited_oxygen_figure(result, path) -> Path:
+    """The paper's figure "limited power oxygen": plasma O2 for the same runs."""
+    plt = _plt()
+    numbers = sorted({r.robots for r in result.limited})
+    fig, axes = plt.subplots(1, len(numbers), figsize=(6.5 * len(numbers), 4.2),
+                             squeeze=False)
+    for ax, n in zip(axes[0], numbers):
+        free = _unlimited(result, n)
+        ax.plot(result.circulating[0].t, result.circulating[0].c / 1e22, "k:",
+                label="no robots")
+        ax.plot(free.t, free.c / 1e22, color="k", label="unlimited")
+        for i, r in enumerate(_steady(result, n)):
+            ax.plot(r.active.t, r.active.c / 1e22, color=f"C{i}", label=r.limit.name)
+        _capillary_lines(ax, free)
+        ax.set(xlabel="time since leaving the lung [s]",
+               ylabel="plasma O$_2$ [$10^{22}$ molecules/m$^3$]",
+               title=f"Oxygen for {_label(n)}", ylim=(0, None))
+        _legend(ax, len(ax.get_lines()) + 1)
+    return _save(plt, fig, path)
+
+
+def duty_figure(result, path) -> Path:
+    """Duty cycles over their k circuits in sequence: the plasma O2 of a synchronized cycle
+    (one loop with every robot active, k - 1 without: the blood oscillates) beside an
+    independent one's (every loop with N / k active)."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(9, 4))
+    cycles = [r for r in result.limited if r.limit.duty_every > 1]
+    for i, r in enumerate(cycles):
+        k, period = r.limit.duty_every, r.active.t[-1]
+        loops = [r.active] + [r.idle if r.limit.duty_mode == "synchronized" else r.active] * (
+            k - 1)
+        t = np.concatenate([tr.t + j * period for j, tr in enumerate(loops)])
+        c = np.concatenate([tr.c for tr in loops])
+        ax.plot(t, c / 1e22, color=f"C{i}", label=f"{r.limit.name}: {_label(r.robots)}, "
+                f"{r.limit.duty_mode}, 1 circuit in {k}")
+    ax.set(xlabel="time [s] (circuits in sequence)",
+           ylabel="plasma O$_2$ [$10^{22}$ molecules/m$^3$]",
+           title="Duty cycles: the plasma over their circuits", ylim=(0, None))
+    ax.legend(fontsize=8)
+    return _save(plt, fig, path)
+
+
 def all_figures(result, folder: Path) -> list[Path]:
     out = [power_figure(result, folder / "power.png"),
            oxygen_figure(result, folder / "oxygen.png"),
@@ -164,6 +239,11 @@ def all_figures(result, folder: Path) -> list[Path]:
         out.append(capillary_figure(result, folder / "capillary.png"))
     if len(result.circulating) > 2:  # two robot numbers or more
         out.append(robots_figure(result, folder / "power_vs_robots.png"))
+    if any(r.limit.duty_every == 1 for r in result.limited):
+        out += [limited_power_figure(result, folder / "limited_power.png"),
+                limited_oxygen_figure(result, folder / "limited_oxygen.png")]
+        if any(r.limit.duty_every > 1 for r in result.limited):
+            out.append(duty_figure(result, folder / "duty.png"))
     return out
 
 

@@ -67,8 +67,9 @@ MIN_SAMPLES = 101  # ... and at least this many samples per segment
 @dataclass(frozen=True)
 class Scenario:
     label: str
-    robots: float  # robots in the body
+    robots: float  # robots in the body (active ones: a duty cycle's are set by the caller)
     placement: str = "circulating"  # circulating | capillaries
+    limit: object = None  # a :class:`~fvsolver.loop.limits.Limit`, None: unlimited
 
 
 @dataclass(frozen=True)
@@ -95,6 +96,7 @@ class Trajectory:
     capillary_span: tuple  # (t0, t1) of the body capillary on the t axis
     robots_held: float = 0.0  # robots in the integrated blood at any time
     robots_in_lung: float = 0.0  # robots in a lung capillary at any time (circulating)
+    available: np.ndarray | None = None  # W: a robot's power using all oxygen reaching it
 
     def at(self, t: float) -> float:
         """Plasma concentration at time ``t`` (linear between samples)."""
@@ -135,8 +137,12 @@ def solve_scenario(case, segments, scenario: Scenario, *, subdivide: int = 1) ->
         period += lung
         density = scenario.robots / (period * Q)
         in_lung = scenario.robots * lung / period  # robots in a lung capillary at any time
-    k = density * k1  # the robot sink on the plasma, dG/dtau = -k c - ..., on every segment run
     c0 = lp.c_lung
+    per_molecule = ox.efficiency * ox.energy_per_glucose / 6
+    limit = scenario.limit
+
+    def robot_q(part, tau, c):  # one robot's uptake [molecules/s]
+        return k1 * c if limit is None else limit.uptake(k1, per_molecule, part, tau, c)
     scale_e = k1 * c0 * lp.period
     scale_u = float(blood.F(c0))
     y = np.array([0.0, 0.0, 0.0, 0.0])  # ln(c / c_lung), E / scale_e, U / scale_u, int P_t/P_max
@@ -147,16 +153,22 @@ def solve_scenario(case, segments, scenario: Scenario, *, subdivide: int = 1) ->
         rho = _clock_ratio(case, seg, scenario.placement)
         w = rho * beta * q_max if seg.capillary else 0.0
 
-        def rhs(_, v, w=w):
+        def rhs(tau, v, w=w, part=seg.part):
             c = c0 * math.exp(v[0])
-            sink = k + (w / (c_t + c) if w else 0.0)  # (robots + tissue) uptake per unit c
-            return [-sink / float(blood.dF(c)), k1 * c / scale_e, (sink - k) * c / scale_u,
-                    c / (c_t + c) if w else 0.0]
+            q = robot_q(part, tau, c)
+            # (robots + tissue) uptake per unit c: bounded as c -> 0 (q <= k1 c)
+            robots = density * (k1 if limit is None else q / c if c > 0 else
+                                limit.uptake_fraction * k1)
+            tissue_c = w / (c_t + c) if w else 0.0
+            return [-(robots + tissue_c) / float(blood.dF(c)), q / scale_e,
+                    tissue_c * c / scale_u, c / (c_t + c) if w else 0.0]
 
         duration = seg.blood_time / rho
         if seg.capillary:
             span = (t, t + duration)
         edges = np.linspace(t, t + duration, subdivide + 1)
+        jumps = [x for x in (limit.switch_times if limit else ()) if t < x < t + duration]
+        edges = np.unique(np.concatenate([edges, jumps]))
         for a, b in zip(edges[:-1], edges[1:]):
             sol = solve_ivp(rhs, (a, b), y, method="DOP853", rtol=lp.rtol,
                             atol=lp.rtol * 1e-3, dense_output=True)
@@ -173,8 +185,10 @@ def solve_scenario(case, segments, scenario: Scenario, *, subdivide: int = 1) ->
     t_all, c_all, seg_all = np.concatenate(ts), np.concatenate(cs), np.concatenate(segs)
     c_end = c0 * math.exp(y[0])
     E, U = y[1] * scale_e, y[2] * scale_u
-    per_molecule = ox.efficiency * ox.energy_per_glucose / 6
-    power = per_molecule * k1 * c_all
+    available = per_molecule * k1 * c_all  # a robot using all that reaches it
+    parts = [run[j].part for j in seg_all]
+    power = available if limit is None else per_molecule * np.array(
+        [robot_q(p, tau, c) for p, tau, c in zip(parts, t_all, c_all)])
     # all robots' uptake rate: (robots per blood volume flowing) x Q x one robot's uptake
     # over its time in what was integrated (the loop, or the capillary it is anchored in)
     robot_rate = density * Q * E
@@ -184,7 +198,7 @@ def solve_scenario(case, segments, scenario: Scenario, *, subdivide: int = 1) ->
     # heat: every robot's full reaction energy on what it takes, (e/6) x (the loop's robot
     # uptake + the robots in the lung capillary at c_lung, oxygen the lung replaces)
     held = density * Q * t
-    heat = ox.energy_per_glucose / 6 * (robot_rate + in_lung * k1 * c0)
+    heat = ox.energy_per_glucose / 6 * (robot_rate + in_lung * robot_q(run[0].part, 0.0, c0))
     lost = Q * float(blood.F(c0) - blood.F(c_end))
     err = abs(lost - robot_rate - tissue_rate) / max(lost, 1e-300)
     if lost > 0 and err > max(1e-8, 1e3 * lp.rtol):
@@ -192,11 +206,11 @@ def solve_scenario(case, segments, scenario: Scenario, *, subdivide: int = 1) ->
                                f"{scenario.label}; tighten loop.rtol")
     if scenario.robots > 0:
         avg = per_molecule * E / t  # t: the time integrated, every part of it with robots
-        minimum = per_molecule * k1 * float(np.min(c_all))
+        minimum = float(np.min(power))
     else:
         avg = minimum = None
     tissue_rel = float(y[3] / (span[1] - span[0]))
     return Trajectory(scenario, t_all, c_all, blood.saturation(c_all), power, seg_all,
                       avg, minimum, heat, robot_rate, tissue_rate, tissue_rel, lost, err, span,
-                      held, in_lung)
+                      held, in_lung, available)
 

@@ -20,6 +20,7 @@ from ..errors import CaseError
 from ..io.outdir import OutputFolder
 from ..io.results import write_csv, write_json
 from .circuit import build_circuit, huang_orders, order_blood_time
+from .limits import run_limits
 from .model import Scenario, Trajectory, solve_scenario
 
 DEPLETED = 1e-6  # c_end / c_lung below this: the paper's minimum power "none"
@@ -36,6 +37,7 @@ class LoopResult:
     circulating: list  # Trajectory per robot number (the first without robots)
     capillaries: list  # Trajectory per robot number, robots anchored in capillaries
     seconds: float
+    limited: list = ()  # LimitedRun per [[loop.limits]] and robot number (:mod:`.limits`)
 
     def scenario_rows(self) -> list[dict]:
         """Table "power": one row per robot number (circulating robots)."""
@@ -51,6 +53,7 @@ class LoopResult:
                 "loop": {"scenarios": self.scenario_rows(),
                          "no_robots": _power_row(self.case, self.circulating[0]),
                          "capillary_scenarios": self.capillary_scenario_rows(),
+                         "limited_scenarios": [r.row(self.case) for r in self.limited],
                          "robot_spacing": spacing_table(self.case),
                          "vein_inlet": self.vein_inlet(),
                          "circuit": [_segment_row(self.case, s) for s in self.segments],
@@ -87,6 +90,8 @@ class LoopResult:
                        write_csv(staging / "loop.csv", self.loop_rows()),
                        write_csv(staging / "capillary.csv", self.capillary_rows()),
                        write_csv(staging / "circuit.csv", d["loop"]["circuit"])]
+            if self.limited:
+                written.append(write_csv(staging / "limits.csv", self.limit_rows()))
             if plots:
                 from . import figures
 
@@ -106,6 +111,21 @@ class LoopResult:
                 row[f"c_{n}"] = tr.c[i]
                 row[f"saturation_{n}"] = tr.saturation[i]
                 row[f"power_{n}"] = tr.power[i] if tr.scenario.robots > 0 else ""
+            rows.append(row)
+        return rows
+
+    def limit_rows(self) -> list[dict]:
+        """limits.csv: time, part, and per limit and robot number the active circuit's c,
+        robot power and available power (a robot using all oxygen reaching it)."""
+        ref = self.limited[0].active
+        rows = []
+        for i, t in enumerate(ref.t):
+            row = {"time": t, "part": self.segments[ref.segment[i]].part}
+            for r in self.limited:
+                tag = f"{r.limit.name}_{r.robots:g}".replace(" ", "_")
+                row[f"c_{tag}"] = r.active.c[i]
+                row[f"power_{tag}"] = r.active.power[i]
+                row[f"available_{tag}"] = r.active.available[i]
             rows.append(row)
         return rows
 
@@ -188,4 +208,6 @@ def run_loop(case) -> LoopResult:
         if "capillaries" in lp.placements:
             capillaries.append(solve_scenario(case, segments,
                                               Scenario(f"{n:g}", n, "capillaries"), **kw))
-    return LoopResult(case, segments, circulating, capillaries, time.perf_counter() - t0)
+    limited = run_limits(case, segments, solve_scenario, **kw)
+    return LoopResult(case, segments, circulating, capillaries, time.perf_counter() - t0,
+                      limited)
