@@ -33,6 +33,7 @@ from ..params import (
 )
 from ..sections import OxygenConfig
 from .limits import parse_limits
+from .markov import MarkovConfig
 
 OXYGEN_KEYS = ("diffusivity", "c_max", "c_half", "hill_n", "hematocrit_systemic",
                "energy_per_glucose", "efficiency")
@@ -107,6 +108,7 @@ class LoopCase:
     oxygen: OxygenConfig = field(default_factory=OxygenConfig)
     sweep: tuple = ()  # ((dotted_key, (values...)), ...): a study, one loop run per point
     limits: tuple = ()  # Limit per [[loop.limits]] table (:mod:`.limits`)
+    markov: object = None  # MarkovConfig of a [markov] table (:mod:`.markov`)
 
     def to_dict(self) -> dict:
         ox = asdict(self.oxygen)
@@ -114,6 +116,8 @@ class LoopCase:
              "oxygen": {k: ox[k] for k in OXYGEN_KEYS}}
         if self.limits:
             d["loop"]["limits"] = [asdict(lim) for lim in self.limits]
+        if self.markov is not None:
+            d["markov"] = asdict(self.markov)
         if self.sweep:
             d["sweep"] = {k: list(v) for k, v in self.sweep}
         return d
@@ -148,9 +152,9 @@ def loop_case_from_dict(raw: dict, overrides: dict[str, Any] | None = None) -> L
                         "case, run it with `fvsolver run`")
     sweep_raw = raw.pop("sweep", {})
     for key in raw:
-        if key not in ("name", "loop", "tissue", "oxygen"):
+        if key not in ("name", "loop", "tissue", "oxygen", "markov"):
             raise CaseError(key, "unknown key for a loop case (known: name, include, loop, "
-                            "tissue, oxygen, sweep)")
+                            "tissue, oxygen, markov, sweep)")
     name = raw.get("name", "circulation")
     if not isinstance(name, str) or not name or "/" in name:
         raise CaseError("name", f"must be a non-empty string without '/' (got {name!r})")
@@ -177,7 +181,11 @@ def loop_case_from_dict(raw: dict, overrides: dict[str, Any] | None = None) -> L
     _check_robot_volume(case)
     sweep = parse_sweep(sweep_raw, ("loop", "tissue", "oxygen"), "oxygen.hematocrit_systemic",
                         lambda key, v: loop_case_from_dict(raw, {key: v}))
-    return replace(case, sweep=sweep, limits=limits)
+    markov = None
+    if "markov" in raw:
+        markov = section("markov", MarkovConfig, raw["markov"])
+        markov.check()
+    return replace(case, sweep=sweep, limits=limits, markov=markov)
 
 
 def _check_robot_volume(case: LoopCase) -> None:
@@ -202,6 +210,7 @@ def load_loop_case(path: str | Path, overrides: dict[str, Any] | None = None) ->
 
 
 def loop_parameter_rows() -> list[tuple[str, Any, str]]:
-    return rows("loop", LoopConfig) + rows("tissue", TissueConfig) + [
+    return rows("loop", LoopConfig) + rows("tissue", TissueConfig) + rows(
+        "markov", MarkovConfig) + [
         r for r in rows("oxygen", OxygenConfig) if r[0].split(".")[1] in OXYGEN_KEYS]
 

@@ -15,6 +15,10 @@ lung to the body capillary is arteries, the rest veins), "clock" (arteries until
 Its *available* power, what it would get using all that reaches it, is f (e/6) k1 c: the
 paper's dashed curves.
 
+A fraction ``active_fraction`` of the robots using power at any time (the others taking
+nothing; e.g. from the Markov model of :mod:`.markov`) takes the oxygen of N x that
+fraction, each active robot at the power those would have.
+
 Duty cycling over ``duty_every`` = k circuits: "independent" (each robot active one circuit
 in k, at random: every circuit has N / k active robots) or "synchronized" (all active on the
 same circuit, idle on the k - 1 others: the blood alternates between one loop with N active
@@ -54,6 +58,7 @@ class Limit:
     vein_threshold: float = 3e22  # molecules/m^3 ("concentration")
     duty_every: int = 1
     duty_mode: str = "independent"
+    active_fraction: float = 1.0  # robots using power at any time (the rest take nothing)
 
     def location(self, part: str, t: float, c: float) -> int:
         """0 arteries, 1 capillaries, 2 veins: where the robot thinks it is."""
@@ -115,6 +120,7 @@ def parse_limits(raw) -> tuple[Limit, ...]:
                 values[k] = coerce(key, v, known[k].default)
         lim = Limit(**values)
         problems = {"uptake_fraction": 0 < lim.uptake_fraction <= 1,
+                    "active_fraction": 0 < lim.active_fraction <= 1,
                     "location_by": lim.location_by in LOCATION_BY,
                     "duty_mode": lim.duty_mode in DUTY_MODES,
                     "duty_every": lim.duty_every >= 1, "vein_clock": lim.vein_clock >= 0,
@@ -154,7 +160,7 @@ class LimitedRun:
             (tr.dissipation + (k - 1) * idle_heat) / k
         return {"limit": lim.name, "robots": self.robots, "active_robots": tr.scenario.robots,
                 "duty_every": k, "duty_mode": lim.duty_mode,
-                "average_power": tr.average_power / k,
+                "average_power": tr.average_power * lim.active_fraction / k,
                 "active_average_power": tr.average_power,
                 "minimum_power": None if depleted else tr.minimum_power,
                 "final_power": float(tr.power[-1]),
@@ -173,7 +179,9 @@ def run_limits(case, segments, solve, **kw) -> list[LimitedRun]:
     idle = None
     for lim in case.limits:
         for n in case.loop.robots:
-            active = n / lim.duty_every if lim.duty_mode == "independent" else n
+            active = n * lim.active_fraction
+            if lim.duty_mode == "independent":
+                active /= lim.duty_every
             tr = solve(case, segments, Scenario(f"{n:g}, {lim.name}", active, limit=lim), **kw)
             if lim.duty_mode == "synchronized" and lim.duty_every > 1 and idle is None:
                 idle = solve(case, segments, Scenario("no robots", 0.0), **kw)

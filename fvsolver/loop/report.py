@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -20,7 +20,8 @@ from ..errors import CaseError
 from ..io.outdir import OutputFolder
 from ..io.results import write_csv, write_json
 from .circuit import build_circuit, huang_orders, order_blood_time
-from .limits import run_limits
+from .limits import Limit, run_limits
+from .markov import markov_figure, solve_markov
 from .model import Scenario, Trajectory, solve_scenario
 
 DEPLETED = 1e-6  # c_end / c_lung below this: the paper's minimum power "none"
@@ -38,6 +39,7 @@ class LoopResult:
     capillaries: list  # Trajectory per robot number, robots anchored in capillaries
     seconds: float
     limited: list = ()  # LimitedRun per [[loop.limits]] and robot number (:mod:`.limits`)
+    markov: object = None  # MarkovResult of the case's [markov] table (:mod:`.markov`)
 
     def scenario_rows(self) -> list[dict]:
         """Table "power": one row per robot number (circulating robots)."""
@@ -54,6 +56,7 @@ class LoopResult:
                          "no_robots": _power_row(self.case, self.circulating[0]),
                          "capillary_scenarios": self.capillary_scenario_rows(),
                          "limited_scenarios": [r.row(self.case) for r in self.limited],
+                         "markov": None if self.markov is None else self.markov.to_dict(),
                          "robot_spacing": spacing_table(self.case),
                          "vein_inlet": self.vein_inlet(),
                          "circuit": [_segment_row(self.case, s) for s in self.segments],
@@ -96,6 +99,8 @@ class LoopResult:
                 from . import figures
 
                 written += figures.all_figures(self, staging)
+                if self.markov is not None:
+                    written.append(markov_figure(self.markov, staging / "markov.png"))
             return written
 
         return folder.publish(self.case.to_dict(), files)
@@ -208,6 +213,13 @@ def run_loop(case) -> LoopResult:
         if "capillaries" in lp.placements:
             capillaries.append(solve_scenario(case, segments,
                                               Scenario(f"{n:g}", n, "capillaries"), **kw))
-    limited = run_limits(case, segments, solve_scenario, **kw)
+    markov = None
+    if case.markov is not None:  # the data robots: the active share the chain leaves
+        markov = solve_markov(case.markov)
+        data = Limit(name="data collection (Markov)", active_fraction=markov.active_fraction)
+        case_run = replace(case, limits=(*case.limits, data))
+    else:
+        case_run = case
+    limited = run_limits(case_run, segments, solve_scenario, **kw)
     return LoopResult(case, segments, circulating, capillaries, time.perf_counter() - t0,
-                      limited)
+                      limited, markov)
