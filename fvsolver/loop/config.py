@@ -73,7 +73,7 @@ class LoopConfig:
     capillary_diameter: float = param(8e-6, positive, "body capillary diameter 2 r_c [m]")
     capillary_length: float = param(1e-3, positive, "body capillary length [m]")
     capillary_time: float = param(1.0, positive, "body capillary transit time [s]")
-    lung_capillary_time: float = param(1.0, nonnegative, "lung capillary transit time: "
+    lung_capillary_time: float = param(0.75, nonnegative, "lung capillary transit time: "
                                        "part of T, not modelled [s]")
     venous_ratio: float = param(1.5, positive, "large-vessel time, venous : arterial")
     capillary_fraction: float = param(0.05, fraction, "blood volume in capillaries "
