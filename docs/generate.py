@@ -1,5 +1,5 @@
-"""The README's worked examples and docs/loop.md's tables, generated from real runs (so they
-cannot go stale).
+"""The README's worked examples and the tables of docs/loop.md and docs/storage.md, generated
+from real runs (so they cannot go stale).
 
     python docs/generate.py            rerun the quick examples, rewrite the files
     python docs/generate.py --all      also the study and the optimiser (~5 min)
@@ -185,9 +185,35 @@ def loop_limits_table(_scratch: Path) -> str:
              f"{free.dissipation:.1f} W | {free.c[-1]:.2e} |"]
     for r in res.limited:
         row = r.row(case)
-        lines.append(f"| {row['limit']} | {pw(row['average_power'])} | "
+        lines.append(f"| {row['limit']['name']} | {pw(row['average_power'])} | "
                      f"{pw(row['minimum_power'])} | {pw(row['final_power'])} | "
                      f"{row['dissipation']:.1f} W | {row['c_end']:.2e} |")
+    return "\n".join(lines) + "\n"
+
+
+def storage_paper_table(scratch: Path) -> str:
+    """docs/storage.md: every number of the paper's storage section beside ours, and why
+    where they differ."""
+    from fvsolver.design import design_case_from_dict, run_design
+
+    res = run_design(design_case_from_dict({}))
+    lines = ["| | what | the paper | fvsolver | difference | why |",
+             "|---|---|---|---|---|---|"]
+    for r in res.paper_rows():
+        lines.append(f"| {r['section'].replace('_', ' ')} | {r['what']} | {r['paper_says']} | "
+                     f"{r['ours_shown']} | {100 * r['relative_difference']:+.1f} % | "
+                     f"{r['why']} |")
+    return "\n".join(lines) + "\n"
+
+
+def storage_keys_table(scratch: Path) -> str:
+    """docs/storage.md: every key of a design case with its default and meaning."""
+    from fvsolver.design.config import design_parameter_rows
+
+    lines = ["| key | default | meaning |", "|---|---|---|"]
+    for key, default, doc in design_parameter_rows():
+        lines.append(f"| `{key}` | {default:.4g} | {doc} |" if isinstance(default, float)
+                     else f"| `{key}` | {default} | {doc} |")
     return "\n".join(lines) + "\n"
 
 
@@ -196,8 +222,10 @@ def loop_limits_table(_scratch: Path) -> str:
 PARAGRAPHS = {"capillary": (README, "run cases/capillary.toml", capillary_paragraph),
               "loop-paper": (ROOT / "docs" / "loop.md", None, loop_paper_table),
               "loop-choices": (ROOT / "docs" / "loop.md", None, loop_choices_table),
-              "loop-limits": (ROOT / "docs" / "loop.md", None, loop_limits_table)}
-FILES = (README, ROOT / "docs" / "loop.md")
+              "loop-limits": (ROOT / "docs" / "loop.md", None, loop_limits_table),
+              "storage-paper": (ROOT / "docs" / "storage.md", None, storage_paper_table),
+              "storage-keys": (ROOT / "docs" / "storage.md", None, storage_keys_table)}
+FILES = (README, ROOT / "docs" / "loop.md", ROOT / "docs" / "storage.md")
 
 
 def generate(texts: dict, *, long: bool = False) -> tuple[dict, dict]:

@@ -126,6 +126,8 @@ def _build(raw: dict, explicit: dict) -> Case:
     raw = copy.deepcopy(raw)
     if "loop" in raw:
         raise CaseError("loop", "this is a circulation-loop case: run it with `fvsolver loop`")
+    if "design" in raw:
+        raise CaseError("design", "this is a design case: run it with `fvsolver design`")
     for key in raw:
         if key not in SECTIONS and key not in ("name", "sweep", "optimize", "include",
                                                "geometry", "solver", "wall_layer"):

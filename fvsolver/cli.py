@@ -1,5 +1,5 @@
-"""Command line: ``fvsolver run | optimize | loop | validate | bench``, a thin layer over the
-Python API.
+"""Command line: ``fvsolver run | optimize | loop | design | validate | bench``, a thin layer
+over the Python API.
 
 Exit codes: 0 success, 2 invalid input (one line naming the key, nothing written),
 3 a solver did not converge (nothing written as if valid), 130 interrupted (Ctrl-C),
@@ -17,42 +17,19 @@ import threading
 from pathlib import Path
 
 from . import __version__  # noqa: F401  (argparse --version)
-from .cli_report import placement, print_loop, print_summary, say_written
+from .cli_report import (
+    LineHandler,
+    Progress,
+    placement,
+    print_design,
+    print_loop,
+    print_summary,
+    say_written,
+)
 from .errors import CaseError, ConvergenceError, GeometryError
 from .resources import mpi_launch
 
 log = logging.getLogger("fvsolver")
-
-
-class _Progress:
-    """Solver iterations on one rewritten stderr line, only when stderr is a terminal."""
-
-    def __init__(self, enabled: bool):
-        self.enabled = enabled and sys.stderr.isatty()
-        self.active = False
-
-    def __call__(self, stage: str, iteration: int, residual: float) -> None:
-        if self.enabled and iteration % 5 == 0:
-            sys.stderr.write(f"\r{stage}: iteration {iteration:4d}, residual {residual:.2e}  ")
-            sys.stderr.flush()
-            self.active = True
-
-    def done(self) -> None:
-        if self.active:
-            sys.stderr.write("\n")
-            self.active = False
-
-
-class _LineHandler(logging.StreamHandler):
-    """Log lines on stderr; a progress line in flight is ended first."""
-
-    def __init__(self, progress: _Progress):
-        super().__init__(sys.stderr)
-        self.progress = progress
-
-    def emit(self, record):
-        self.progress.done()
-        super().emit(record)
 
 
 class _ArgumentParser(argparse.ArgumentParser):
@@ -72,7 +49,9 @@ def _parser() -> argparse.ArgumentParser:
                           "(power_vs_<name>_<layout>.png)")
     opt = sub.add_parser("optimize", help="optimise a case's robot placement ([optimize])")
     loop = sub.add_parser("loop", help="the 1-D circulation loop (robot power over a loop)")
-    for sp in (run, opt, loop):
+    design = sub.add_parser("design", help="oxygen storage and transport robots (the "
+                            "paper's storage estimates)")
+    for sp in (run, opt, loop, design):
         sp.add_argument("case", help="case file (TOML)")
         sp.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                         help="override a dotted key with a TOML literal (repeatable)")
@@ -80,6 +59,7 @@ def _parser() -> argparse.ArgumentParser:
         sp.add_argument("--force", action="store_true",
                         help="write into an output folder fvsolver did not create; recompute "
                              "a study's finished points")
+    for sp in (run, opt, loop):
         sp.add_argument("--jobs", type=int, metavar="N",
                         help="studies: local worker processes (default: the cores)")
         sp.add_argument("--scheduler", metavar="ADDRESS",
@@ -276,6 +256,21 @@ def _loop_locked(args, case, out) -> int:
     return 0
 
 
+def _design(args) -> int:
+    from .case import parse_override
+    from .design import load_design_case, run_design
+
+    case = load_design_case(args.case, dict(parse_override(s) for s in args.set))
+    out = Path(args.out) if args.out else Path("output") / case.name
+    with _writing(out, args.force):  # claimed and checked before computing
+        result = run_design(case)
+        written = result.write(out, force=args.force)
+        if not args.quiet:
+            print_design(result)
+        say_written(written, out)
+    return 0
+
+
 def _kept(args) -> str:
     if getattr(args, "study", False):
         return "finished points are kept: rerun the command to go on"
@@ -309,8 +304,8 @@ def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     if mpi_launch().rank != 0:  # under mpiexec only rank 0 reports
         args.quiet = True
-    progress = _Progress(not args.quiet)
-    handler = _LineHandler(progress)
+    progress = Progress(not args.quiet)
+    handler = LineHandler(progress)
     handler.setFormatter(logging.Formatter("%(message)s"))
     logging.basicConfig(level=logging.WARNING if args.quiet else logging.INFO,
                         handlers=[handler], force=True)
@@ -325,6 +320,8 @@ def main(argv: list[str] | None = None) -> int:
             return _optimize(args)
         if args.command == "loop":
             return _loop(args)
+        if args.command == "design":
+            return _design(args)
         if args.command == "validate":
             from .validate import main as validate_main
 

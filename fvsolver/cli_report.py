@@ -1,7 +1,42 @@
-"""What the command line prints after a run: the one-case summary, the loop's table
-"power", a placement (:mod:`fvsolver.cli`)."""
+"""What the command line prints: progress and log lines on stderr, and after a run the
+one-case summary, the loop's table "power", the design's numbers beside the paper's, a
+placement (:mod:`fvsolver.cli`)."""
 
 from __future__ import annotations
+
+import logging
+import sys
+
+
+class Progress:
+    """Solver iterations on one rewritten stderr line, only when stderr is a terminal."""
+
+    def __init__(self, enabled: bool):
+        self.enabled = enabled and sys.stderr.isatty()
+        self.active = False
+
+    def __call__(self, stage: str, iteration: int, residual: float) -> None:
+        if self.enabled and iteration % 5 == 0:
+            sys.stderr.write(f"\r{stage}: iteration {iteration:4d}, residual {residual:.2e}  ")
+            sys.stderr.flush()
+            self.active = True
+
+    def done(self) -> None:
+        if self.active:
+            sys.stderr.write("\n")
+            self.active = False
+
+
+class LineHandler(logging.StreamHandler):
+    """Log lines on stderr; a progress line in flight is ended first."""
+
+    def __init__(self, progress: Progress):
+        super().__init__(sys.stderr)
+        self.progress = progress
+
+    def emit(self, record):
+        self.progress.done()
+        super().emit(record)
 
 
 def print_summary(name: str, summary) -> None:
@@ -57,7 +92,7 @@ def print_loop(case, result) -> None:
         print(f"  {'limited robots':<42} {'robots':>6}  {'average':>8}  {'min (on)':>8}  "
               f"{'heat':>7}  {'c_end':>9}")
     for r in (x.row(case) for x in result.limited):
-        print(f"  {r['limit']:<42} {r['robots']:6.0e}  {pw(r['average_power']):>8}  "
+        print(f"  {r['limit']['name']:<42} {r['robots']:6.0e}  {pw(r['average_power']):>8}  "
               f"{pw(r['minimum_power']):>8}  {r['dissipation']:5.1f} W  {r['c_end']:9.3e}")
 
 
@@ -93,3 +128,21 @@ def say_written(paths, out) -> None:
         names = sorted({p.name for p in points})
         log.info("wrote %s/<point>/: %s for %d point%s", runs, ", ".join(names), n,
                  "s" * (n != 1))
+
+
+def print_design(result) -> None:
+    """Every number of the paper's storage section beside ours (docs/storage.md)."""
+    print(f"{result.case.name}: oxygen storage and transport robots "
+          f"({result.seconds:.2f} s)")
+    print(f"  {'':<54} {'the paper':>20} {'fvsolver':>12} {'diff':>7}")
+    section = None
+    for r in result.paper_rows():
+        if r["section"] != section:
+            section = r["section"]
+            print(f"  {section.replace('_', ' ')}")
+        diff = "" if r["relative_difference"] is None else f"{100 * r['relative_difference']:+.1f}%"
+        print(f"    {r['what'][:52]:<52} {r['paper_says'][:20]:>20} {r['ours_shown']:>12} "
+              f"{diff:>7}")
+    d = result.transport
+    if d is None:
+        print("  no transport robot satisfies the three constraints (design figure)")

@@ -7,12 +7,26 @@ from fvsolver.errors import CaseError
 
 
 def test_every_shipped_case_loads(root):
+    from fvsolver.design import load_design_case
     from fvsolver.loop import load_loop_case
 
     for path in sorted((root / "cases").glob("*.toml")):
-        loop = "loop" in load_raw(path)  # the circulation loop's cases (fvsolver loop)
-        case = load_loop_case(path) if loop else load_case(path)
-        assert case.name == path.stem
+        raw = load_raw(path)  # the loop's cases (fvsolver loop), the design's (fvsolver design)
+        load = load_loop_case if "loop" in raw else load_design_case if "design" in raw \
+            else load_case
+        assert load(path).name == path.stem
+
+
+@pytest.mark.parametrize("command, case", [("loop", "circulation.toml"),
+                                           ("design", "transport_robots.toml")])
+def test_a_case_of_another_command_says_which_command_it_is_for(root, command, case):
+    from fvsolver.design import load_design_case
+    from fvsolver.loop import load_loop_case
+
+    for load in (load_case, load_loop_case, load_design_case):
+        if load.__module__.split(".")[1] != command:
+            with pytest.raises(CaseError, match=f"fvsolver {command}"):
+                load(root / "cases" / case)
 
 
 def test_a_loop_case_given_to_run_says_which_command_it_is_for(root):

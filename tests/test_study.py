@@ -166,7 +166,11 @@ def test_ctrl_c_ends_a_study_with_one_line_and_keeps_the_finished_points(root, t
     cluster and says one line; the workers say nothing (each printed ~20 lines of
     traceback); no process survives; the finished points are kept."""
     out = tmp_path / "c"
-    proc = psutil.Popen([sys.executable, "-m", "fvsolver", *TINY, "--jobs", "2", "--out",
+    # 16 points: still running when the first lands (with TINY's 4 the study could end
+    # before the signal: exit 0, a finished study, seen once on a clean clone)
+    many = [*TINY[:-4], "--set", 'sweep."robots.theta_deg"=[0, 30, 60, 90, 120, 150, 180, 210]',
+            "--set", 'sweep."flow.mean_speed"=[2e-4, 1e-3]']
+    proc = psutil.Popen([sys.executable, "-m", "fvsolver", *many, "--jobs", "2", "--out",
                          str(out), "--quiet"], cwd=root, env=_env(root),
                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                         start_new_session=True)

@@ -18,7 +18,11 @@ The far field: the six faces hold c = oxygen.inlet (``far_field = "plasma"``: pl
 equilibrium with the cells around, a box of finite size; its effect on the uptake is
 measured in docs/cell_robot.md), or, for the sphere only, the exact two-sphere solution
 that tends to oxygen.inlet at infinity (``"exact"``: the discrete solution in the box then
-converges to the unbounded problem's, which is what the verification needs).
+converges to the unbounded problem's, which is what the verification needs), or to 0
+(``"release"``: the sphere, held at oxygen.inlet, is a source releasing oxygen into plasma
+that has none, as a transport robot emptying its tank beside a main robot; the share of the
+release the robot takes, -C_12 / C_11 exactly, tends to a / d for a point source at a
+distance d from the robot's centre: docs/storage.md).
 """
 
 from __future__ import annotations
@@ -85,9 +89,10 @@ class CellRobot(Vessel):
     gap: float = param(0.5e-6, positive, "robot surface to cell surface, smallest [m]")
     side: str = param("rim", one_of(("rim", "face")),
                       "robot beside the cell's rim (+x) or facing its dimple (+z)")
-    far_field: str = param("plasma", one_of(("plasma", "exact")),
+    far_field: str = param("plasma", one_of(("plasma", "exact", "release")),
                            "box faces: c = oxygen.inlet, or (sphere) the exact two-sphere "
-                           "field")
+                           "field tending to oxygen.inlet ('exact') or to 0 ('release': "
+                           "the sphere a source in plasma without oxygen)")
 
     def check(self, case) -> None:
         if case.robots.count != 1:
@@ -97,9 +102,9 @@ class CellRobot(Vessel):
         if case.oxygen.red_cells:
             raise CaseError("oxygen.red_cells", "cell_robot solves the plasma between one "
                             "cell and one robot: false")
-        if self.far_field == "exact" and self.cell != "sphere":
-            raise CaseError("geometry.far_field", "'exact' exists for geometry.cell = "
-                            "'sphere' only")
+        if self.far_field != "plasma" and self.cell != "sphere":
+            raise CaseError("geometry.far_field", f"{self.far_field!r} exists for "
+                            "geometry.cell = 'sphere' only")
 
     def grid(self, case):
         s = 0.5 * self.size
@@ -148,6 +153,8 @@ class CellRobot(Vessel):
         if self.far_field == "exact":
             phi = images(c_c, R, 0.0, c_r, a, -1.0)  # c = 1 + phi
             box_value = lambda x, y, z: 1.0 + phi(x, y, z)  # noqa: E731
+        elif self.far_field == "release":  # the source at 1, the robot at 0, 0 far away
+            box_value = images(c_c, R, 1.0, c_r, a, 0.0)
         return Geometry(self, grid, Everything(), bodies, open_ends=False, dirichlet_box=True,
                         inlet_area=0.0, outlet_area=0.0, length=self.size,
                         hydraulic_diameter=self.size, wall_line=None, box_value=box_value)

@@ -32,7 +32,9 @@ number beside the unlimited robots.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import asdict, dataclass, fields
+
+import numpy as np
 
 from ..errors import CaseError
 from ..params import coerce
@@ -158,7 +160,7 @@ class LimitedRun:
         idle_heat = 0.0 if self.idle is None else self.idle.dissipation
         heat = tr.dissipation if lim.duty_mode == "independent" or k == 1 else \
             (tr.dissipation + (k - 1) * idle_heat) / k
-        return {"limit": lim.name, "robots": self.robots, "active_robots": tr.scenario.robots,
+        return {"limit": asdict(lim), "robots": self.robots, "active_robots": tr.scenario.robots,
                 "duty_every": k, "duty_mode": lim.duty_mode,
                 "average_power": tr.average_power * lim.active_fraction / k,
                 "active_average_power": tr.average_power,
@@ -167,7 +169,15 @@ class LimitedRun:
                 "final_available_power": float(tr.available[-1]),
                 "dissipation": heat, "c_end": float(tr.c[-1]),
                 "saturation_end": float(tr.saturation[-1]),
-                "balance_relative_error": tr.balance_relative_error}
+                "balance_relative_error": tr.balance_relative_error,
+                "available_power": _samples(tr.t, tr.available, case.loop.period)}
+
+
+def _samples(t, values, period: float, n: int = 121) -> dict:
+    """A curve at n evenly spaced times over one circuit (linear between the integrator's
+    points): the dashed "available power" curve as summary.json carries it."""
+    ts = np.linspace(0.0, period, n)
+    return {"t": ts.tolist(), "power": np.interp(ts, t, values).tolist()}
 
 
 def run_limits(case, segments, solve, **kw) -> list[LimitedRun]:

@@ -96,14 +96,20 @@ class MarkovResult:
         """1 - pi_S: the robots that can still collect data, the ones using power."""
         return float(1.0 - self.stationary[-1])
 
-    def to_dict(self) -> dict:
+    def to_dict(self, robots: float) -> dict:
+        """summary.json's ``markov``: the chain (states, transition, stationary), the full
+        share pi_S, and ``effective_robots``: the unlimited robots whose oxygen ``robots``
+        data robots use, N (1 - pi_S); the Monte Carlo's last circuit with its binomial
+        sigma."""
         sigma = np.sqrt(self.stationary * (1 - self.stationary) / self.config.robots)
-        return {"matrix": self.matrix.tolist(), "stationary": self.stationary.tolist(),
-                "full_storage": float(self.stationary[-1]),
+        return {"states": list(range(self.config.storage + 1)),
+                "transition": self.matrix.tolist(), "stationary": self.stationary.tolist(),
+                "full_fraction": float(self.stationary[-1]),
                 "active_fraction": self.active_fraction,
+                "robots": robots, "effective_robots": robots * self.active_fraction,
                 "monte_carlo_final": self.shares[-1].tolist(),
                 "monte_carlo_sigma": sigma.tolist(),
-                "robots": self.config.robots, "circuits": self.config.circuits}
+                "monte_carlo_robots": self.config.robots, "circuits": self.config.circuits}
 
 
 def solve_markov(m: MarkovConfig) -> MarkovResult:

@@ -52,15 +52,16 @@ class LoopResult:
     def to_dict(self) -> dict:
         lp = self.case.loop
         return {"case": self.case.to_dict(),
-                "loop": {"scenarios": self.scenario_rows(),
+                "loop": {"scenarios": self.scenario_rows()
+                         + [r.row(self.case) for r in self.limited],
                          "no_robots": _power_row(self.case, self.circulating[0]),
                          "capillary_scenarios": self.capillary_scenario_rows(),
-                         "limited_scenarios": [r.row(self.case) for r in self.limited],
-                         "markov": None if self.markov is None else self.markov.to_dict(),
                          "robot_spacing": spacing_table(self.case),
                          "vein_inlet": self.vein_inlet(),
                          "circuit": [_segment_row(self.case, s) for s in self.segments],
                          "period": lp.period, "transit": lp.transit},
+                **({} if self.markov is None else
+                   {"markov": self.markov.to_dict(max(self.case.loop.robots))}),
                 "timing": {"total": self.seconds}}
 
     def vein_inlet(self) -> list[dict]:
@@ -153,7 +154,7 @@ class LoopResult:
 
 def _power_row(case, tr: Trajectory) -> dict:
     depleted = tr.c[-1] < DEPLETED * case.loop.c_lung
-    row = {"robots": tr.scenario.robots, "placement": tr.scenario.placement,
+    row = {"robots": tr.scenario.robots, "placement": tr.scenario.placement, "limit": None,
            "average_power": tr.average_power,
            "minimum_power": None if depleted else tr.minimum_power,
            "final_power": float(tr.power[-1]) if tr.scenario.robots > 0 else None,

@@ -47,7 +47,7 @@ def _rows(values: dict, d: dict | None, error: str | None = None) -> list[dict]:
              "minimum_power": s["minimum_power"], "final_power": s["final_power"],
              "dissipation": s["dissipation"], "c_end": s["c_end"],
              "balance_relative_error": s["balance_relative_error"]}
-            for s in d["loop"]["scenarios"]]
+            for s in d["loop"]["scenarios"] if s["limit"] is None]
 
 
 def run_loop_study(case, out_dir, *, jobs: int | None = None, scheduler: str | None = None,

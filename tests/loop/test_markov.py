@@ -44,7 +44,18 @@ def test_the_data_robots_take_the_oxygen_of_the_active_share():
     row = data.row(case)
     assert row["average_power"] == pytest.approx(
         data.active.average_power * res.markov.active_fraction)
-    assert res.to_dict()["loop"]["markov"]["full_storage"] == pytest.approx(0.7857, abs=1e-4)
+    d = res.to_dict()
+    m = d["markov"]  # the contract's keys (docs/interface.md)
+    assert m["states"] == [0, 1, 2, 3, 4, 5] and len(m["transition"]) == 6
+    assert m["full_fraction"] == pytest.approx(0.7857, abs=1e-4)
+    assert m["effective_robots"] == pytest.approx(1e12 * (1 - m["full_fraction"]))
+    (limited,) = [s for s in d["loop"]["scenarios"] if s["limit"] is not None]
+    assert limited["limit"]["name"] == "data collection (Markov)"
+    assert limited["limit"]["active_fraction"] == pytest.approx(1 - m["full_fraction"])
+    avail = limited["available_power"]
+    assert avail["t"][0] == 0 and avail["t"][-1] == pytest.approx(case.loop.period)
+    assert np.interp(30.0, avail["t"], avail["power"]) == pytest.approx(
+        np.interp(30.0, data.active.t, data.active.available), rel=1e-3)
 
 
 @pytest.mark.parametrize("over, key", [({"skin_fraction": 0.0}, "markov.portal_fraction"),
