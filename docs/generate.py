@@ -217,6 +217,37 @@ def storage_keys_table(scratch: Path) -> str:
     return "\n".join(lines) + "\n"
 
 
+def storage_3d_tables(scratch: Path) -> str:
+    """docs/storage.md: the release share against a / d and the group's per-robot uptake,
+    3-D solves on two grids (``--all`` only: about two minutes)."""
+    from fvsolver.design.diffusion import group_exponent, release_share, robot_group
+
+    lines = ["| d / a | a / d | exact (b = a/2) | a/h = 4 | a/h = 8 | error vs a / d (a/h = 8) |",
+             "|---|---|---|---|---|---|"]
+    for d in (2.5e-6, 3e-6, 4e-6, 6e-6, 8e-6):
+        c, f = release_share(d, 0.25e-6), release_share(d, 0.125e-6)
+        lines.append(f"| {d / 1e-6:g} | {f['a/d']:.4f} | {f['exact']:.4f} | {c['share']:.4f} "
+                     f"| {f['share']:.4f} | {100 * f['error_point']:+.2f} % |")
+    lines += ["", "| robots n (k^3) | per robot, a/h = 4 | a/h = 5 | the paper's n^(-2/3) | "
+              "whole group / isolated robot | least / most a robot takes | cells (a/h = 4) |",
+              "|---|---|---|---|---|---|---|"]
+    rows = []
+    for k in (1, 2, 3, 4, 5):
+        r = robot_group(k, 0.25e-6)
+        fine = robot_group(k, 0.2e-6) if k <= 3 else None
+        rows.append(r)
+        lines.append(f"| {r['n']} | {r['per_robot']:.4f} | "
+                     f"{'-' if fine is None else format(fine['per_robot'], '.4f')} | "
+                     f"{r['estimate']:.4f} | {r['total']:.2f} | {1 / r['spread']:.4f} | "
+                     f"{r['cells']:,} |")
+    lines += ["", f"Fitted exponent of the per-robot uptake against n: "
+              f"{group_exponent(rows[1:]):.3f} over n = 8 ... 125, "
+              f"{group_exponent(rows[2:]):.3f} over n = 27 ... 125 (the paper: -2/3)."]
+    return "\n".join(lines) + "\n"
+
+
+#: parts rerun only with --all (minutes of 3-D solves)
+LONG_PARTS = ("storage-3d",)
 #: generated paragraphs: name -> (file, the command whose run it reads or None, the function
 #: making it from the scratch folder)
 PARAGRAPHS = {"capillary": (README, "run cases/capillary.toml", capillary_paragraph),
@@ -224,7 +255,8 @@ PARAGRAPHS = {"capillary": (README, "run cases/capillary.toml", capillary_paragr
               "loop-choices": (ROOT / "docs" / "loop.md", None, loop_choices_table),
               "loop-limits": (ROOT / "docs" / "loop.md", None, loop_limits_table),
               "storage-paper": (ROOT / "docs" / "storage.md", None, storage_paper_table),
-              "storage-keys": (ROOT / "docs" / "storage.md", None, storage_keys_table)}
+              "storage-keys": (ROOT / "docs" / "storage.md", None, storage_keys_table),
+              "storage-3d": (ROOT / "docs" / "storage.md", None, storage_3d_tables)}
 FILES = (README, ROOT / "docs" / "loop.md", ROOT / "docs" / "storage.md")
 
 
@@ -240,6 +272,8 @@ def generate(texts: dict, *, long: bool = False) -> tuple[dict, dict]:
                 if command not in printed and (long or not any(c in command for c in LONG)):
                     printed[command] = run(command, scratch)
         for name, (path, command, make) in PARAGRAPHS.items():
+            if name in LONG_PARTS and not long:
+                continue
             if path in texts and (command is None or f"{COMMAND}{command}" in printed):
                 paragraphs[name] = make(scratch)
     return printed, paragraphs

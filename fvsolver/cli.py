@@ -19,6 +19,7 @@ from pathlib import Path
 from . import __version__  # noqa: F401  (argparse --version)
 from .cli_report import (
     LineHandler,
+    LogFormatter,
     Progress,
     placement,
     print_design,
@@ -306,7 +307,7 @@ def main(argv: list[str] | None = None) -> int:
         args.quiet = True
     progress = Progress(not args.quiet)
     handler = LineHandler(progress)
-    handler.setFormatter(logging.Formatter("%(message)s"))
+    handler.setFormatter(LogFormatter())
     logging.basicConfig(level=logging.WARNING if args.quiet else logging.INFO,
                         handlers=[handler], force=True)
     main_thread = threading.current_thread() is threading.main_thread()

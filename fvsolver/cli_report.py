@@ -27,6 +27,14 @@ class Progress:
             self.active = False
 
 
+class LogFormatter(logging.Formatter):
+    """Log lines as they are, warnings marked: ``fvsolver: warning: <message>``."""
+
+    def format(self, record):
+        text = record.getMessage()
+        return f"fvsolver: warning: {text}" if record.levelno >= logging.WARNING else text
+
+
 class LineHandler(logging.StreamHandler):
     """Log lines on stderr; a progress line in flight is ended first."""
 

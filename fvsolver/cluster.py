@@ -87,8 +87,13 @@ def _connect(scheduler: str):
     t.join(CONNECT_SECONDS + 5)
     if "client" in box:
         return box["client"]
-    why = f": {box['error']}" if "error" in box else \
-        f" (no answer within {CONNECT_SECONDS + 5} s: is a Dask scheduler listening there?)"
+    err = box.get("error")
+    if err is None:
+        why = f" (no answer within {CONNECT_SECONDS + 5} s: is a Dask scheduler listening there?)"
+    elif isinstance(err, (OSError, TimeoutError)):
+        why = f": {err}"
+    else:  # a server that is not Dask's: its bytes read as a frame (e.g. a length of EiB)
+        why = f": what answers there is not a Dask scheduler ({type(err).__name__})"
     raise CaseError("--scheduler", f"cannot reach a Dask scheduler at {scheduler}{why}")
 
 

@@ -190,14 +190,20 @@ def run_study(case: Case, out_dir: str | Path, *, jobs: int | None = None,
     jobs = local_workers(jobs, len(todo), 0 if scheduler else largest, max_memory)
     parallel = bool(scheduler) or jobs > 1
     where = scheduler or f"{jobs} local worker{'s' * (jobs > 1)}"
-    log.info("study: %d points, %d finished before, %d to solve in %d flow groups on %s",
-             len(points), len(stored), len(todo), len(groups), where)
-    if todo:
-        _say_how_long(groups, stored, 1 if scheduler else jobs, where)
+
+    def say_plan():  # said once the cluster answers (a scheduler that does not: one line)
+        log.info("study: %d points, %d finished before, %d to solve in %d flow groups on %s",
+                 len(points), len(stored), len(todo), len(groups), where)
+        if todo:
+            _say_how_long(groups, stored, 1 if scheduler else jobs, where)
+
     progress = Progress(len(points), len(stored), quiet)
     stokes = 0
+    if not todo:
+        say_plan()
     if todo:
         with client(jobs, scheduler) as dask:
+            say_plan()
             folder.claim()
             futures = {}
 

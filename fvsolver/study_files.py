@@ -94,7 +94,8 @@ def capillary_files(out: Path, case, finished, runs, folder: Path,
 
 def cell_robot_files(out: Path, case, finished, runs, folder: Path) -> list[Path]:
     """uptake_vs_gap.csv (per point: gap, robot uptake, the same over 4 pi D a c_in, the
-    cell's release) and, with plots, uptake_vs_gap.png and concentration_slices.png."""
+    cell's release, and for a source sphere its share taken beside a / d) and, with plots,
+    uptake_vs_gap.png and concentration_slices.png."""
     from .io.study_plots import cell_robot_figure, gap_uptake_figure
     from .oxygen import isolated_uptake
 
@@ -106,13 +107,21 @@ def cell_robot_files(out: Path, case, finished, runs, folder: Path) -> list[Path
         rows.append({"point": point_name(values), "cell": g.cell, "side": g.side,
                      "gap": g.gap, "size": g.size, "spacing": d["grid"]["spacing"][0],
                      "robot_uptake": robot["uptake"], "relative_uptake": robot["uptake"] / alone,
-                     "cell_release": -cell["uptake"]})
+                     "cell_release": -cell["uptake"],
+                     # the robot's share of what the cell (a source, far_field "release")
+                     # gives off, beside a / d (docs/storage.md)
+                     **({"share_of_release": robot["uptake"] / -cell["uptake"],
+                         "a_over_d": p.case.robots.radius / (
+                             g.cell_diameter / 2 + g.gap + p.case.robots.radius)}
+                        if g.far_field == "release" else {})})
     written = [write_csv(out / "uptake_vs_gap.csv", rows)]
     if not case.output.plots:
         return written
     label = study_label(case, folder)
     written.append(gap_uptake_figure(rows, out / "uptake_vs_gap.png",
-                                     f"{label}: a robot's uptake beside a red cell"))
+                                     f"{label}: a robot's uptake beside "
+                                     + ("a releasing sphere" if case.geometry.far_field
+                                        == "release" else "a red cell")))
     slices = [(p.case.geometry.gap, sl) for p, sl in _slices(finished, folder)]
     if slices:
         title = f"{label}: O2 around an absorbing robot beside a red cell"

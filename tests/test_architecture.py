@@ -26,8 +26,8 @@ STAGES = [
     # the backends beside the stages they implement
     "serial", "petsc_backend",
     # the forward pass, and what drives it
-    "pipeline", "study_files", "cluster", "study", "placement", "optimize", "loop", "design",
-    "gallery",
+    "pipeline", "study_files", "cluster", "study", "placement", "optimize", "loop", "gallery",
+    "design",
     "validate", "bench", "cli_report", "cli"]
 PKG = pathlib.Path(fvsolver.__file__).parent
 

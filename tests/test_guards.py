@@ -366,6 +366,45 @@ def test_a_server_that_is_not_dask_is_given_up_in_bounded_time(root, tmp_path):
     assert took < 60, took
 
 
+def test_a_server_answering_in_another_protocol_is_one_line_without_quiet(root, tmp_path):
+    """An HTTP server where the scheduler should be: its bytes read as a Dask frame length
+    (exabytes); refused in one line naming --scheduler, and the study's plan is not said
+    before it (it is said once the cluster answers)."""
+    import socket
+    import threading
+
+    server = socket.socket()
+    server.bind(("127.0.0.1", 0))
+    server.listen()
+
+    def answer():
+        try:
+            c, _ = server.accept()
+            c.sendall(b"HTTP/1.0 200 OK\r\n\r\nhello\r\n")
+            time.sleep(2)
+            c.close()
+        except OSError:
+            pass
+
+    threading.Thread(target=answer, daemon=True).start()
+    try:
+        r = _fvsolver(root, "run", "cases/capillary.toml", "--out", str(tmp_path / "o"),
+                      *SWEEP, "--scheduler", f"tcp://127.0.0.1:{server.getsockname()[1]}")
+    finally:
+        server.close()
+    _refused(r, "--scheduler")
+    assert "not a Dask scheduler" in r.stderr and "EiB" not in r.stderr
+
+
+def test_a_refused_case_says_nothing_before_its_error(root, tmp_path):
+    """A spacing that is fitted to the length and then too coarse for the robots: the one
+    error line, not the fitted spacing's note before it (said only once a build succeeds)."""
+    r = _fvsolver(root, "run", "cases/capillary.toml", "--out", str(tmp_path / "o"),
+                  "--set", "grid.spacing=1e-5")
+    _refused(r, "grid.spacing")
+    assert "voxels per radius" in r.stderr
+
+
 def test_a_quoted_dotted_key_on_the_command_line_names_its_own_key(root, tmp_path):
     """--set 'optimize.variables."robots.theta_deg"=[90, 0]': the quoted part is one key (it
     was split at its dot), and the bad bounds are named as the optimiser's key (they were

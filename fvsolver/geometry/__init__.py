@@ -13,7 +13,11 @@ from .vessel import VESSELS, Vessel, register, unregister, vessel_class
 
 def build_geometry(case) -> Geometry:
     """The voxel geometry of a case (raises GeometryError for impossible placements)."""
-    return case.geometry.build(case)
+    from .domain import say_fitted
+
+    geometry = case.geometry.build(case)
+    say_fitted()
+    return geometry
 
 
 __all__ = ["Geometry", "Robot", "VESSELS", "Vessel", "WallLine", "axial_positions",

@@ -302,7 +302,17 @@ class Geometry:
         return self.wall_fraction(p, q)
 
 
-_FITTED: set = set()  # the spacings fitted_grid has reported
+_FITTED: set = set()  # the spacings fitted_grid has found (said once per process)
+_UNSAID: list = []  # ... and not yet said: a build that succeeds says them (say_fitted)
+
+
+def say_fitted() -> None:
+    """Log the spacings fitted_grid replaced since the last call: after a geometry is built,
+    so a case refused on the way says its one error line and nothing before it."""
+    while _UNSAID:
+        a, used, asked, extent = _UNSAID.pop(0)
+        log.info("grid.spacing: %s = %.6g m used (%.6g m does not divide %.6g m into whole "
+                 "voxels)", "d" + "xyz"[a], used, asked, extent)
 
 
 def fitted_grid(lo, hi, spacing, fit=(False, False, True)) -> VoxelGrid:
@@ -311,7 +321,8 @@ def fitted_grid(lo, hi, spacing, fit=(False, False, True)) -> VoxelGrid:
     Along an axis in ``fit`` the box's extent L is fixed by the vessel (a tube's length, a
     cube's edge): it is divided into n = max(1, round(L / h)) whole voxels of spacing L / n,
     starting at lo.  The spacing used replaces the requested h when the two differ by more
-    than 1e-9 relative (logged; summary.json records the spacing used).  Along the other
+    than 1e-9 relative (logged by :func:`say_fitted` once the geometry is built;
+summary.json records the spacing used).  Along the other
     axes the box is covered by voxels of the requested spacing, centred on it.
     """
     cover = VoxelGrid.covering(lo, hi, spacing)
@@ -325,8 +336,7 @@ def fitted_grid(lo, hi, spacing, fit=(False, False, True)) -> VoxelGrid:
         if abs(used - spacing[a]) > 1e-9 * spacing[a]:
             if (note := (a, used, spacing[a], extent)) not in _FITTED:  # once per process
                 _FITTED.add(note)   # (the case check, the resources and the build all ask)
-                log.info("grid.spacing: %s = %.6g m used (%.6g m does not divide %.6g m "
-                         "into whole voxels)", "d" + "xyz"[a], used, spacing[a], extent)
+                _UNSAID.append(note)
             h[a] = used
         shape[a], origin[a] = n, float(lo[a])
     return VoxelGrid(tuple(shape), tuple(h), tuple(origin))

@@ -1,5 +1,7 @@
-"""One absorbing robot at the centre of a cube whose six faces hold c = oxygen.inlet, no flow:
-the verification case with an exact answer (:func:`fvsolver.gallery.sphere_in_box_exact`)."""
+"""Absorbing robots in a cube whose six faces hold c = oxygen.inlet, no flow: one at the
+centre is the verification case with an exact answer
+(:func:`fvsolver.gallery.sphere_in_box_exact`); several (``robots.centers``) are a group of
+robots competing for oxygen in still plasma (:func:`fvsolver.gallery.robot_group`)."""
 
 from __future__ import annotations
 
@@ -23,8 +25,11 @@ class SphereInBox(Vessel):
     size: float = param(16e-6, positive, "cube edge [m]")
 
     def check(self, case) -> None:
-        if case.robots.count != 1:
-            raise CaseError("robots.count", "sphere_in_box holds exactly one robot")
+        if case.robots.layout != "explicit":
+            raise CaseError("robots.layout", "sphere_in_box places its robots at "
+                            "robots.centers: 'explicit'")
+        if case.robots.count < 1:
+            raise CaseError("robots.count", "sphere_in_box holds at least one robot")
 
     def grid(self, case):
         s = 0.5 * self.size

@@ -69,9 +69,9 @@ def run_loop_study(case, out_dir, *, jobs: int | None = None, scheduler: str | N
     progress = Progress(len(points), len(stored), quiet)
     if todo:
         workers = local_workers(jobs, len(todo))
-        say_how_long(len(todo) * LOOP_POINT_SECONDS / (1 if scheduler else workers),
-                     scheduler or f"{workers} local worker{'s' * (workers > 1)}")
-        with client(workers, scheduler) as dask:
+        with client(workers, scheduler) as dask:  # (a scheduler that does not answer: one line)
+            say_how_long(len(todo) * LOOP_POINT_SECONDS / (1 if scheduler else workers),
+                         scheduler or f"{workers} local worker{'s' * (workers > 1)}")
             folder.claim()
             futures = {dask.submit(_task, p.case, p.hash, key=f"loop-{p.name}"): p
                        for p in todo}

@@ -1,0 +1,45 @@
+"""The 3-D solver where the paper argues by diffusion: the share of a release a robot takes
+(a / d), and robots in a group sharing oxygen (the paper's n^(-2/3))."""
+
+import pytest
+
+from fvsolver.design.diffusion import group_exponent, release_share, robot_group
+
+
+@pytest.mark.parametrize("d", [3e-6, 4e-6, 6e-6])
+def test_a_robot_takes_a_over_d_of_a_release(d):
+    """Still plasma, the source a sphere of half the robot's radius at c = 1, c -> 0 far
+    away: within 2 % of a / d on the coarsest grid the robot allows (4 voxels per radius),
+    the mass balance closed."""
+    r = release_share(d, 0.25e-6)
+    assert abs(r["error_point"]) < 0.02, r
+    assert abs(r["exact"] / r["a/d"] - 1) < 0.003  # a finite source is a point one already
+    assert abs(r["balance"]) < 1e-9
+
+
+@pytest.mark.slow
+def test_the_release_share_converges_to_the_exact_two_sphere_value():
+    coarse, fine = (release_share(3e-6, dx) for dx in (0.25e-6, 0.125e-6))
+    assert abs(fine["error_exact"]) < 0.6 * abs(coarse["error_exact"])
+    assert abs(fine["error_exact"]) < 0.005
+
+
+def test_one_robot_in_the_box_corrected_to_the_open_medium_is_an_isolated_robot():
+    r = robot_group(1, 0.25e-6)
+    assert r["per_robot"] == pytest.approx(1.0, abs=0.01)
+    assert r["per_robot_box"] > 1.1  # the box's correction is not small, and is undone
+
+
+@pytest.mark.slow
+def test_a_group_shares_less_than_its_robots_alone_and_no_more_than_its_hull():
+    """Capacitance is monotone in the absorbing set: the group takes more than one robot
+    and less than the sphere enclosing it; per robot it falls with n, at an exponent
+    approaching the paper's -2/3 from above (-0.58 for n = 1, 8, 27)."""
+    rows = [robot_group(k, 0.25e-6) for k in (1, 2, 3)]
+    for r in rows[1:]:
+        assert 1.0 < r["total"] < r["enclosing_radius"] / 1e-6, r
+        assert abs(r["balance"]) < 1e-9
+    per = [r["per_robot"] for r in rows]
+    assert per[0] > per[1] > per[2]
+    assert -2 / 3 < group_exponent(rows) < -0.5
+    assert rows[2]["spread"] > 100  # the centre robot is shielded by its neighbours
