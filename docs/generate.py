@@ -246,8 +246,26 @@ def storage_3d_tables(scratch: Path) -> str:
     return "\n".join(lines) + "\n"
 
 
+def storage_patches_table(scratch: Path) -> str:
+    """docs/storage.md: a robot with n absorbing patches (pumps) against Berg & Purcell
+    (``--all`` only)."""
+    from fvsolver.design.diffusion import patched_robot
+
+    lines = ["| patches n | surface fraction s | patch radius / a | a/h | voxels per patch "
+             "radius | uptake / fully absorbing | Berg & Purcell | ratio |",
+             "|---|---|---|---|---|---|---|---|"]
+    for n, f, dx in ((6, 0.1, 0.125e-6), (6, 0.1, 0.0625e-6), (6, 0.05, 0.0625e-6),
+                     (6, 0.025, 0.0625e-6), (6, 0.025, 1e-6 / 24), (12, 0.1, 0.0625e-6),
+                     (12, 0.05, 0.0625e-6), (12, 0.05, 1e-6 / 24)):
+        r = patched_robot(n, f, dx, edge=6e-6)
+        lines.append(f"| {n} | {f:g} | {r['patch_radius_cells'] * dx / 1e-6:.3f} | "
+                     f"{r['a/dx']:.0f} | {r['patch_radius_cells']:.1f} | {r['uptake']:.4f} | "
+                     f"{r['berg_purcell']:.4f} | {r['uptake'] / r['berg_purcell']:.3f} |")
+    return "\n".join(lines) + "\n"
+
+
 #: parts rerun only with --all (minutes of 3-D solves)
-LONG_PARTS = ("storage-3d",)
+LONG_PARTS = ("storage-3d", "storage-patches")
 #: generated paragraphs: name -> (file, the command whose run it reads or None, the function
 #: making it from the scratch folder)
 PARAGRAPHS = {"capillary": (README, "run cases/capillary.toml", capillary_paragraph),
@@ -256,7 +274,8 @@ PARAGRAPHS = {"capillary": (README, "run cases/capillary.toml", capillary_paragr
               "loop-limits": (ROOT / "docs" / "loop.md", None, loop_limits_table),
               "storage-paper": (ROOT / "docs" / "storage.md", None, storage_paper_table),
               "storage-keys": (ROOT / "docs" / "storage.md", None, storage_keys_table),
-              "storage-3d": (ROOT / "docs" / "storage.md", None, storage_3d_tables)}
+              "storage-3d": (ROOT / "docs" / "storage.md", None, storage_3d_tables),
+              "storage-patches": (ROOT / "docs" / "storage.md", None, storage_patches_table)}
 FILES = (README, ROOT / "docs" / "loop.md", ROOT / "docs" / "storage.md")
 
 

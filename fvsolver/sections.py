@@ -61,6 +61,10 @@ def _hematocrit(key, v):
     return float(v)
 
 
+def _open_unit(v):
+    return None if 0 < v < 1 else "must be in (0, 1)"
+
+
 @dataclass(frozen=True)
 class RobotsConfig:
     count: int = param(5, nonnegative, "number of resolved (absorbing) robots")
@@ -74,6 +78,10 @@ class RobotsConfig:
                         parse=_gaps)
     centers: tuple = param((), None, "explicit: robot centres [[x, y, z], ...] [m]",
                            parse=_centers)
+    patches: int = param(0, nonnegative, "absorbing patches per robot (pumps), the rest of "
+                         "its surface reflecting; 0: all of it absorbs")
+    patch_fraction: float = param(0.05, _open_unit, "patches: the share of the surface they "
+                                  "cover (spherical caps at Fibonacci-sphere points)")
 
 
 @dataclass(frozen=True)

@@ -102,3 +102,36 @@ def group_exponent(rows: list[dict]) -> float:
     n = np.log([r["n"] for r in rows])
     u = np.log([r["per_robot"] for r in rows])
     return float(np.polyfit(n, u, 1)[0])
+
+
+def berg_purcell(n: int, fraction: float) -> float:
+    """Berg & Purcell's (1977) estimate of the uptake of a sphere with n absorbing discs of
+    radius s on a reflecting surface, over the fully absorbing sphere's:
+    n s / (n s + pi a), the caps' radius s = a sin(alpha), 1 - cos(alpha) = 2 fraction / n."""
+    s = math.sin(math.acos(1 - 2 * fraction / n))
+    return n * s / (n * s + math.pi)
+
+
+def patched_robot(n: int, fraction: float, dx: float, *, a: float = 1e-6,
+                  edge: float = 8e-6) -> dict:
+    """One robot with n absorbing patches covering ``fraction`` of its surface at the
+    centre of a cube at c = 1 (the rest of its surface reflecting): its uptake corrected
+    to the open medium (as for the groups) over 4 pi D a, beside :func:`berg_purcell`."""
+    from ..case import case_from_dict
+    from ..gallery import MADELUNG_NACL
+    from ..geometry import build_geometry
+    from ..oxygen import solve_oxygen
+
+    t0 = time.perf_counter()
+    case = case_from_dict({"geometry": {"kind": "sphere_in_box", "size": edge},
+                           "robots": {"radius": a, "patches": n, "patch_fraction": fraction},
+                           "grid": {"spacing": dx}, "output": {"vtk": False, "plots": False}})
+    geom = build_geometry(case)
+    ox = solve_oxygen(geom, None, case)
+    C_box = float(ox.robot_uptake[0]) / (4 * math.pi * case.oxygen.diffusivity)
+    C = C_box / (1 + MADELUNG_NACL * C_box / edge)
+    return {"n": n, "fraction": fraction, "dx": dx, "a/dx": a / dx,
+            "patch_radius_cells": a * math.sin(math.acos(1 - 2 * fraction / n)) / dx,
+            "uptake": C / a, "berg_purcell": berg_purcell(n, fraction),
+            "balance": ox.balance_relative_error, "cells": geom.fluid_cells,
+            "seconds": time.perf_counter() - t0}

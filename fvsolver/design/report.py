@@ -22,6 +22,12 @@ def _ball(r):
     return 4 / 3 * math.pi * r ** 3
 
 
+def _berg_purcell(n: float, s: float, a: float) -> float:
+    """n discs of radius s on a reflecting sphere of radius a: n s / (n s + pi a) of the
+    absorbing sphere's uptake (Berg & Purcell 1977; checked in 3-D, docs/storage.md)."""
+    return n * s / (n * s + math.pi * a)
+
+
 @dataclass
 class DesignResult:
     case: object
@@ -73,7 +79,12 @@ def run_design(case) -> DesignResult:
         # the radii where s_need crosses 1, s_max and s_min (s_need ~ 1/r)
         "radius_all_surface": D * c / pu.capacity,
         "radius_max_fraction": D * c / (pu.capacity * pu.max_fraction),
-        "radius_min_fraction": D * c / (pu.capacity * pu.min_fraction)}
+        "radius_min_fraction": D * c / (pu.capacity * pu.min_fraction),
+        # Berg & Purcell for s_min of the surface as discs of the pump's size:
+        # n = s 4 pi a^2 / (pi (d/2)^2) of them take n (d/2) / (n (d/2) + pi a) of J
+        "pumps": pu.min_fraction * 4 * a ** 2 / (pu.size / 2) ** 2,
+        "pump_capture": _berg_purcell(pu.min_fraction * 4 * a ** 2 / (pu.size / 2) ** 2,
+                                      pu.size / 2, a)}
     v["tanks"] = {
         "example_burst_pressure_atm": float(laplace_pressure(tk.example_wall, tk.strength,
                                                              tk.example_radius)) / ATM,

@@ -16,6 +16,11 @@ def build_geometry(case) -> Geometry:
     from .domain import say_fitted
 
     geometry = case.geometry.build(case)
+    if case.robots.patches:  # pumps on part of each robot's surface, the rest reflecting
+        from .robots import with_patches
+
+        geometry.robots = with_patches(geometry.robots, case.robots.patches,
+                                       case.robots.patch_fraction, max(geometry.grid.spacing))
     say_fitted()
     return geometry
 

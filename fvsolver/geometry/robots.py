@@ -25,12 +25,65 @@ class Robot:
     radius: float
     value: float = 0.0  # surface concentration, relative to oxygen.inlet
     shape: object = None
+    patches: tuple = ()  # unit vectors of absorbing caps (none: the whole surface absorbs)
+    patch_cos: float = -1.0  # cos of each cap's angular radius
 
     def phi(self, x, y, z):
         """Signed distance (< 0 inside)."""
         if self.shape is None:
             return Sphere(self.center, self.radius)(x, y, z)
         return self.shape(x, y, z)
+
+    def absorbs(self, points: np.ndarray) -> np.ndarray:
+        """Whether each surface point (n, 3) lies on an absorbing patch: within the cap's
+        angle of a patch centre, seen from the robot's centre (all True without patches)."""
+        if not self.patches:
+            return np.ones(len(points), bool)
+        d = points - np.asarray(self.center)
+        d /= np.linalg.norm(d, axis=1)[:, None]
+        return (d @ np.asarray(self.patches).T).max(axis=1) >= self.patch_cos
+
+
+def patch_directions(n: int) -> np.ndarray:
+    """n quasi-uniform unit vectors (the Fibonacci sphere: z_i = 1 - (2 i + 1) / n, azimuth
+    i x the golden angle)."""
+    i = np.arange(n)
+    z = 1 - (2 * i + 1) / n
+    phi = i * np.pi * (3 - np.sqrt(5))
+    r = np.sqrt(1 - z * z)
+    return np.column_stack([r * np.cos(phi), r * np.sin(phi), z])
+
+
+def with_patches(robots: tuple, count: int, fraction: float, spacing: float) -> tuple:
+    """The absorbing robots (value 0) with ``count`` caps covering ``fraction`` of the
+    surface: each cap's share is fraction / count, so 1 - cos(alpha) = 2 fraction / count.
+    Refused when caps would overlap (alpha above half the least angle between centres) or
+    a cap's radius a sin(alpha) is under one voxel."""
+    from dataclasses import replace
+
+    if count == 0:
+        return robots
+    cos_a = 1 - 2 * fraction / count
+    alpha = float(np.arccos(cos_a))
+    dirs = patch_directions(count)
+    if count > 1:
+        g = np.clip(dirs @ dirs.T, -1, 1)
+        np.fill_diagonal(g, -1)
+        least = float(np.arccos(g.max()))
+        if 2 * alpha > least:
+            raise GeometryError("robots.patch_fraction", f"{count} patches covering "
+                                f"{fraction:g} of the surface overlap (each {np.degrees(alpha):.3g}"
+                                f" deg across half, {np.degrees(least):.3g} deg apart)")
+    out = []
+    for rb in robots:
+        if rb.value == 0.0:
+            if rb.radius * np.sin(alpha) < spacing:
+                raise GeometryError("robots.patches", f"a patch of radius "
+                                    f"{rb.radius * np.sin(alpha):.3g} m is under one voxel "
+                                    f"({spacing:.3g} m): fewer patches or a finer grid")
+            rb = replace(rb, patches=tuple(map(tuple, dirs)), patch_cos=float(cos_a))
+        out.append(rb)
+    return tuple(out)
 
 
 def axial_positions(count: int, length: float, layout: str, spacing: float,

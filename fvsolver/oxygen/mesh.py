@@ -212,6 +212,10 @@ def _faces(geometry, flow, fluid, num, owner, apert) -> dict:
                 xc[:, b] += theta * s * h[b]
                 rid = _robot_at(geometry, xc)
                 on = rid >= 0
+                for rb in geometry.robots:  # on a robot with patches only they absorb: the
+                    if rb.patches:          # rest of its surface is a wall (no face, no flux)
+                        mine = np.flatnonzero(rid == rb.index)
+                        on[mine[~rb.absorbs(xc[mine])]] = False
                 blocked[cand[on]] = True
                 r_cell.append(num.ravel()[c[on]])
                 r_g.append(area[b] / (np.maximum(theta[on], THETA_MIN) * h[b]))

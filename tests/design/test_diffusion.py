@@ -43,3 +43,47 @@ def test_a_group_shares_less_than_its_robots_alone_and_no_more_than_its_hull():
     assert per[0] > per[1] > per[2]
     assert -2 / 3 < group_exponent(rows) < -0.5
     assert rows[2]["spread"] > 100  # the centre robot is shielded by its neighbours
+
+
+def test_patches_cover_their_fraction_and_refuse_overlap():
+    """The caps' total solid angle is the fraction asked (Monte Carlo over the sphere), and
+    caps that would overlap, or be under a voxel, are refused by name."""
+    import numpy as np
+
+    from fvsolver.errors import GeometryError
+    from fvsolver.geometry.robots import Robot, with_patches
+
+    (rb,) = with_patches((Robot(0, (0.0, 0.0, 0.0), 1e-6),), 6, 0.1, 0.1e-6)
+    x = np.random.default_rng(0).normal(size=(200000, 3))
+    x *= 1e-6 / np.linalg.norm(x, axis=1)[:, None]
+    assert rb.absorbs(x).mean() == pytest.approx(0.1, abs=0.003)
+    with pytest.raises(GeometryError) as err:
+        with_patches((Robot(0, (0.0, 0.0, 0.0), 1e-6),), 6, 0.9, 0.1e-6)
+    assert err.value.key == "robots.patch_fraction"
+    with pytest.raises(GeometryError) as err:
+        with_patches((Robot(0, (0.0, 0.0, 0.0), 1e-6),), 6, 0.01, 0.25e-6)
+    assert err.value.key == "robots.patches"
+
+
+def test_a_robot_with_patches_takes_between_berg_purcell_and_the_whole_sphere():
+    from fvsolver.design.diffusion import patched_robot
+
+    small, large = (patched_robot(6, f, 0.125e-6, edge=6e-6) for f in (0.1, 0.2))
+    for r in (small, large):
+        assert r["berg_purcell"] < r["uptake"] < 1.0, r
+        assert abs(r["balance"]) < 1e-9
+    assert large["uptake"] > small["uptake"]
+
+
+@pytest.mark.slow
+def test_berg_purcell_holds_to_its_own_first_order_in_the_patch_radius():
+    """Six caps at 16 voxels per robot radius: the computed uptake exceeds Berg & Purcell's
+    by less than twice the cap radius over a (the formula's first correction is of that
+    order), and the excess falls as the caps shrink (0.34, 0.18, 0.10 measured)."""
+    from fvsolver.design.diffusion import patched_robot
+
+    rows = [patched_robot(6, f, 0.0625e-6, edge=6e-6) for f in (0.1, 0.05, 0.025)]
+    excess = [r["uptake"] / r["berg_purcell"] - 1 for r in rows]
+    for r, e in zip(rows, excess):
+        assert 0 < e < 2 * r["patch_radius_cells"] * r["dx"] / 1e-6, (r, e)
+    assert excess[0] > excess[1] > excess[2]
