@@ -157,20 +157,24 @@ def rz_mesh(geo: TubeRZ, flow: PoiseuilleRZ | None) -> OxygenMesh:
         component=np.zeros(nr * nz, np.int64), shape=(nr, nz))
 
 
-def dispersion_matrix(mesh: OxygenMesh, geo: TubeRZ, flow: PoiseuilleRZ, k: float,
-                      a_rbc: float):
-    """Shear-induced dispersion of the oxygen bound to red cells, radial only:
+def dispersion_matrix(mesh: OxygenMesh, geo: TubeRZ, flow: PoiseuilleRZ | None, k: float,
+                      a_rbc: float, D_bound: float = 0.0):
+    """Transport of the oxygen bound to red cells, b = F(c) - (1 - h) c (per blood volume):
 
-        J_f = D_b(r_f) g_f (b_P - b_N),   D_b = k gamma(r) a_rbc^2,   gamma = 4 U r / R^2,
+        J_f = D_b(f) g_f (b_P - b_N),   D_b = k gamma(r) a_rbc^2 [radial faces] + D_bound,
 
-    on the radial faces (the shear of the Poiseuille flow; b = F(c) - (1 - h) c, the bound
-    O2 per blood volume).  Returns the graph Laplacian with the conductances D_b g."""
+    gamma = 4 U r / R^2 the shear rate of the Poiseuille flow: shear-induced dispersion
+    (``oxygen.dispersion`` = k, radial only), and ``oxygen.bound_diffusivity`` = D_bound on
+    every face, a model variant (the bound O2 diffusing as if dissolved: with D_bound = D
+    an unbuffered upper bound on how fast a robot-free layer drains, docs/veins.md).
+    Returns the graph Laplacian with the conductances D_b g."""
     g = geo.grid
     R = geo.radius
     radial = mesh.axis == 0
     r_f = np.repeat(g.r_faces[1:-1], g.nz)  # the radial faces' radii, in mesh order
-    G = np.zeros(len(mesh.P))
-    G[radial] = k * 4 * flow.mean_speed * r_f / R ** 2 * a_rbc ** 2 * mesh.g[radial]
+    G = np.full(len(mesh.P), D_bound) * mesh.g
+    if k > 0 and flow is not None:
+        G[radial] += k * 4 * flow.mean_speed * r_f / R ** 2 * a_rbc ** 2 * mesh.g[radial]
     return face_matrix(mesh, G, G, np.zeros(mesh.n))
 
 
@@ -240,8 +244,9 @@ def solve_oxygen_rz(geo: TubeRZ, flow: PoiseuilleRZ | None, case, *, callback=No
     problem = build_problem(mesh, geo, ox, K, "axisymmetric")
     system, blood, h, D_eff = problem.system, problem.blood, problem.hematocrit, problem.D_eff
     scheme = problem.scheme.name
-    if ox.dispersion > 0 and flow is not None:
-        Lb = dispersion_matrix(mesh, geo, flow, ox.dispersion, ox.rbc_radius)
+    if (ox.dispersion > 0 and flow is not None) or ox.bound_diffusivity > 0:
+        Lb = dispersion_matrix(mesh, geo, flow, ox.dispersion, ox.rbc_radius,
+                               ox.bound_diffusivity)
         # L_b acts on the bound O2 F(c) - (1 - h) c: on q through C, on c through L
         system = system.with_faces(Lb, -(1 - h) * Lb)
     c0 = np.full(mesh.n, ox.inlet)

@@ -271,10 +271,11 @@ def _check_consistency(case: Case) -> None:
         if case.robots.count:
             raise CaseError("grid.mode", f"'axisymmetric' has no resolved robots (robots.count "
                             f"= {case.robots.count}; set it to 0 or use 'voxel')")
-    if case.oxygen.dispersion > 0 and not (case.grid.mode == "axisymmetric"
-                                           and case.oxygen.red_cells):
-        raise CaseError("oxygen.dispersion", "the red-cell dispersion term needs red cells "
-                        "(oxygen.red_cells = true) and grid.mode = 'axisymmetric'")
+    for key in ("dispersion", "bound_diffusivity"):
+        if getattr(case.oxygen, key) > 0 and not (case.grid.mode == "axisymmetric"
+                                                  and case.oxygen.red_cells):
+            raise CaseError(f"oxygen.{key}", "the bound-O2 transport term needs red cells "
+                            "(oxygen.red_cells = true) and grid.mode = 'axisymmetric'")
     scheme = SCHEMES.get(case.oxygen.scheme)
     if scheme is not None and scheme.linear_only and case.oxygen.red_cells:
         others = [s.name for s in SCHEMES.values() if not s.linear_only]

@@ -100,7 +100,13 @@ def _load(args):
     if getattr(args, "workers", None) is not None:
         overrides["flow.workers"] = args.workers
     limit = parse_size("--max-memory", args.max_memory) if args.max_memory else None
-    case = load_case(args.case, overrides)
+    try:
+        case = load_case(args.case, overrides)
+    except CaseError as err:  # a bad --backend / --workers is named as the option typed
+        option = {"solver.backend": "backend", "flow.workers": "workers"}.get(err.key)
+        if option and getattr(args, option, None) is not None:
+            raise CaseError(f"--{option}", f"(sets {err.key}) {err.problem}") from None
+        raise
     return case, Path(args.out) if args.out else Path("output") / case.name, limit
 
 

@@ -63,8 +63,8 @@ def check_flow_regime(case, width: float) -> float:
                         f"(and past laminar flow, Re ~ {RE_MAX:g}); a speed in blood vessels "
                         "is mm/s to m/s")
     if re_ > RE_WARN:
-        log.warning("flow: Reynolds number %.3g (%.3g m/s, %.3g m): Stokes flow neglects the "
-                    "inertia that matters here; the velocities are approximate", re_,
+        log.warning("flow.mean_speed: Reynolds number %.3g (%.3g m/s, %.3g m): Stokes flow "
+                    "neglects the inertia that matters here; the velocities are approximate", re_,
                     case.flow.mean_speed, width)
     return re_
 

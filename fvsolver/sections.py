@@ -128,6 +128,9 @@ class OxygenConfig:
     dispersion: float = param(0.0, nonnegative, "k of the shear-induced dispersion of bound O2, "
                               "D_b = k shear_rate a_rbc^2 (0: off; axisymmetric, red cells)")
     rbc_radius: float = param(4e-6, positive, "a_rbc of the dispersion term [m]")
+    bound_diffusivity: float = param(0.0, nonnegative, "a model variant: bound O2 diffusing "
+                                     "with this D [m^2/s] (0: off, the paper's model; D: an "
+                                     "unbuffered bound; axisymmetric, red cells)")
     rtol: float = param(1e-10, positive, "Newton / linear tolerance ||R|| <= rtol ||b||")
     max_newton: int = param(400, positive, "Newton (or deferred-correction) step limit")
 

@@ -242,3 +242,20 @@ def test_every_red_cell_scheme_solves_on_the_rings(scheme):
     assert ox["newton_residuals"][-1] <= 1e-10
     assert abs(ox["balance_relative_error"]) < 1e-8
     np.testing.assert_allclose(_profiles(d), _profiles(ref), rtol=0.02)
+
+
+def test_bound_oxygen_diffusing_drains_the_robot_free_wall_and_conserves():
+    """The model variant oxygen.bound_diffusivity (bound O2 diffusing with D, an unbuffered
+    upper bound): the balance closes, and a wall_avoid wall that the model keeps near c_in
+    is drained by it (docs/veins.md)."""
+    rc = {"red_cells": True, "inlet": 5e21, "hematocrit": 0.45}
+    walls = []
+    for D_b in (0.0, 2e-9):
+        d = _run({**RZ, "spacing": [4e-6, 4e-6, 20e-6]}, oxygen={**rc, "bound_diffusivity": D_b},
+                 geometry={"kind": "straight_vein", "diameter": 200e-6, "length": 2e-3},
+                 flow={"mean_speed": 1e-3, "model": "poiseuille"},
+                 population={"count": 1e13, "strategy": "wall_avoid", "wall_distance": 30e-6})
+        assert abs(d["oxygen"]["balance_relative_error"]) < 1e-8
+        p = d["oxygen"]["profiles"]["wall"]
+        walls.append(np.interp(1.9e-3, p["s"], p["c"]))
+    assert walls[0] > 0.95 * 5e21 and walls[1] < 0.05 * walls[0]  # 4.85e21 and 5.5e19

@@ -417,3 +417,11 @@ def test_a_quoted_dotted_key_on_the_command_line_names_its_own_key(root, tmp_pat
     r = _fvsolver(root, "optimize", "cases/capillary_optimize.toml", "--set",
                   'optimize.variables."robots.theta_deg=[90, 0]', "--out", str(out))
     _refused(r, "--set")
+
+
+@pytest.mark.parametrize("option, value", [("--backend", "cuda"), ("--workers", "0")])
+def test_a_bad_run_option_is_named_as_typed(root, tmp_path, option, value):
+    out = tmp_path / "o"
+    r = _fvsolver(root, "run", "cases/capillary.toml", "--out", str(out), option, value)
+    _refused(r, option)
+    assert not out.exists()
