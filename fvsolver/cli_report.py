@@ -43,6 +43,8 @@ class LineHandler(logging.StreamHandler):
         self.progress = progress
 
     def emit(self, record):
+        if not record.getMessage().strip():  # (a library's empty warning: no blank line)
+            return
         self.progress.done()
         super().emit(record)
 
