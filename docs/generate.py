@@ -264,6 +264,77 @@ def storage_patches_table(scratch: Path) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _group_row() -> str:
+    """The 125-robot row and the fitted exponent of docs/storage.md's generated 3-D table
+    (rerun by ``--all``): read from the file, not retyped."""
+    text = (ROOT / "docs" / "storage.md").read_text()
+    row = re.search(r"^\| 125 \| ([0-9.]+) \|", text, re.M)
+    slope = re.search(r"n: (-[0-9.]+) over n = 8", text)
+    if not (row and slope):
+        return "see docs/storage.md"
+    return (f"{100 * float(row.group(1)):.1f} % each for 125 robots on a lattice "
+            f"(exponent {slope.group(1)} over 8 ... 125)")
+
+
+def mitigation_table(scratch: Path) -> str:
+    """docs/mitigation.md: every number of the paper's mitigation section beside ours, from
+    runs of the shipped cases (the loop's limits and Markov model, the design, a coarse
+    3-D release) and the generated 3-D tables of docs/storage.md."""
+    import numpy as np
+
+    from fvsolver.design import design_case_from_dict, run_design
+    from fvsolver.design.diffusion import release_share
+    from fvsolver.loop import load_loop_case, run_loop
+
+    pw = 1e-12
+    res = run_loop(load_loop_case(ROOT / "cases" / "circulation_limits.toml"))
+    free = next(tr for tr in res.circulating if tr.scenario.robots == 1e12)
+    lim = {r.limit.name: r for r in res.limited}
+
+    def zero(tr):  # when the power first falls below 1e-3 pW
+        return float(tr.t[np.argmax(tr.power < 1e-3 * pw)])
+
+    cap = lim["200 pW cap"].active
+    by_place = lim["20 / 200 / unlimited"].active
+    tenth = lim["10 % of the oxygen"]
+    mk = run_loop(load_loop_case(ROOT / "cases" / "data_collection.toml")).markov
+    rel = release_share(3e-6, 0.25e-6)
+    rows = [
+        ("limits", "200 pW cap: extends the range with power, but power falls to zero "
+         "before the lung", "yes",
+         f"yes: zero at {zero(cap):.1f} s (unlimited: {zero(free):.1f} s), "
+         f"{cap.power[-1] / pw:.0f} pW at the end", "`fvsolver loop cases/circulation_limits.toml`"),
+        ("limits", "1e12 robots using 10 % of the oxygen: a few tens of pW each", "tens of pW",
+         f"{tenth.row(res.case)['average_power'] / pw:.0f} pW average",
+         "same"),
+        ("limits", "20 / 200 / unlimited (arteries / capillaries / veins): power throughout",
+         "yes", f"yes: at least {by_place.power.min() / pw:.0f} pW everywhere, "
+         f"{by_place.power[-1] / pw:.0f} pW at the end", "same"),
+        ("Markov", "robots with full data storage", "about 70 %",
+         f"{100 * mk.stationary[-1]:.1f} %", "`fvsolver loop cases/data_collection.toml`"),
+        ("Markov", "1e12 data robots comparable to unlimited ones", "3e11",
+         f"{1e12 * mk.active_fraction:.2g}", "same"),
+        ("grouping", "100 robots in a group: each gets about n^(-2/3)", "about 5 %",
+         _group_row(), "`python docs/generate.py --all` (docs/storage.md)"),
+        ("release", "diffusive delivery: the robot takes a / d of a release at d",
+         "a / d (argument)", f"{rel['share']:.4f} at d = 3a (a / d = {rel['a/d']:.4f}, "
+         "4 voxels per radius)", "`fvsolver run cases/release_share.toml`"),
+    ]
+    design = run_design(design_case_from_dict({}))
+    rows.append(("pumps", "pumps on a few per cent of the surface catch most of the oxygen",
+                 "most", f"{100 * design.values['absorption']['pump_capture']:.0f} % (5 % as "
+                 "10 nm pumps, Berg & Purcell, checked in 3-D: docs/storage.md)",
+                 "`fvsolver design cases/transport_robots.toml`"))
+    for r in design.paper_rows():
+        rows.append((r["section"].replace("_", " "), r["what"], r["paper_says"],
+                     f"{r['ours_shown']} ({100 * r['relative_difference']:+.1f} %)"
+                     + (f"; {r['why']}" if r["why"] else ""), "same"))
+    lines = ["| part | the paper's statement | the paper | fvsolver | command |",
+             "|---|---|---|---|---|"]
+    lines += [f"| {a} | {b} | {c} | {d} | {e} |" for a, b, c, d, e in rows]
+    return "\n".join(lines) + "\n"
+
+
 #: parts rerun only with --all (minutes of 3-D solves)
 LONG_PARTS = ("storage-3d", "storage-patches")
 #: generated paragraphs: name -> (file, the command whose run it reads or None, the function
@@ -275,8 +346,10 @@ PARAGRAPHS = {"capillary": (README, "run cases/capillary.toml", capillary_paragr
               "storage-paper": (ROOT / "docs" / "storage.md", None, storage_paper_table),
               "storage-keys": (ROOT / "docs" / "storage.md", None, storage_keys_table),
               "storage-3d": (ROOT / "docs" / "storage.md", None, storage_3d_tables),
-              "storage-patches": (ROOT / "docs" / "storage.md", None, storage_patches_table)}
-FILES = (README, ROOT / "docs" / "loop.md", ROOT / "docs" / "storage.md")
+              "storage-patches": (ROOT / "docs" / "storage.md", None, storage_patches_table),
+              "mitigation-paper": (ROOT / "docs" / "mitigation.md", None, mitigation_table)}
+FILES = (README, ROOT / "docs" / "loop.md", ROOT / "docs" / "storage.md",
+         ROOT / "docs" / "mitigation.md")
 
 
 def generate(texts: dict, *, long: bool = False) -> tuple[dict, dict]:
