@@ -220,7 +220,12 @@ def storage_keys_table(scratch: Path) -> str:
 def storage_3d_tables(scratch: Path) -> str:
     """docs/storage.md: the release share against a / d and the group's per-robot uptake,
     3-D solves on two grids (``--all`` only: about two minutes)."""
-    from fvsolver.design.diffusion import group_exponent, release_share, robot_group
+    from fvsolver.design.diffusion import (
+        group_exponent,
+        release_share,
+        robot_group,
+        robot_group_in_flow,
+    )
 
     lines = ["| d / a | a / d | exact (b = a/2) | a/h = 4 | a/h = 8 | error vs a / d (a/h = 8) |",
              "|---|---|---|---|---|---|"]
@@ -243,6 +248,15 @@ def storage_3d_tables(scratch: Path) -> str:
     lines += ["", f"Fitted exponent of the per-robot uptake against n: "
               f"{group_exponent(rows[1:]):.3f} over n = 8 ... 125, "
               f"{group_exponent(rows[2:]):.3f} over n = 27 ... 125 (the paper: -2/3)."]
+    lines += ["", "| mean speed | Peclet U a / D | one robot, over 4 pi D a | per robot of 8, over "
+              "one robot's | per robot of 27, over one robot's | still plasma (8, 27) |",
+              "|---|---|---|---|---|---|"]
+    for U in (1e-3, 1e-2):
+        one, eight, many = (robot_group_in_flow(k, U, 0.25e-6) for k in (1, 2, 3))
+        lines.append(f"| {U * 1e3:g} mm/s | {one['peclet']:.2g} | {one['per_robot']:.3f} | "
+                     f"{eight['per_robot'] / one['per_robot']:.3f} | "
+                     f"{many['per_robot'] / one['per_robot']:.3f} | "
+                     f"{rows[1]['per_robot']:.3f}, {rows[2]['per_robot']:.3f} |")
     return "\n".join(lines) + "\n"
 
 
@@ -303,7 +317,8 @@ def mitigation_table(scratch: Path) -> str:
         ("limits", "200 pW cap: extends the range with power, but power falls to zero "
          "before the lung", "yes",
          f"yes: zero at {zero(cap):.1f} s (unlimited: {zero(free):.1f} s), "
-         f"{cap.power[-1] / pw:.0f} pW at the end", "`fvsolver loop cases/circulation_limits.toml`"),
+         f"{cap.power[-1] / pw:.0f} pW at the end",
+         "`fvsolver loop cases/circulation_limits.toml`"),
         ("limits", "1e12 robots using 10 % of the oxygen: a few tens of pW each", "tens of pW",
          f"{tenth.row(res.case)['average_power'] / pw:.0f} pW average",
          "same"),

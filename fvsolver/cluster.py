@@ -138,7 +138,10 @@ def client(jobs: int, scheduler: str | None):
             client.register_plugin(_SolverMemory())
             yield client
         return
-    logging.getLogger("distributed").setLevel(logging.ERROR)  # its start/stop chatter
+    # its start/stop chatter, and the errors of a shutdown (a worker fetching a result from
+    # one already stopped, after Ctrl-C): a task's own failure reaches the driver as the
+    # future's exception, which the study records
+    logging.getLogger("distributed").setLevel(logging.CRITICAL)
     with contextlib.ExitStack() as stack:
         # worker processes may fork the Stokes multigrid helpers: they must not be daemons.
         # The scheduler's HTTP server (health routes, even without a dashboard) tries port
@@ -149,7 +152,7 @@ def client(jobs: int, scheduler: str | None):
             warnings.filterwarnings("ignore", "Port .* is already in use", UserWarning)
             cluster = stack.enter_context(LocalCluster(
                 n_workers=jobs, threads_per_worker=1, processes=True,
-                dashboard_address=None, silence_logs=logging.ERROR))
+                dashboard_address=None, silence_logs=logging.CRITICAL))
         client = stack.enter_context(Client(cluster))
         client.register_plugin(_DieWithDriver())
         client.register_plugin(_SolverMemory())

@@ -35,7 +35,7 @@ def test_the_readme_examples_are_what_the_commands_print(root):
     gen = _generator(root)
     texts = {f: f.read_text() for f in gen.FILES}
     printed, paragraphs = gen.generate(texts)
-    assert len(printed) >= 2 and len(paragraphs) == len(gen.PARAGRAPHS)
+    assert len(printed) >= 2 and len(paragraphs) == len(gen.PARAGRAPHS) - len(gen.LONG_PARTS)
     diff = [line for f, old in texts.items()
             for line in gen.differences(old, gen.apply(old, printed, paragraphs), f.name)]
     assert not diff, "stale (python docs/generate.py):\n" + "\n".join(diff)

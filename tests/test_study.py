@@ -170,10 +170,13 @@ def test_ctrl_c_ends_a_study_with_one_line_and_keeps_the_finished_points(root, t
     # before the signal: exit 0, a finished study, seen once on a clean clone)
     many = [*TINY[:-4], "--set", 'sweep."robots.theta_deg"=[0, 30, 60, 90, 120, 150, 180, 210]',
             "--set", 'sweep."flow.mean_speed"=[2e-4, 1e-3]']
+    # as from a terminal: SIGINT at its default (a test run started in the background by
+    # a non-interactive shell has it ignored, and a program started so keeps ignoring it)
     proc = psutil.Popen([sys.executable, "-m", "fvsolver", *many, "--jobs", "2", "--out",
                          str(out), "--quiet"], cwd=root, env=_env(root),
                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                        start_new_session=True)
+                        start_new_session=True,
+                        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.time() + 120
     while not list(out.glob("runs/*/summary.json")) and time.time() < deadline:
         assert proc.poll() is None

@@ -135,3 +135,31 @@ def patched_robot(n: int, fraction: float, dx: float, *, a: float = 1e-6,
             "uptake": C / a, "berg_purcell": berg_purcell(n, fraction),
             "balance": ox.balance_relative_error, "cells": geom.fluid_cells,
             "seconds": time.perf_counter() - t0}
+
+
+def robot_group_in_flow(k: int, mean_speed: float, dx: float, *, a: float = 1e-6,
+                        gap: float = 0.25e-6, diameter: float = 16e-6,
+                        length: float = 24e-6) -> dict:
+    """The same k^3 lattice at the middle of a tube (the capillary kind, ``diameter`` and
+    ``length``) with Stokes flow of ``mean_speed`` and c = 1 coming in: the mean uptake of a
+    robot of the group (to be set beside one robot's in the same tube and flow, which is
+    k = 1), over 4 pi D a."""
+    from ..case import case_from_dict
+    from ..pipeline import run_case
+
+    t0 = time.perf_counter()
+    centers = [[x, y, z + length / 2] for x, y, z in lattice_centers(k, 2 * a + gap)]
+    case = case_from_dict({"geometry": {"kind": "capillary", "diameter": diameter,
+                                        "length": length},
+                           "robots": {"count": len(centers), "layout": "explicit",
+                                      "centers": centers, "radius": a},
+                           "flow": {"mean_speed": mean_speed}, "grid": {"spacing": dx},
+                           "output": {"vtk": False, "plots": False}})
+    d = run_case(case).to_dict()
+    uptake = np.array([r["uptake"] for r in d["oxygen"]["robots"]])
+    alone = 4 * math.pi * case.oxygen.diffusivity * a * case.oxygen.inlet
+    return {"k": k, "n": k ** 3, "mean_speed": mean_speed, "dx": dx,
+            "per_robot": float(uptake.mean()) / alone,
+            "peclet": mean_speed * a / case.oxygen.diffusivity,
+            "balance": d["oxygen"]["balance_relative_error"],
+            "cells": d["grid"]["fluid_cells"], "seconds": time.perf_counter() - t0}

@@ -87,3 +87,17 @@ def test_berg_purcell_holds_to_its_own_first_order_in_the_patch_radius():
     for r, e in zip(rows, excess):
         assert 0 < e < 2 * r["patch_radius_cells"] * r["dx"] / 1e-6, (r, e)
     assert excess[0] > excess[1] > excess[2]
+
+
+@pytest.mark.slow
+def test_flow_through_a_group_softens_its_sharing():
+    """Eight robots in a 16 um tube at 1 mm/s: each takes less than one robot alone in the
+    same flow, but more of it than in still plasma (0.306 there; 0.352 measured): the
+    flow brings oxygen into the group."""
+    from fvsolver.design.diffusion import robot_group_in_flow
+
+    one, eight = (robot_group_in_flow(k, 1e-3, 0.25e-6) for k in (1, 2))
+    share = eight["per_robot"] / one["per_robot"]
+    still = robot_group(2, 0.25e-6)["per_robot"]
+    assert still < share < 1.0, (share, still)
+    assert abs(eight["balance"]) < 1e-8 and abs(one["balance"]) < 1e-8
