@@ -1,4 +1,5 @@
-"""The README's worked examples and the tables of docs/loop.md and docs/storage.md, generated
+"""The README's worked examples and the tables of docs/loop.md, docs/storage.md,
+docs/mitigation.md and docs/networks.md, generated
 from real runs (so they cannot go stale).
 
     python docs/generate.py            rerun the quick examples, rewrite the files
@@ -350,6 +351,38 @@ def mitigation_table(scratch: Path) -> str:
     return "\n".join(lines) + "\n"
 
 
+def network_peer_table(_scratch: Path) -> str:
+    """docs/networks.md: the shipped mesentery against NetFlowV2, with and without phase
+    separation (the peer's stored results: fvsolver/network/data/SOURCE.md)."""
+    import csv
+
+    import numpy as np
+
+    from fvsolver.network import load_network_case, run_network
+    from fvsolver.network.config import DATA
+    from fvsolver.network.formats import NL_PER_MIN
+
+    lines = ["| setting | NetFlowV2 reference | segments compared | flow: largest / median "
+             "difference | HD: largest / median difference | iterations |",
+             "|---|---|---|---|---|---|"]
+    off = [float(r["flow_nl_min"]) * NL_PER_MIN for r in
+           csv.DictReader((DATA / "mesentery_546_no_separation.csv").open())]
+    for label, over, ref in (("phase separation (in-vivo viscosity, MCV 55)", {}, None),
+                             ("no phase separation (HD 0.4 everywhere)",
+                              {"rheology.hematocrit": 0.4}, np.array(off))):
+        r = run_network(load_network_case(ROOT / "cases" / "mesentery.toml",
+                                          {**over, "output.plots": False}))
+        q_ref = r.net.reference["flow"] if ref is None else ref
+        hd_ref = r.net.reference["hd"] if ref is None else np.full(len(ref), 0.4)
+        big = np.abs(q_ref) > 1e-3 * np.abs(q_ref).max()
+        rel = (np.abs(np.abs(r.flow.q) - np.abs(q_ref)) / np.abs(q_ref))[big]
+        dh = np.abs(r.flow.hd - hd_ref)[big]
+        lines.append(f"| {label} | {'the file' if ref is None else 'rerun, phaseseparation 0'}"
+                     f" | {big.sum()} | {100 * rel.max():.2g} % / {100 * np.median(rel):.2g} %"
+                     f" | {dh.max():.2g} / {np.median(dh):.2g} | {r.flow.iterations} |")
+    return "\n".join(lines) + "\n"
+
+
 #: parts rerun only with --all (minutes of 3-D solves)
 LONG_PARTS = ("storage-3d", "storage-patches")
 #: generated paragraphs: name -> (file, the command whose run it reads or None, the function
@@ -362,9 +395,10 @@ PARAGRAPHS = {"capillary": (README, "run cases/capillary.toml", capillary_paragr
               "storage-keys": (ROOT / "docs" / "storage.md", None, storage_keys_table),
               "storage-3d": (ROOT / "docs" / "storage.md", None, storage_3d_tables),
               "storage-patches": (ROOT / "docs" / "storage.md", None, storage_patches_table),
-              "mitigation-paper": (ROOT / "docs" / "mitigation.md", None, mitigation_table)}
+              "mitigation-paper": (ROOT / "docs" / "mitigation.md", None, mitigation_table),
+              "network-peer": (ROOT / "docs" / "networks.md", None, network_peer_table)}
 FILES = (README, ROOT / "docs" / "loop.md", ROOT / "docs" / "storage.md",
-         ROOT / "docs" / "mitigation.md")
+         ROOT / "docs" / "mitigation.md", ROOT / "docs" / "networks.md")
 
 
 def generate(texts: dict, *, long: bool = False) -> tuple[dict, dict]:

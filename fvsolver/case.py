@@ -128,6 +128,8 @@ def _build(raw: dict, explicit: dict) -> Case:
         raise CaseError("loop", "this is a circulation-loop case: run it with `fvsolver loop`")
     if "design" in raw:
         raise CaseError("design", "this is a design case: run it with `fvsolver design`")
+    if "network" in raw:
+        raise CaseError("network", "this is a network case: run it with `fvsolver network`")
     for key in raw:
         if key not in SECTIONS and key not in ("name", "sweep", "optimize", "include",
                                                "geometry", "solver", "wall_layer"):

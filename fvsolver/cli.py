@@ -1,5 +1,5 @@
-"""Command line: ``fvsolver run | optimize | loop | design | validate | bench``, a thin layer
-over the Python API.
+"""Command line (``fvsolver run | optimize | loop | design | network | validate | bench``),
+a thin layer over the Python API.
 
 Exit codes: 0 success, 2 invalid input (one line naming the key, nothing written),
 3 a solver did not converge (nothing written as if valid), 130 interrupted (Ctrl-C),
@@ -52,7 +52,9 @@ def _parser() -> argparse.ArgumentParser:
     loop = sub.add_parser("loop", help="the 1-D circulation loop (robot power over a loop)")
     design = sub.add_parser("design", help="oxygen storage and transport robots (the "
                             "paper's storage estimates)")
-    for sp in (run, opt, loop, design):
+    network = sub.add_parser("network", help="a microvascular network: flow, hematocrit, "
+                             "oxygen and robot power (docs/networks.md)")
+    for sp in (run, opt, loop, design, network):
         sp.add_argument("case", help="case file (TOML)")
         sp.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                         help="override a dotted key with a TOML literal (repeatable)")
@@ -263,17 +265,25 @@ def _loop_locked(args, case, out) -> int:
     return 0
 
 
-def _design(args) -> int:
+def _one_result(args) -> int:
+    """A command that computes one result from its case and writes it (design, network)."""
     from .case import parse_override
-    from .design import load_design_case, run_design
 
-    case = load_design_case(args.case, dict(parse_override(s) for s in args.set))
+    if args.command == "design":
+        from .design import load_design_case as load
+        from .design import run_design as run
+        show = print_design
+    else:
+        from .network import load_network_case as load
+        from .network import print_network as show
+        from .network import run_network as run
+    case = load(args.case, dict(parse_override(s) for s in args.set))
     out = Path(args.out) if args.out else Path("output") / case.name
     with _writing(out, args.force):  # claimed and checked before computing
-        result = run_design(case)
+        result = run(case)
         written = result.write(out, force=args.force)
         if not args.quiet:
-            print_design(result)
+            show(result)
         say_written(written, out)
     return 0
 
@@ -327,8 +337,8 @@ def main(argv: list[str] | None = None) -> int:
             return _optimize(args)
         if args.command == "loop":
             return _loop(args)
-        if args.command == "design":
-            return _design(args)
+        if args.command in ("design", "network"):
+            return _one_result(args)
         if args.command == "validate":
             from .validate import main as validate_main
 

@@ -27,7 +27,7 @@ STAGES = [
     "serial", "petsc_backend",
     # the forward pass, and what drives it
     "pipeline", "study_files", "cluster", "study", "placement", "optimize", "loop", "gallery",
-    "design",
+    "design", "network",
     "validate", "bench", "cli_report", "cli"]
 PKG = pathlib.Path(fvsolver.__file__).parent
 

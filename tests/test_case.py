@@ -9,21 +9,24 @@ from fvsolver.errors import CaseError
 def test_every_shipped_case_loads(root):
     from fvsolver.design import load_design_case
     from fvsolver.loop import load_loop_case
+    from fvsolver.network import load_network_case
 
     for path in sorted((root / "cases").glob("*.toml")):
-        raw = load_raw(path)  # the loop's cases (fvsolver loop), the design's (fvsolver design)
-        load = load_loop_case if "loop" in raw else load_design_case if "design" in raw \
-            else load_case
+        raw = load_raw(path)  # each command's cases: loop, design, network, else run
+        load = (load_loop_case if "loop" in raw else load_design_case if "design" in raw
+                else load_network_case if "network" in raw else load_case)
         assert load(path).name == path.stem
 
 
 @pytest.mark.parametrize("command, case", [("loop", "circulation.toml"),
-                                           ("design", "transport_robots.toml")])
+                                           ("design", "transport_robots.toml"),
+                                           ("network", "mesentery.toml")])
 def test_a_case_of_another_command_says_which_command_it_is_for(root, command, case):
     from fvsolver.design import load_design_case
     from fvsolver.loop import load_loop_case
+    from fvsolver.network import load_network_case
 
-    for load in (load_case, load_loop_case, load_design_case):
+    for load in (load_case, load_loop_case, load_design_case, load_network_case):
         if load.__module__.split(".")[1] != command:
             with pytest.raises(CaseError, match=f"fvsolver {command}"):
                 load(root / "cases" / case)

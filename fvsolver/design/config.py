@@ -122,10 +122,10 @@ def design_case_from_dict(raw: dict, overrides: dict[str, Any] | None = None) ->
     raw = copy.deepcopy(raw)
     raw.pop("include", None)
     apply_overrides(raw, overrides)
-    for key, command in (("geometry", "run"), ("loop", "loop")):
+    for key, command in (("geometry", "run"), ("loop", "loop"), ("network", "network")):
         if key in raw:
             raise CaseError(key, f"a design case has no [{key}]: this is a "
-                            f"{'vessel' if key == 'geometry' else 'loop'} case, run it with "
+                            f"{'vessel' if key == 'geometry' else key} case, run it with "
                             f"`fvsolver {command}`")
     known = ("name", "oxygen", *SECTIONS)
     for key in raw:

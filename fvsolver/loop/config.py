@@ -150,8 +150,9 @@ def loop_case_from_dict(raw: dict, overrides: dict[str, Any] | None = None) -> L
     if "geometry" in raw:
         raise CaseError("geometry", "a loop case has no vessel geometry: this is a vessel "
                         "case, run it with `fvsolver run`")
-    if "design" in raw:
-        raise CaseError("design", "this is a design case: run it with `fvsolver design`")
+    for key in ("design", "network"):
+        if key in raw:
+            raise CaseError(key, f"this is a {key} case: run it with `fvsolver {key}`")
     sweep_raw = raw.pop("sweep", {})
     for key in raw:
         if key not in ("name", "loop", "tissue", "oxygen", "markov"):

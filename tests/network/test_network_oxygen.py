@@ -1,0 +1,115 @@
+"""Oxygen across a network: balance, the loop's solution for one segment, mixing, robots
+with the cells or the plasma, limits."""
+
+import math
+
+import numpy as np
+import pytest
+
+from fvsolver.loop.circuit import build_circuit
+from fvsolver.loop.config import LoopCase
+from fvsolver.loop.model import Scenario, solve_scenario
+from fvsolver.network import load_network_case, run_network
+from fvsolver.network.formats import MMHG, NL_PER_MIN
+from fvsolver.network.oxygen import Blood
+
+H = 1.6e-19
+
+
+@pytest.fixture(scope="module")
+def mesentery(root):
+    return run_network(load_network_case(root / "cases/mesentery.toml",
+                                         {"output.plots": False}))
+
+
+def test_the_oxygen_balance_closes_on_the_mesentery(mesentery):
+    o = mesentery.oxygen
+    assert o.balance_relative_error < 1e-10
+    assert o.inflow == pytest.approx(o.outflow + o.robot_uptake.sum() + o.tissue_uptake.sum(),
+                                     rel=1e-10)
+    assert np.all(o.c_out[mesentery.flow.flowing] > 0)
+    # every segment's own balance, Q (G(c_in) - G(c_out)) = its uptakes
+    fl = mesentery.flow.flowing
+    b = Blood(np.nan_to_num(mesentery.flow.hd), mesentery.model)
+    lost = np.abs(mesentery.flow.q) * (b.G(o.c_in) - b.G(o.c_out))
+    assert np.allclose(lost[fl], (o.robot_uptake + o.tissue_uptake)[fl], rtol=1e-10,
+                       atol=1e-10 * o.inflow)
+
+
+def test_the_balance_closes_with_krogh_tissue_that_depletes_segments(root):
+    r = run_network(load_network_case(root / "cases/mesentery.toml", {
+        "output.plots": False, "tissue.model": "krogh"}))
+    o = r.oxygen
+    assert o.balance_relative_error < 1e-10 and o.tissue_uptake.sum() > 0
+    assert np.nanmin(o.c_out[r.flow.flowing]) >= 0  # depleted segments reach 0, not below
+
+
+def test_one_segment_equals_the_loop_capillary(tmp_path, write_network, case_of):
+    loop = LoopCase()
+    lp, ox = loop.loop, loop.oxygen
+    trajectory = solve_scenario(loop, build_circuit(lp, ox.hematocrit_systemic,
+                                                    lp.blood_volume),
+                                Scenario("capillaries", 1e12, placement="capillaries"))
+    D, L = lp.capillary_diameter, lp.capillary_length
+    area = math.pi * D ** 2 / 4
+    Q = area * L / lp.capillary_time
+    seg = write_network(tmp_path, [
+        ("a", 0, 0, 0, "flow", Q / NL_PER_MIN, ox.hematocrit_systemic, lp.c_lung * H / MMHG),
+        ("b", L * 1e6, 0, 0, "pressure", 10, "", "")], [("s", "a", "b", D * 1e6)])
+    density = 1e12 / (lp.capillary_fraction * lp.blood_volume)
+    r = run_network(case_of(seg, {"robots.count": 0.0, "robots.anchored_per_length":
+                                  density * area, "tissue.model": "krogh",
+                                  "rheology.hematocrit": "computed"}))
+    assert r.flow.hd[0] == pytest.approx(ox.hematocrit_systemic)
+    assert r.oxygen.c_out[0] == pytest.approx(trajectory.c[-1], rel=1e-9)
+    share = Q / (lp.blood_volume / lp.period)  # the loop's uptakes are the whole body's
+    assert r.oxygen.robot_uptake[0] == pytest.approx(trajectory.robot_uptake * share,
+                                                     rel=1e-9)
+    assert r.oxygen.tissue_uptake[0] == pytest.approx(trajectory.tissue_uptake * share,
+                                                      rel=1e-9)
+
+
+def test_converging_blood_mixes_by_fluxes(tmp_path, write_network, case_of):
+    """Two inflows of different PO2 and HD: the outflow's plasma c carries exactly the
+    oxygen both bring (no robots, no tissue: nothing is taken)."""
+    seg = write_network(tmp_path, [
+        ("a", 0, 300, 0, "flow", 4.0, 0.5, 90.0), ("b", 0, -300, 0, "flow", 2.0, 0.2, 30.0),
+        ("j", 400, 0, 0, "", "", "", ""), ("o", 900, 0, 0, "pressure", 10, "", "")],
+        [("sa", "a", "j", 12.0), ("sb", "b", "j", 10.0), ("so", "j", "o", 15.0)])
+    r = run_network(case_of(seg, {"robots.count": 0.0}))
+    m, o, q, hd = r.model, r.oxygen, np.abs(r.flow.q), r.flow.hd
+    b = Blood(None, m)
+    into = q[0] * b.G(o.c_in[0], hd[0]) + q[1] * b.G(o.c_in[1], hd[1])
+    assert hd[2] == pytest.approx((q[0] * hd[0] + q[1] * hd[1]) / q[2], rel=1e-12)
+    assert q[2] * b.G(o.c_in[2], hd[2]) == pytest.approx(into, rel=1e-13)
+    assert o.c_out[0] == o.c_in[0] and o.robot_uptake.sum() == 0
+    assert 30 < o.c_in[2] * H / MMHG < 90
+
+
+@pytest.mark.parametrize("follow", ["cells", "plasma"])
+def test_robots_in_the_network_are_their_flux_over_their_speed(y_network, case_of, follow):
+    r = run_network(case_of(y_network, {"robots.follow": follow}))
+    f, net = r.flow, r.net
+    nu = 1e12 / 5.4e-3
+    speed = r.robot_speed()
+    flux = np.abs(f.q) * (f.hd / 0.45 if follow == "cells" else (1 - f.hd) / 0.55) * nu
+    assert np.allclose(r.oxygen.robots_per_length, flux / speed, rtol=1e-12)
+    del net
+
+
+def test_a_power_cap_limits_every_robot(y_network, case_of):
+    free = run_network(case_of(y_network))
+    capped = run_network(case_of(y_network, {"robots.power_cap": 150e-12}))
+    assert free.power(free.oxygen.c_in).max() > 150e-12
+    assert capped.power(capped.oxygen.c_in).max() == pytest.approx(150e-12)
+    assert capped.oxygen.robot_uptake.sum() < free.oxygen.robot_uptake.sum()
+    assert capped.oxygen.balance_relative_error < 1e-10
+
+
+def test_the_answer_does_not_depend_on_the_tolerance(y_network, case_of, monkeypatch):
+    import fvsolver.network.oxygen as oxygen
+
+    a = run_network(case_of(y_network, {"tissue.model": "krogh"}))
+    monkeypatch.setattr(oxygen.OxygenModel, "rtol", 1e-8)
+    b = run_network(case_of(y_network, {"tissue.model": "krogh"}))
+    assert np.allclose(a.oxygen.c_out, b.oxygen.c_out, rtol=1e-7)
