@@ -10,8 +10,9 @@
     [oxygen]     the blood's oxygen parameters shared with the vessel and loop cases
     [output]     figures and VTK
 
-``network.file`` is read relative to the case file; a name not found there is looked up
-among the networks shipped with fvsolver (``fvsolver/network/data``, SOURCE.md).
+``network.path`` is read relative to the case file; a file not found there is looked up by
+its name among the networks shipped with fvsolver (``fvsolver/network/data``, SOURCE.md):
+``path = "networks/mesentery_546.dat"`` finds the shipped mesentery from any case.
 """
 
 from __future__ import annotations
@@ -92,11 +93,11 @@ def _boundaries(key, v):
 
 @dataclass(frozen=True)
 class NetworkConfig:
-    file: str = param("", None, "the network file (relative to the case file, or a "
-                      "network shipped with fvsolver)")
-    format: str = param("auto", one_of(FORMATS), "secomb, csv, vtk (auto: by the "
-                        "extension: .vtp/.vtk vtk, .csv csv, else secomb)")
-    nodes: str = param("", None, "csv: the nodes file (network.file is the segments)")
+    path: str = param("", None, "the network file, relative to the case file (a name not "
+                      "found there: the network of that name shipped with fvsolver)")
+    format: str = param("auto", one_of(FORMATS), "secomb, csv, vtp (auto: by the "
+                        "extension: .vtp/.vtk vtp, .csv csv, else secomb)")
+    nodes: str = param("", None, "csv: the nodes file (network.path is the segments)")
     length_unit: str = param("um", one_of(tuple(LENGTH_UNITS)), "unit of coordinates "
                              "and lengths in the file")
     diameter_unit: str = param("", None, "unit of diameters (empty: length_unit)")
@@ -181,7 +182,7 @@ class NetworkCase:
     paths: NetworkPaths = field(default_factory=NetworkPaths)
     oxygen: OxygenConfig = field(default_factory=OxygenConfig)
     output: NetworkOutput = field(default_factory=NetworkOutput)
-    base: str = "."  # the case file's folder (network.file is relative to it)
+    base: str = "."  # the case file's folder (network.path is relative to it)
 
     def to_dict(self) -> dict:
         ox = asdict(self.oxygen)
@@ -193,7 +194,7 @@ class NetworkCase:
                 "output": asdict(self.output)}
 
     def network_path(self) -> Path:
-        return resolve(self.network.file, Path(self.base), "network.file")
+        return resolve(self.network.path, Path(self.base), "network.path")
 
     def nodes_path(self) -> Path:
         return resolve(self.network.nodes, Path(self.base), "network.nodes")
@@ -203,7 +204,7 @@ def resolve(name: str, base: Path, key: str) -> Path:
     if not name:
         raise CaseError(key, "missing: the network file to read")
     p = Path(name).expanduser()
-    for cand in ((p,) if p.is_absolute() else (base / p, DATA / p)):
+    for cand in ((p,) if p.is_absolute() else (base / p, DATA / p.name)):
         if cand.is_file():
             return cand
     shipped = ", ".join(sorted(q.name for q in DATA.glob("*.dat")))

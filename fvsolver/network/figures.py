@@ -97,13 +97,9 @@ def write_vtp(result, path: Path) -> Path:
 
 
 def _arrays(result) -> dict:
-    rows = result.segment_rows()
-    out = {}
-    for k in rows[0]:
-        if k in ("name", "from", "to"):
-            continue
-        out[k] = np.array([np.nan if r[k] is None else r[k] for r in rows], float)
-    out["radius"] = result.net.diameter / 2  # ParaView's Tube filter: vary by this
+    out = {k: np.asarray(v, float) for k, v in result.columns().items()
+           if k not in ("name", "from", "to")}
+    out["radius"] = result.net.diameter / 2  # m: ParaView's Tube filter varies by this
     return out
 
 

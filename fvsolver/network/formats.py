@@ -9,14 +9,14 @@ lengths in um, flows in nl/min, pressures and PO2 in mmHg; only segments of type
 vessels (others are ignored, as NetFlow does); the file's stored flows and HD are kept as
 ``reference`` (NetFlow writes its results there).
 
-**CSV** (``network.file`` the segments, ``network.nodes`` the nodes), a header row first:
+**CSV** (``network.path`` the segments, ``network.nodes`` the nodes), a header row first:
 
     segments: name, from, to, diameter [, length]       (length unit network.length_unit)
     nodes:    name, x, y, z [, bc, value, hd, po2]
               bc "pressure" (value in mmHg) or "flow" (nl/min, positive into the network),
               empty for an interior node; hd inflow discharge hematocrit, po2 in mmHg
 
-**VTK** (``.vtp``/``.vtk`` polydata of lines or polylines, as VMTK, Amira and graph
+**VTP** (``.vtp``/``.vtk`` polydata of lines or polylines, as VMTK, Amira and graph
 extractions export): the points are nodes, each line of k points k - 1 segments, the
 diameter a point or cell array (``network.diameter_array``; a name containing "radius" is
 doubled); boundary conditions come from the case (``[[network.boundary]]``), at nodes given
@@ -36,16 +36,16 @@ from .graph import FLOW, PRESSURE, Network, index_names
 MMHG = 133.322387415  # Pa
 NL_PER_MIN = 1e-12 / 60  # m^3/s
 LENGTH_UNITS = {"m": 1.0, "mm": 1e-3, "um": 1e-6, "nm": 1e-9}
-FORMATS = ("auto", "secomb", "csv", "vtk")
-KEY = "network.file"
+FORMATS = ("auto", "secomb", "csv", "vtp", "vtk")  # vtk: the same reader as vtp
+KEY = "network.path"
 
 
 def format_of(path: Path, fmt: str) -> str:
     if fmt != "auto":
-        return fmt
+        return "vtp" if fmt == "vtk" else fmt
     ext = path.suffix.lower()
     if ext in (".vtp", ".vtk"):
-        return "vtk"
+        return "vtp"
     if ext == ".csv":
         return "csv"
     return "secomb"

@@ -104,7 +104,7 @@ def index_names(names, what: str, source: str, where) -> dict:
     seen: dict = {}
     for i, nm in enumerate(names):
         if nm in seen:
-            raise CaseError("network.file", f"{source}: {what} {nm} is defined twice "
+            raise CaseError("network.path", f"{source}: {what} {nm} is defined twice "
                             f"({where[seen[nm]]} and {where[i]})")
         seen[nm] = i
     return seen
@@ -113,7 +113,7 @@ def index_names(names, what: str, source: str, where) -> dict:
 def check_network(net: Network) -> None:
     """Refuse a network no solve can mean (module docstring); one message naming the
     element and where the file has it."""
-    key, src = "network.file", net.source
+    key, src = "network.path", net.source
     if net.n_segments == 0:
         raise CaseError(key, f"{src}: no vessel segments")
     for arr, what in ((net.diameter, "diameter"), (net.length, "length")):

@@ -56,7 +56,7 @@ def read_network(case):
         net = read_vtk(path, lu, du, n.diameter_array)
     if n.boundary:
         net = with_boundaries(net, n.boundary)
-    elif fmt == "vtk":
+    elif fmt == "vtp":
         raise CaseError("network.boundary", f"{path.name}: a VTK network has no boundary "
                         "conditions: give them as [[network.boundary]] tables")
     check_network(net)
@@ -120,36 +120,45 @@ class NetworkResult:
                 "same_direction": bool(np.all(np.sign(ref["flow"][big]) ==
                                               np.sign(self.flow.q[big])))}
 
-    def segment_rows(self) -> list[dict]:
+    def columns(self) -> dict:
+        """Per-segment arrays under the names of ``segments.csv`` (docs/networks.md): the
+        file's units (um, nl/min, mmHg, pW), flow signed from ``from`` to ``to``, ``_from`` /
+        ``_to`` the values at those ends."""
         net, f, o = self.net, self.flow, self.oxygen
-        v = f.velocity(net)
-        tau = f.wall_shear(net)
+        fwd = f.q >= 0
+        c_from, c_to = np.where(fwd, o.c_in, o.c_out), np.where(fwd, o.c_out, o.c_in)
         vr = self.robot_speed()
         with np.errstate(invalid="ignore", divide="ignore"):
             transit = net.length / vr
-            energy = self.power(o.c_mean) * transit
+        p_prof = self.power(o.profile)
+        energy = transit * (p_prof @ (np.array([1, 4, 2, 4, 2, 4, 2, 4, 1]) / 24.0))
         H = self.model.henry
         cols = {
             "name": net.seg_names, "from": net.node_names[net.start],
-            "to": net.node_names[net.end], "diameter": net.diameter, "length": net.length,
-            "flow": f.q, "velocity": v, "pressure_start": f.pressure[net.start],
-            "pressure_end": f.pressure[net.end], "wall_shear_stress": tau, "hd": f.hd,
-            "ht": f.ht, "viscosity": f.viscosity, "c_in": o.c_in, "c_out": o.c_out,
-            "po2_in": o.c_in * H / MMHG, "po2_out": o.c_out * H / MMHG,
-            "robots_per_length": o.robots_per_length, "robot_uptake": o.robot_uptake,
-            "tissue_uptake": o.tissue_uptake, "power_in": self.power(o.c_in),
-            "power_out": self.power(o.c_out), "robot_transit": transit,
-            "robot_energy": energy,
+            "to": net.node_names[net.end], "diameter_um": net.diameter * 1e6,
+            "length_um": net.length * 1e6, "flow_nl_min": f.q / NL_PER_MIN, "hd": f.hd,
+            "pressure_from_mmhg": f.pressure[net.start] / MMHG,
+            "pressure_to_mmhg": f.pressure[net.end] / MMHG, "ht": f.ht,
+            "velocity_mm_s": f.velocity(net) * 1e3, "wall_shear_stress_pa": f.wall_shear(net),
+            "viscosity_cp": f.viscosity * 1e3, "c_from": c_from, "c_to": c_to,
+            "po2_from_mmhg": c_from * H / MMHG, "po2_to_mmhg": c_to * H / MMHG,
+            "power_from_pw": self.power(c_from) * 1e12, "power_to_pw": self.power(c_to) * 1e12,
+            "robots_per_mm": o.robots_per_length * 1e-3, "robot_uptake": o.robot_uptake,
+            "tissue_uptake": o.tissue_uptake, "robot_transit_s": transit,
+            "robot_energy_pj": energy * 1e12,
         }
         if net.reference:
-            cols["reference_flow"] = net.reference["flow"]
+            cols["reference_flow_nl_min"] = net.reference["flow"] / NL_PER_MIN
             cols["reference_hd"] = net.reference["hd"]
-        keys = list(cols)
+        return cols
+
+    def segment_rows(self) -> list[dict]:
+        cols = self.columns()
         out = []
-        for i in range(net.n_segments):
+        for i in range(self.net.n_segments):
             row = {}
-            for k in keys:
-                x = cols[k][i]
+            for k, arr in cols.items():
+                x = arr[i]
                 row[k] = x.item() if hasattr(x, "item") else x
                 if isinstance(row[k], float) and not math.isfinite(row[k]):
                     row[k] = None
@@ -170,8 +179,10 @@ class NetworkResult:
             net.bc_kind == 2]))
         return {
             "case": self.case.to_dict(),
-            "network": {"file": net.source, "segments": net.n_segments,
+            "network": {"path": net.source, "segments": net.n_segments,
                         "nodes": net.n_nodes, "boundary_nodes": int(net.bc_node.size),
+                        "iterations": f.iterations, "converged": True,
+                        "flow_balance": f.node_residual,
                         "total_length": float(net.length.sum()),
                         "volume": float(np.sum(math.pi * net.diameter ** 2 / 4 *
                                                net.length))},

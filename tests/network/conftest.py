@@ -15,7 +15,7 @@ def write_csv_network(folder, nodes, segments):
 
 
 def case_text(segments_csv, extra=""):
-    return (f'name = "net"\n[network]\nfile = "{segments_csv}"\nnodes = '
+    return (f'name = "net"\n[network]\npath = "{segments_csv}"\nnodes = '
             f'"{segments_csv.parent / "nodes.csv"}"\n{extra}')
 
 

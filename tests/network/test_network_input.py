@@ -25,7 +25,7 @@ def secomb(segments=SEGMENTS, nodes=NODES, boundary=BOUNDARY):
 
 def _refused(root, tmp_path, text, words, extra=()):
     (tmp_path / "net.dat").write_text(text)
-    (tmp_path / "case.toml").write_text('name = "bad"\n[network]\nfile = "net.dat"\n')
+    (tmp_path / "case.toml").write_text('name = "bad"\n[network]\npath = "net.dat"\n')
     out = tmp_path / "out"
     r = subprocess.run([sys.executable, "-m", "fvsolver", "network", str(tmp_path /
                         "case.toml"), "--out", str(out), *extra], cwd=root,
@@ -41,7 +41,7 @@ def _refused(root, tmp_path, text, words, extra=()):
 
 def test_the_good_test_network_runs(root, tmp_path):
     (tmp_path / "net.dat").write_text(secomb())
-    (tmp_path / "case.toml").write_text('name = "ok"\n[network]\nfile = "net.dat"\n'
+    (tmp_path / "case.toml").write_text('name = "ok"\n[network]\npath = "net.dat"\n'
                                         "[output]\nplots = false\nvtk = false\n")
     r = subprocess.run([sys.executable, "-m", "fvsolver", "network", str(tmp_path /
                         "case.toml"), "--out", str(tmp_path / "out"), "--quiet"], cwd=root,
@@ -82,7 +82,7 @@ BAD = {
 @pytest.mark.parametrize("what", BAD)
 def test_a_bad_network_is_refused_naming_where(root, tmp_path, what):
     change, words = BAD[what]
-    _refused(root, tmp_path, secomb(**change), ["network.file", *words])
+    _refused(root, tmp_path, secomb(**change), ["network.path", *words])
 
 
 def test_a_line_that_is_not_numbers_is_named(root, tmp_path):
@@ -98,5 +98,5 @@ def test_a_truncated_file_is_named(root, tmp_path):
 def test_a_missing_file_and_a_bad_key_are_named(root, tmp_path):
     _refused(root, tmp_path, secomb(), ["rheology.viscosity", "must be one of"],
              ["--set", 'rheology.viscosity="thick"'])
-    _refused(root, tmp_path, secomb(), ["network.file", "file not found", "nowhere.dat"],
-             ["--set", 'network.file="nowhere.dat"'])
+    _refused(root, tmp_path, secomb(), ["network.path", "file not found", "nowhere.dat"],
+             ["--set", 'network.path="nowhere.dat"'])
