@@ -67,6 +67,12 @@ WORKLOADS = {
     "c3_wall_layer_half_dx100um": {"kind": "y_vein", "dx": 0.1e-3, "quick": False,
                                    "oxygen": True, "geometry": {"half_domain": True},
                                    "stage": "wall_layer"},
+    # networks (fvsolver network): the shipped mesentery (1130 segments) with phase
+    # separation, oxygen and the robots' trips; synthetic Murray trees of 4.1e4 and 1.3e6
+    # segments (fvsolver.network.synthetic), flow with phase separation plus oxygen
+    "network_mesentery": {"network": "mesentery", "quick": True},
+    "network_tree_4e4": {"network": "tree", "generations": 13, "quick": True},
+    "network_tree_1e6": {"network": "tree", "generations": 18, "quick": False},
 }
 
 
@@ -141,6 +147,8 @@ def _measure(name: str) -> dict:
     from .pipeline import peak_memory_bytes
 
     spec = WORKLOADS[name]
+    if "network" in spec:
+        return _network_workload(name, spec)
     raw = {"geometry": {"kind": spec["kind"], **spec.get("geometry", {})},
            "grid": {"spacing": spec["dx"]},
            "output": {"vtk": False, "plots": False}}
@@ -182,6 +190,42 @@ def _measure(name: str) -> dict:
                 "oxygen_stage_memory": traced,
                 "balance_relative_error": ox.balance_relative_error})
     return out
+
+
+def _network_workload(name: str, spec: dict) -> dict:
+    """A network workload: its stages timed (read or build, flow, oxygen, trips)."""
+    from .network import network_case_from_dict, run_network
+    from .network.hemodynamics import FlowSettings, solve_flow
+    from .network.oxygen import solve_oxygen
+    from .network.report import oxygen_model, rheology_of
+    from .pipeline import peak_memory_bytes
+
+    base = {"network": {"path": "mesentery_546.dat"}, "output": {"plots": False,
+                                                                  "vtk": False}}
+    if spec["network"] == "mesentery":
+        case = network_case_from_dict({**base, "rheology": {"mean_cell_volume": 55.0}})
+        r = run_network(case)
+        return {"workload": name, "segments": r.net.n_segments, "stages": {
+            k: v for k, v in r.timing.items() if k != "total"},
+            "seconds": r.timing["flow"] + r.timing["oxygen"],
+            "seconds_with_trips": r.timing["total"], "iterations": r.flow.iterations,
+            "balance_relative_error": r.oxygen.balance_relative_error,
+            "peak_memory": peak_memory_bytes()}
+    from .network.synthetic import murray_tree
+
+    case = network_case_from_dict(base)
+    t0 = time.perf_counter()
+    net = murray_tree(spec["generations"])
+    t1 = time.perf_counter()
+    flow = solve_flow(net, rheology_of(case), FlowSettings())
+    t2 = time.perf_counter()
+    ox = solve_oxygen(net, flow, oxygen_model(case))
+    t3 = time.perf_counter()
+    return {"workload": name, "segments": net.n_segments,
+            "stages": {"build": t1 - t0, "flow": t2 - t1, "oxygen": t3 - t2},
+            "seconds": t3 - t1, "iterations": flow.iterations,
+            "balance_relative_error": ox.balance_relative_error,
+            "peak_memory": peak_memory_bytes()}
 
 
 def _pipeline_stage(name: str, case, stage: str) -> dict:
@@ -235,6 +279,11 @@ def run_workload(name: str) -> dict:
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
+def _size(r: dict) -> int:
+    """A workload's size: grid cells, or a network's segments."""
+    return r["cells"] if "cells" in r else r["segments"]
+
+
 def main(*, quick: bool = False, out: str | None = None, only=(), repeat: int = 1) -> int:
     """Run the workloads, each ``repeat`` times in fresh processes; the run with the median
     total time (the lower middle one for an even count) is reported, and every run's total
@@ -258,7 +307,7 @@ def main(*, quick: bool = False, out: str | None = None, only=(), repeat: int = 
     ref = machine_reference()
     print(f"machine reference: 7-point matvec {ref['matvec_7pt_1e6_rows_ms']:.1f} ms per 1e6 rows")
     results = []
-    print(f"{'workload':28s} {'cells':>9s} {'stage seconds':40s} {'total':>7s} {'iters':>5s} "
+    print(f"{'workload':28s} {'size':>9s} {'stage seconds':40s} {'total':>7s} {'iters':>5s} "
           f"{'peak MB':>8s}")
     for name in names:
         runs = sorted((run_workload(name) for _ in range(repeat)), key=lambda r: r["seconds"])
@@ -270,18 +319,19 @@ def main(*, quick: bool = False, out: str | None = None, only=(), repeat: int = 
                  if "oxygen_stage_memory" in r else "")
         if repeat > 1:
             extra += "  (median of " + ", ".join(f"{t:.2f}" for t in r["all_seconds"]) + " s)"
-        print(f"{name:28s} {r['cells']:9d} {stages:40s} {r['seconds']:7.2f} "
+        print(f"{name:28s} {_size(r):9d} {stages:40s} {r['seconds']:7.2f} "
               f"{r['iterations']:5d} {r['peak_memory'] / 1e6:8.0f}{extra}", flush=True)
     extra = {}
     byname = {r["workload"]: r for r in results}
     for a, b in (("c1_stokes_dx0.25um", "c1_stokes_dx0.125um"),
-                 ("c1_oxygen_dx0.25um", "c1_oxygen_dx0.125um")):
+                 ("c1_oxygen_dx0.25um", "c1_oxygen_dx0.125um"),
+                 ("network_tree_4e4", "network_tree_1e6")):
         if a in byname and b in byname:
             ra, rb = byname[a], byname[b]
-            e = math.log(rb["seconds"] / ra["seconds"]) / math.log(rb["cells"] / ra["cells"])
+            e = math.log(rb["seconds"] / ra["seconds"]) / math.log(_size(rb) / _size(ra))
             extra[f"{a.rsplit('_', 1)[0]}_time_exponent"] = e
-            print(f"{a.rsplit('_', 1)[0]}: time grows as N^{e:.2f} between {ra['cells']} and "
-                  f"{rb['cells']} cells")
+            print(f"{a.rsplit('_', 1)[0]}: time grows as N^{e:.2f} between {_size(ra)} and "
+                  f"{_size(rb)} {'segments' if 'segments' in ra else 'cells'}")
     data = {"quick": quick, "repeat": repeat, "machine": ref, "workloads": results, **extra}
     folder.publish({"command": "bench", "quick": quick, "only": sorted(only)},
                    lambda staging: [write_json(staging / "bench.json", data)])

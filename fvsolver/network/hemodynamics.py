@@ -19,11 +19,12 @@ carry nothing (dead ends): their HD is NaN and they are left out of the oxygen.
 **Iteration.**  The viscosities depend on HD and the split of cells on the flows: the
 hematocrits are the fixed point of HD -> H(q(HD)), f(HD) = H(q(HD)) - HD = 0, iterated
 until max |f| <= hd_tol and max |dq| <= q_tol max |q|, with Anderson acceleration
-(:class:`Anderson`, depth 5) of the relaxed step HD + w f.  Phase separation can make the
+(:class:`Anderson`, depth 8) of the relaxed step HD + w f.  Phase separation can make the
 plain iteration oscillate (NetFlow's readme warns its own can fail to converge): whenever
-max |f| grows past twice the best so far, the history is dropped and w halves (down to
-w_min).  Iterates stay in [0, 0.99].  A run that ends the iteration budget without meeting
-both tolerances raises :class:`ConvergenceError` naming the worst segments (exit 3).
+max |f| grows past twice the best so far, or fails to shrink three times running, the
+history is dropped and w halves (down to w_min).  Iterates stay in [0, 0.99].  A run that
+ends the iteration budget without meeting both tolerances raises :class:`ConvergenceError`
+naming the worst segments (exit 3).
 """
 
 from __future__ import annotations
@@ -32,7 +33,6 @@ import logging
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.sparse as sp
 from scipy.sparse.linalg import spsolve
 
 from ..errors import CaseError, ConvergenceError
@@ -77,7 +77,7 @@ class FlowSettings:
     q_tol: float = 1e-9
     max_iterations: int = 500
     relax_min: float = 1e-3
-    anderson: int = 5  # history depth of the Anderson acceleration (0: relaxation only)
+    anderson: int = 8  # history depth of the Anderson acceleration (0: relaxation only)
 
 
 @dataclass
@@ -118,20 +118,19 @@ class PressureSystem:
         self.p_fixed = net.bc_value[net.bc_kind == PRESSURE]
         order = np.argsort(net.bc_node[net.bc_kind == PRESSURE])
         self.p_fixed = self.p_fixed[order]
+        self.A_free = self.A[:, self.free].tocsr()
+        self.A_fixed = self.A[:, self.fixed].tocsr()
         self.b = np.zeros(net.n_nodes)
         flow = net.bc_kind == FLOW
         np.add.at(self.b, net.bc_node[flow], net.bc_value[flow])
 
     def solve(self, G: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        A = self.A
-        L = (A.T @ sp.diags(G) @ A).tocsr()
+        AtG = self.A_free.T.multiply(G).tocsr()  # A_f^T diag(G)
+        rhs = self.b[self.free] - AtG @ (self.A_fixed @ self.p_fixed)
         p = np.zeros(self.net.n_nodes)
         p[self.fixed] = self.p_fixed
-        rhs = self.b[self.free] - L[self.free][:, self.fixed] @ self.p_fixed
-        Lff = L[self.free][:, self.free].tocsc()
-        p[self.free] = spsolve(Lff, rhs)
-        q = G * (A @ p)
-        return p, q
+        p[self.free] = spsolve((AtG @ self.A_free).tocsc(), rhs)
+        return p, G * (self.A @ p)
 
     def node_residual(self, q: np.ndarray) -> float:
         r = self.A.T @ q  # net outflow along segments at each node
@@ -236,8 +235,8 @@ def hematocrit(net: Network, order: FlowOrder, q: np.ndarray, rheo: Rheology,
             pos = np.searchsorted(nodes, down[i])
             hit = (pos < len(nodes)) & (nodes[np.minimum(pos, len(nodes) - 1)] == down[i])
             pos, si = pos[hit], tail[i[hit]]
-            np.add.at(flowsum, pos, aq[si])
-            np.add.at(hq, pos, aq[si] * hd[head[i[hit]]])
+            flowsum = np.bincount(pos, aq[si], len(nodes))
+            hq = np.bincount(pos, aq[si] * hd[head[i[hit]]], len(nodes))
             np.maximum.at(dmax, pos, d_um[si])
         source = flowsum == 0  # an inflow boundary (or a node no flow reaches)
         src_hd = bc_hd_of_node[nodes[source]]
@@ -292,14 +291,17 @@ def solve_flow(net: Network, rheo: Rheology, settings: FlowSettings) -> FlowSolu
     constant = not isinstance(settings.hematocrit, str)
     hd = np.full(net.n_segments, float(settings.hematocrit) if constant else start_hd)
     accel = Anderson(settings.anderson)
-    w, q_prev, dq, best = 1.0, None, np.inf, np.inf
+    w, q_prev, dq, best, prev, stalls = 1.0, None, np.inf, np.inf, np.inf, 0
+    order, last_pattern = None, b""
     for it in range(1, settings.max_iterations + 1):
         mu = rheo.viscosity_of(d_um, np.nan_to_num(hd, nan=start_hd))
         p, q = system.solve(conductance(net, mu))
         if q_prev is not None:
             dq = float(np.max(np.abs(q - q_prev)) / np.max(np.abs(q)))
         q_prev = q
-        order = FlowOrder(net, q)
+        pattern = np.sign(q).astype(np.int8).tobytes()
+        if order is None or pattern != last_pattern:  # the flow's directions changed
+            order, last_pattern = FlowOrder(net, q), pattern
         if constant:  # HD fixed: one solve is the solution
             dhd = dq = 0.0
             break
@@ -311,10 +313,11 @@ def solve_flow(net: Network, rheo: Rheology, settings: FlowSettings) -> FlowSolu
         if dhd <= settings.hd_tol and dq <= settings.q_tol:
             hd = target
             break
-        if dhd > 2 * best:  # the accelerated step went astray: restart, damped
+        stalls = stalls + 1 if dhd >= prev else 0
+        if dhd > 2 * best or stalls >= 3:  # astray or oscillating: restart, damped
             accel.reset()
-            w = max(w / 2, settings.relax_min)
-        best = min(best, dhd)
+            w, stalls = max(w / 2, settings.relax_min), 0
+        best, prev = min(best, dhd), dhd
         hd = np.clip(accel.step(hd, f, w), 0.0, HD_MAX)
     else:
         worst = np.argsort(-change)[:3]

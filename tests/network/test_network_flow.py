@@ -123,3 +123,19 @@ def test_a_network_that_does_not_converge_exits_3_naming_segments(root, tmp_path
     assert "worst segments" in r.stderr and "Traceback" not in r.stderr
     assert not out.exists()
 
+
+
+def test_the_synthetic_tree_follows_murray_and_conserves(tmp_path):
+    from fvsolver.network.synthetic import murray_tree
+
+    net = murray_tree(6, jitter=0.0)
+    check_network(net)
+    n_art = 2 ** 7 - 1
+    d = net.diameter[:n_art]
+    # Murray: a parent's d^3 is its two children's
+    assert np.allclose(d[:63] ** 3, d[1:127:2] ** 3 + d[2:127:2] ** 3, rtol=1e-12)
+    sol = solve_flow(net, Rheology(), FlowSettings())
+    assert sol.node_residual < 1e-12 and sol.flowing.all()
+    # no jitter: a symmetric tree splits flow evenly and keeps HD at the inflow's
+    assert np.allclose(np.abs(sol.q[1:3]), np.abs(sol.q[0]) / 2, rtol=1e-10)
+    assert np.allclose(sol.hd[sol.flowing], 0.45, atol=1e-9)
