@@ -21,7 +21,10 @@ integrated with the robots' uptake E_r' = L k c, the tissue's E_t' = L t(c) and 
 
 a bounded right-hand side however strongly a segment depletes (in c or in G(c) an
 explicit step is bounded by the depletion rate: stiff), and c = c_in e^u > 0 by
-construction.  The step is classical RK4 on all the segments of one flow level at once:
+construction.  Without a power cap each segment is solved by separation of variables
+(:mod:`.transit`: Newton on Gauss-Legendre quadrature, its balance to ~1e-15); with one
+(the sink min(k c, cap) has a kink) the step is classical RK4 on all the segments of one
+flow level at once:
 n and 2n uniform steps, a segment accepted when Richardson's estimate (1/15 of their
 difference) is at most ``rtol`` in u and, relative to the segment's oxygen flux, in the
 uptakes; the rest get twice the steps, up to 64, and beyond that (a sharp front) DOP853
@@ -155,7 +158,7 @@ class _Segments:
         self.cap = (None if math.isinf(m.power_cap) else
                     lam[seg] * m.power_cap / (m.efficiency * m.energy))
         self.tissue = _tissue_per_c(np.zeros_like(c0), seg, net, m) * m.tissue_c_half
-        self.a = self.L / Q
+        self.a, self.Q = self.L / Q, Q
         self.hill = self.h * m.c_max * m.hill_n / m.c_half  # dG = (1 - h) + hill x^(n-1)/...
         self.out = np.empty((4, len(seg)))
 
@@ -170,9 +173,9 @@ class _Segments:
         xn1 = x ** (m.hill_n - 1)
         dG = (1 - self.h) + self.hill * xn1 / (1 + x * xn1) ** 2
         per_c = self.robots
-        if self.cap is not None:
-            with np.errstate(divide="ignore"):
-                per_c = np.minimum(per_c, self.cap / c)
+        if self.cap is not None:  # min(k c, cap) / c; k at c = 0
+            with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+                per_c = np.where(c > 0, np.minimum(per_c, self.cap / c), per_c)
         tissue = self.tissue / (m.tissue_c_half + c)  # t(c) / c
         out = self.out if len(y[0]) == len(self.c0) else np.empty_like(y)
         out[0] = -self.a * (per_c + tissue) / dG
@@ -254,6 +257,23 @@ def _integrate(segs: _Segments, m: OxygenModel):
     return out, prof, steps
 
 
+def _along(segs: _Segments, m: OxygenModel):
+    """The segments of one level: by quadrature (:mod:`.transit`) unless a power cap makes
+    the sink kink (then RK4); segments without any sink keep their c."""
+    if segs.cap is not None:
+        return _integrate(segs, m)
+    from .transit import integrate
+
+    k = len(segs.seg)
+    out, prof, steps = np.zeros((4, k)), np.zeros((k, SAMPLES + 1)), np.zeros(k, np.int64)
+    out[3] = segs.c0
+    sink = np.flatnonzero((segs.robots > 0) | (segs.tissue > 0))
+    if sink.size:
+        sub = segs.take(sink) if sink.size < k else segs
+        out[:, sink], prof[sink], steps[sink] = integrate(sub, C_FLOOR * m.c_half, SAMPLES)
+    return out, prof, steps
+
+
 def solve_oxygen(net: Network, flow: FlowSolution, m: OxygenModel) -> OxygenSolution:
     """Plasma oxygen in every flowing segment, in flow order (module docstring)."""
     order = FlowOrder(net, flow.q, chains=False)
@@ -306,7 +326,7 @@ def solve_oxygen(net: Network, flow: FlowSolution, m: OxygenModel) -> OxygenSolu
             continue
         c0 = c[inv][live]
         segs = _Segments(seg, net, flow, lam, m, c0)
-        y, u, st = _integrate(segs, m)
+        y, u, st = _along(segs, m)
         c_in[seg], c_out[seg] = c0, c0 * np.exp(y[0])
         g_out[seg] = segs.blood.G(c_out[seg])
         e_r[seg], e_t[seg], c_mean[seg] = y[1], y[2], y[3]

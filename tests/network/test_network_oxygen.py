@@ -106,10 +106,18 @@ def test_a_power_cap_limits_every_robot(y_network, case_of):
     assert capped.oxygen.balance_relative_error < 1e-10
 
 
-def test_the_answer_does_not_depend_on_the_tolerance(y_network, case_of, monkeypatch):
-    import fvsolver.network.oxygen as oxygen
-
-    a = run_network(case_of(y_network, {"tissue.model": "krogh"}))
-    monkeypatch.setattr(oxygen.OxygenModel, "rtol", 1e-8)
-    b = run_network(case_of(y_network, {"tissue.model": "krogh"}))
-    assert np.allclose(a.oxygen.c_out, b.oxygen.c_out, rtol=1e-7)
+def test_quadrature_and_runge_kutta_agree(root):
+    """The two integrators of a segment (:mod:`fvsolver.network.transit`'s Newton on
+    Gauss-Legendre, and oxygen.py's RK4 with Richardson control, which a power cap selects:
+    1 W never binds) on the mesentery with Krogh tissue that depletes some segments."""
+    case = root / "cases/mesentery.toml"
+    over = {"output.plots": False, "tissue.model": "krogh", "paths.enabled": False}
+    a = run_network(load_network_case(case, over))
+    b = run_network(load_network_case(case, {**over, "robots.power_cap": 1.0}))
+    fl = a.flow.flowing
+    scale = a.oxygen.c_in[fl].max()
+    assert np.allclose(a.oxygen.c_out[fl], b.oxygen.c_out[fl], rtol=1e-9, atol=1e-12 * scale)
+    assert a.oxygen.robot_uptake.sum() == pytest.approx(b.oxygen.robot_uptake.sum(), rel=1e-10)
+    assert a.oxygen.tissue_uptake.sum() == pytest.approx(b.oxygen.tissue_uptake.sum(),
+                                                         rel=1e-10)
+    assert a.oxygen.balance_relative_error < 1e-14  # by quadrature: round-off

@@ -1,0 +1,121 @@
+"""Oxygen along segments by separation of variables: the outlet found by Newton on a
+Gauss-Legendre quadrature, not by stepping.
+
+Along a segment the sinks depend on c alone (robots k c, tissue t(c)), so the steady balance
+Q dG(c)/dx = -(k c + t(c)) is autonomous and separates.  With u = ln(c / c_in) and
+r(c) = k + t(c) / c (the sink per length over c, bounded as c -> 0),
+
+    x(u)  = Q int_u^0 G'(c) / r(c) du'              (the distance at which c = c_in e^u),
+    E_r   = Q int_u1^0 G'(c) k c / r(c) du',   E_t = Q int_u1^0 G'(c) (t(c) / c) c / r(c) du',
+    I L   = Q int_u1^0 G'(c) c / r(c) du'           (I the mean c along the segment),
+
+every integrand smooth in u (G' and t(c)/c are smooth in ln c).  The outlet u1 solves
+x(u1) = L: x decreases monotonically in u, x'(u) = -Q G'/r, so safeguarded Newton (kept in
+a bracket, bisecting when a step leaves it) converges quadratically; the samples of the
+profile solve x(u_j) = j L / 8 the same way.  The quadrature is 16-point Gauss-Legendre on
+panels at most one unit of u wide (the integrands change on the scale of 1 / n in u, n the
+Hill exponent: 16 points per unit are exact to round-off), so each segment's balance
+Q (G(c_in) - G(c_out)) = E_r + E_t holds to ~1e-15 and no step count grows with how
+strongly a segment depletes.  A segment whose c would fall below ``floor`` before its end is
+depleted: c = 0 beyond that point (what it carries there is below 1e-30 c_half).
+
+A power cap makes the robots' sink min(k c, cap): a kink the quadrature would not resolve;
+capped runs keep the RK4 path of :mod:`.oxygen`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+GL_T, GL_W = np.polynomial.legendre.leggauss(16)
+PANEL = 1.0  # widest panel in u
+MAX_PANELS = 128
+NEWTON = 200  # bisection halves the bracket: ~45 steps reach round-off from any start
+DEEP = 2.0  # a first guess below u = -DEEP: checked against the floor before Newton
+
+
+def _integrands(segs, idx, u):
+    """Q G'/r and its products with the robots' k c, the tissue's t(c), and c, at u
+    (an array (problems, nodes)); ``idx`` the segment of each problem."""
+    m = segs.m
+    c = segs.c0[idx, None] * np.exp(u)
+    x = c / m.c_half
+    xn1 = x ** (m.hill_n - 1)
+    dG = (1 - segs.h[idx, None]) + segs.hill[idx, None] * xn1 / (1 + x * xn1) ** 2
+    tissue = segs.tissue[idx, None] / (m.tissue_c_half + c)  # t(c) / c
+    robots = segs.robots[idx, None]
+    base = segs.Q[idx, None] * dG / (robots + tissue)
+    return base, base * robots * c, base * tissue * c, base * c
+
+
+def _panels(u: np.ndarray) -> np.ndarray:
+    return np.clip(np.ceil(np.abs(u) / PANEL), 1, MAX_PANELS).astype(int)
+
+
+def integrals(segs, idx, u1):
+    """(x, E_r, E_t, int c dx) from u = 0 down to u1 (per problem), by panels of 16-point
+    Gauss-Legendre."""
+    out = np.zeros((4, len(idx)))
+    P = _panels(u1)
+    for p in np.unique(P):
+        k = np.flatnonzero(P == p)
+        frac = ((np.arange(p)[:, None] + (GL_T[None, :] + 1) / 2) / p).ravel()
+        u = u1[k, None] * frac[None, :]
+        w = np.tile(GL_W / 2, p)[None, :] / p * (-u1[k])[:, None]
+        for j, v in enumerate(_integrands(segs, idx[k], u)):
+            out[j, k] = (v * w).sum(axis=1)
+    return out
+
+
+def solve_u(segs, idx, target, floor_u, guess=None, reaches=None):
+    """u with x(u) = target for each problem (safeguarded Newton, module docstring); -inf
+    where the segment depletes below the floor first.  ``guess``: starting points (else the
+    first-order u = -target / (Q G'/r at the inlet)); ``reaches``: problems known to get
+    there above the floor (no floor check)."""
+    lo, hi = floor_u.copy(), np.zeros(len(idx))
+    if guess is None:
+        guess = -target / _integrands(segs, idx, np.zeros((len(idx), 1)))[0][:, 0]
+    u = np.clip(guess, lo, hi)
+    depleted = np.zeros(len(idx), bool)
+    deep = np.flatnonzero((u < -DEEP) & (True if reaches is None else ~reaches))
+    if deep.size:
+        depleted[deep] = integrals(segs, idx[deep], lo[deep])[0] < target[deep]
+    live = np.flatnonzero(~depleted)
+    for _ in range(NEWTON):
+        if live.size == 0:
+            break
+        x = integrals(segs, idx[live], u[live])[0]
+        slope = _integrands(segs, idx[live], u[live, None])[0][:, 0]  # -dx/du
+        F = x - target[live]
+        hi[live] = np.where(F < 0, u[live], hi[live])
+        lo[live] = np.where(F > 0, u[live], lo[live])
+        step = u[live] + F / slope
+        inside = (step > lo[live]) & (step < hi[live])
+        new = np.where(inside, step, 0.5 * (lo[live] + hi[live]))
+        at_floor = (F < 0) & (u[live] <= floor_u[live] + 1e-12)
+        depleted[live[at_floor]] = True
+        done = (np.abs(F) <= 1e-14 * np.maximum(target[live], 1e-300)) | at_floor
+        u[live] = np.where(done, u[live], new)
+        live = live[~done]
+    if live.size:
+        raise RuntimeError("transit: Newton did not converge")  # bracketed: cannot happen
+    u[depleted] = -np.inf
+    return u, depleted
+
+
+def integrate(segs, floor: float, samples: int):
+    """Every segment of ``segs``: (u_out, E_r, E_t, I) and u at ``samples`` + 1 points."""
+    k = len(segs.c0)
+    idx = np.arange(k)
+    floor_u = np.log(floor / segs.c0)
+    u1, depleted = solve_u(segs, idx, segs.L.copy(), floor_u)
+    ends = np.where(depleted, floor_u, u1)
+    x, e_r, e_t, cx = integrals(segs, idx, ends)
+    out = np.stack([u1, e_r, e_t, cx / segs.L])
+    xi = np.arange(1, samples) / samples
+    rep = np.repeat(idx, samples - 1)
+    lowest = np.maximum(np.where(depleted, floor_u, u1), floor_u)  # the profile's bracket
+    uj, _ = solve_u(segs, rep, (segs.L[:, None] * xi[None, :]).ravel(), lowest[rep],
+                    guess=(lowest[:, None] * xi[None, :]).ravel(), reaches=~depleted[rep])
+    prof = np.column_stack([np.zeros(k), uj.reshape(k, samples - 1), u1])
+    return out, prof, np.full(k, 16 * _panels(ends))
