@@ -305,3 +305,28 @@ def with_boundaries(net: Network, entries: tuple) -> Network:
     net.bc_value, net.bc_hd, net.bc_po2 = np.array(value), np.array(hd), np.array(po2)
     net.bc_where = where
     return net
+
+
+def write_secomb(net: Network, path: Path, title: str = "") -> Path:
+    """``net`` in the Secomb format (the reader's units: um, nl/min, mmHg): what NetFlow
+    and GreensV4 read.  Segment flows and HD are written as 0 and 0.45 (inputs NetFlow
+    ignores)."""
+    lines = [title or net.source, "1000 1000 10 box dimensions in microns",
+             "10 10 1 number of tissue points in x,y,z directions", "100. outer bound distance",
+             "150. max. segment length", "4 maximum number of segments per node",
+             f"{net.n_segments} total number of segments",
+             "SegName Type StartNode EndNode Diam Flow[nl/min] Hd"]
+    names = net.node_names
+    lines += [f"{net.seg_names[i]} 5 {names[net.start[i]]} {names[net.end[i]]} "
+              f"{net.diameter[i] * 1e6:.6f} 0 0.45 *" for i in range(net.n_segments)]
+    lines += [f"{net.n_nodes} number of nodes", "Name x y z"]
+    lines += [f"{names[i]} " + " ".join(f"{v * 1e6:.6f}" for v in net.xyz[i]) + " *"
+              for i in range(net.n_nodes)]
+    lines += [f"{net.bc_node.size} total number of boundary nodes",
+              "Node Bctype Press/Flow HD PO2"]
+    for j, n in enumerate(net.bc_node):
+        value = net.bc_value[j] / (MMHG if net.bc_kind[j] == PRESSURE else NL_PER_MIN)
+        lines.append(f"{names[n]} {net.bc_kind[j]} {value:.6f} {net.bc_hd[j]:.6f} "
+                     f"{net.bc_po2[j] / MMHG:.6f} *")
+    Path(path).write_text("\n".join(lines) + "\n")
+    return Path(path)

@@ -5,10 +5,12 @@ Generation k of the arterial tree has 2^k segments of diameter d_k = d_0 2^(-k/3
 d_parent^3 = sum of d_child^3 for two equal children), each ``aspect`` diameters long, times
 a seeded jitter of +-``jitter`` on diameter and length so that bifurcations are uneven and
 phase separation acts.  Each terminal artery feeds one capillary (its diameter, jittered),
-and the venous tree mirrors the arterial one (diameters ``venous_scale`` times wider),
-meeting at one outlet; inlet and outlet carry pressures.  Nodes lie in the plane (each child
-turned +-``angle`` from its parent), so the tree draws; segment lengths are the generated
-ones (the drawing stretches the capillaries across the mirror).  Segments: 2 (2^(g+1) - 1) + 2^g for
+and the venous tree follows the arterial one back (diameters ``venous_scale`` times
+wider) to one outlet; inlet and outlet carry pressures.  Arterial nodes lie in the plane
+z = 0 (each child turned +-``angle`` from its parent), the venous tree is their copy in the
+plane z = capillary length (``aspect`` times the terminal arteries' mean diameter), and the
+capillaries join each terminal artery straight up to its twin: lengths are the nodes'
+distances, as every network file has them.  Segments: 2 (2^(g+1) - 1) + 2^g for
 ``generations`` = g; g = 18 is about 1.3e6.
 """
 
@@ -47,24 +49,19 @@ def murray_tree(generations: int, *, root_diameter: float = 500e-6, aspect: floa
                                                               np.sin(heading[seg])])
     art_start = np.concatenate([[0], (np.arange(1, n_art) - 1) // 2 + 1])
     art_end = np.arange(n_art) + 1
-    # venous nodes: the mirror image (x -> 2 X - x), offset by the capillary length
+    # venous nodes: the arterial tree's copy one capillary length above it (z), so that a
+    # capillary runs straight up from a terminal artery to its venous twin
     terminal = np.arange(2 ** g - 1, n_art)
     cap_len = aspect * d[terminal].mean()
-    span = xy[:, 0].max()
-    vxy = np.column_stack([2 * span + 2 * cap_len - xy[:, 0], xy[:, 1]])
-    off = n_art + 1  # venous node j: off + j (mirror of arterial node j)
-    ven_start = art_end + off  # venous segments flow from the mirrored end to the root
-    ven_end = art_start + off
-    cap_start = terminal + 1
-    cap_end = terminal + 1 + off
+    off = n_art + 1  # venous node j: off + j (the copy of arterial node j)
+    nodes = np.vstack([np.column_stack([xy, np.zeros(len(xy))]),
+                       np.column_stack([xy, np.full(len(xy), cap_len)])])
+    start = np.concatenate([art_start, terminal + 1, art_end + off])  # veins flow back
+    end = np.concatenate([art_end, terminal + 1 + off, art_start + off])
     cap_d = d[terminal] * (1 + jitter * rng.uniform(-1, 1, terminal.size))
-    nodes = np.vstack([xy, vxy])
-    start = np.concatenate([art_start, cap_start, ven_start])
-    end = np.concatenate([art_end, cap_end, ven_end])
     diameter = np.concatenate([d, cap_d, d * venous_scale])
-    xyz = np.column_stack([nodes, np.zeros(len(nodes))])
-    # lengths as generated (a capillary aspect diameters long), not the drawing's distances
-    length = np.concatenate([L, aspect * cap_d, L])
+    xyz = nodes
+    length = np.linalg.norm(xyz[start] - xyz[end], axis=1)
     m = len(start)
     return Network(np.arange(len(nodes)), xyz, np.arange(m), start, end, diameter, length,
                    np.array([0, off]), np.array([PRESSURE, PRESSURE]),

@@ -139,3 +139,19 @@ def test_the_synthetic_tree_follows_murray_and_conserves(tmp_path):
     # no jitter: a symmetric tree splits flow evenly and keeps HD at the inflow's
     assert np.allclose(np.abs(sol.q[1:3]), np.abs(sol.q[0]) / 2, rtol=1e-10)
     assert np.allclose(sol.hd[sol.flowing], 0.45, atol=1e-9)
+
+
+def test_a_network_written_in_the_secomb_format_reads_back(tmp_path):
+    from fvsolver.network.formats import write_secomb
+    from fvsolver.network.synthetic import murray_tree
+
+    net = murray_tree(5)
+    net.node_names, net.seg_names = net.node_names + 1, net.seg_names + 1
+    back = read_secomb(write_secomb(net, tmp_path / "tree.dat"), 1e-6)
+    check_network(back)
+    assert np.array_equal(back.start, net.start) and np.array_equal(back.end, net.end)
+    assert np.allclose(back.diameter, net.diameter, rtol=1e-6)
+    assert np.allclose(back.length, net.length, rtol=1e-6)
+    a = solve_flow(net, Rheology(), FlowSettings())
+    b = solve_flow(back, Rheology(), FlowSettings())
+    assert np.allclose(a.q, b.q, rtol=1e-5)
