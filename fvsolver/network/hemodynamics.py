@@ -213,13 +213,29 @@ def _groups(keys: np.ndarray):
     return first, np.diff(np.concatenate([first, [keys.size]]))
 
 
-def hematocrit(net: Network, order: FlowOrder, q: np.ndarray, rheo: Rheology,
-               separation: bool, bc_hd_of_node: np.ndarray) -> np.ndarray:
-    """Discharge hematocrit of every flowing segment from the flows (module docstring)."""
-    hd = np.full(net.n_segments, np.nan)
+@dataclass
+class _Level:
+    """What one level's hematocrit step needs that does not change while the flow's
+    directions hold (:func:`level_plan`)."""
+
+    n: int  # nodes with outflows at this level
+    pos: np.ndarray  # per inflow edge: its node's index among them
+    in_tail: np.ndarray  # the inflow edges' last segments (their flow and diameter)
+    in_head: np.ndarray  # and first segments (their hematocrit)
+    dmax: np.ndarray  # per node: the widest inflow diameter [um]
+    src_seg: np.ndarray  # outflows of inflow boundaries ...
+    src_hd: np.ndarray  # ... and the boundary's HD
+    one_seg: np.ndarray  # single outflows of mixing nodes ...
+    one_node: np.ndarray  # ... and their node
+    steps: list  # per bifurcation step: (act nodes, seg1, seg2, last)
+    multi_seg: np.ndarray  # outflows of dividing nodes (for "no phase separation") ...
+    multi_node: np.ndarray
+
+
+def level_plan(net: Network, order: FlowOrder, bc_hd_of_node: np.ndarray) -> list:
     d_um = net.diameter * 1e6
-    aq = np.abs(q)
     head, tail, up, down = order.head, order.tail, order.up, order.down
+    plan = []
     for k in range(order.levels):
         o = order.out_order[order.out_bounds[k]:order.out_bounds[k + 1]]
         if o.size == 0:
@@ -228,42 +244,54 @@ def hematocrit(net: Network, order: FlowOrder, q: np.ndarray, rheo: Rheology,
         out_nodes = up[o]
         first, count = _groups(out_nodes)
         nodes = out_nodes[first]
-        flowsum = np.zeros(len(nodes))
-        hq = np.zeros(len(nodes))
+        pos = np.searchsorted(nodes, down[i])
+        hit = (pos < len(nodes)) & (nodes[np.minimum(pos, len(nodes) - 1)] == down[i])
+        pos, in_tail, in_head = pos[hit], tail[i[hit]], head[i[hit]]
         dmax = np.zeros(len(nodes))
-        if i.size:
-            pos = np.searchsorted(nodes, down[i])
-            hit = (pos < len(nodes)) & (nodes[np.minimum(pos, len(nodes) - 1)] == down[i])
-            pos, si = pos[hit], tail[i[hit]]
-            flowsum = np.bincount(pos, aq[si], len(nodes))
-            hq = np.bincount(pos, aq[si] * hd[head[i[hit]]], len(nodes))
-            np.maximum.at(dmax, pos, d_um[si])
-        source = flowsum == 0  # an inflow boundary (or a node no flow reaches)
-        src_hd = bc_hd_of_node[nodes[source]]
+        np.maximum.at(dmax, pos, d_um[in_tail])
+        source = np.bincount(pos, minlength=len(nodes)) == 0  # an inflow boundary
         node_of = np.repeat(np.arange(len(nodes)), count)
         out_seg = head[o]
-        if source.any():
-            s = source[node_of]
-            hd[out_seg[s]] = src_hd[np.searchsorted(np.flatnonzero(source), node_of[s])]
-        mixed = ~source
-        one = mixed[node_of] & (count[node_of] == 1)
-        hd[out_seg[one]] = (hq / np.where(flowsum > 0, flowsum, 1))[node_of[one]]
-        multi = mixed & (count > 1)
-        if not multi.any():
+        s = source[node_of]
+        one = ~s & (count[node_of] == 1)
+        multi = ~source & (count > 1)
+        steps = []
+        if multi.any():
+            for step in range(int(count[multi].max()) - 1):
+                act = np.flatnonzero(multi & (count > step + 1))
+                steps.append((act, out_seg[first[act] + step], out_seg[first[act] + step + 1],
+                              count[act] == step + 2))
+        m = multi[node_of]
+        plan.append(_Level(len(nodes), pos, in_tail, in_head, dmax, out_seg[s],
+                           bc_hd_of_node[nodes[node_of[s]]], out_seg[one], node_of[one],
+                           steps, out_seg[m], node_of[m]))
+    return plan
+
+
+def hematocrit(net: Network, order: FlowOrder, q: np.ndarray, rheo: Rheology,
+               separation: bool, plan: list) -> np.ndarray:
+    """Discharge hematocrit of every flowing segment from the flows (module docstring),
+    level by level of ``plan`` (:func:`level_plan`)."""
+    hd = np.full(net.n_segments, np.nan)
+    d_um = net.diameter * 1e6
+    aq = np.abs(q)
+    for lv in plan:
+        hd[lv.src_seg] = lv.src_hd
+        if lv.pos.size == 0:
             continue
+        w = aq[lv.in_tail]
+        flowsum = np.bincount(lv.pos, w, lv.n)
+        hq = np.bincount(lv.pos, w * hd[lv.in_head], lv.n)
+        mean = hq / np.where(flowsum > 0, flowsum, 1)
+        hd[lv.one_seg] = mean[lv.one_node]
         if not separation:
-            s = multi[node_of]
-            hd[out_seg[s]] = (hq / np.where(flowsum > 0, flowsum, 1))[node_of[s]]
+            hd[lv.multi_seg] = mean[lv.multi_node]
             continue
-        flow_rem, hq_rem, d_rem = flowsum.copy(), hq.copy(), dmax.copy()
-        for step in range(int(count[multi].max()) - 1):
-            act = np.flatnonzero(multi & (count > step + 1))
-            s1 = out_seg[first[act] + step]
-            s2 = out_seg[first[act] + step + 1]
+        flow_rem, hq_rem, d_rem = flowsum.copy(), hq.copy(), lv.dmax.copy()
+        for act, s1, s2, last in lv.steps:
             fqe = rheo.cell_fraction(aq[s1] / flow_rem[act], hq_rem[act] / flow_rem[act],
                                      d_rem[act], d_um[s1], d_um[s2])
             hd[s1] = fqe * hq_rem[act] / aq[s1]
-            last = count[act] == step + 2
             hd[s2[last]] = ((1 - fqe) * hq_rem[act] / aq[s2])[last]
             flow_rem[act] -= aq[s1]
             hq_rem[act] *= 1 - fqe
@@ -302,10 +330,11 @@ def solve_flow(net: Network, rheo: Rheology, settings: FlowSettings) -> FlowSolu
         pattern = np.sign(q).astype(np.int8).tobytes()
         if order is None or pattern != last_pattern:  # the flow's directions changed
             order, last_pattern = FlowOrder(net, q), pattern
+            plan = None if constant else level_plan(net, order, bc_hd)
         if constant:  # HD fixed: one solve is the solution
             dhd = dq = 0.0
             break
-        target = hematocrit(net, order, q, rheo, settings.phase_separation, bc_hd)
+        target = hematocrit(net, order, q, rheo, settings.phase_separation, plan)
         f = np.nan_to_num(target - hd, nan=0.0)
         change = np.abs(f)
         dhd = float(change.max())
