@@ -360,7 +360,7 @@ def solve_flow(net: Network, rheo: Rheology, settings: FlowSettings) -> FlowSolu
     ht = np.where(flowing, rheo.tube_hematocrit(d_um, np.nan_to_num(hd)), np.nan)
     sol = FlowSolution(p, q, hd, ht, mu, flowing, it, dhd, dq, system.node_residual(q),
                        order.levels)
-    log.info("network flow: %d iterations, HD change %.1e, flow change %.1e, node "
-             "residual %.1e, %d levels", it, dhd, dq if np.isfinite(dq) else 0.0,
-             sol.node_residual, order.levels)
+    log.info("network flow: %d iterations (HD and flow changes below %.0e), node residual "
+             "%.1e, %d levels", it, max(settings.hd_tol, settings.q_tol), sol.node_residual,
+             order.levels)
     return sol
