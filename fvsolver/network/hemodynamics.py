@@ -6,7 +6,9 @@ apparent viscosity).  Mass conservation at every free node i,
     sum_s A_si q_s = b_i    (A the signed incidence; b_i the inflow of a flow-condition node),
 
 is the graph Laplacian A^T diag(G) A p = b with the pressure-condition nodes eliminated: an
-SPD system, solved sparse direct (SuperLU) and checked by the node residual.
+SPD system, factorised once (SuperLU, minimum-degree ordering) and then, as the iteration
+changes G a little, solved by conjugate gradients preconditioned with that factorisation
+(:meth:`PressureSystem.solve`); checked by the node residual.
 
 **Hematocrit.**  Pressure falls along every flowing segment, so the flow has no directed
 cycle and the nodes taken by decreasing pressure are in flow order.  The nodes are grouped
@@ -33,7 +35,7 @@ import logging
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.sparse.linalg import spsolve
+from scipy.sparse.linalg import splu
 
 from ..errors import CaseError, ConvergenceError
 from .graph import FLOW, PRESSURE, Network
@@ -42,6 +44,8 @@ from .rheology import Rheology
 log = logging.getLogger(__name__)
 NO_FLOW = 1e-12  # |q| / max |q| at or below which a segment carries nothing
 HD_MAX = 0.99  # iterates are kept in [0, HD_MAX]
+PCG_RTOL = 1e-15  # pressure solves after the first: relative residual (a direct solve's)
+PCG_MAX = 25  # iterations before the system is factorised afresh
 
 
 class Anderson:
@@ -123,14 +127,45 @@ class PressureSystem:
         self.b = np.zeros(net.n_nodes)
         flow = net.bc_kind == FLOW
         np.add.at(self.b, net.bc_node[flow], net.bc_value[flow])
+        self.lu, self.x = None, None
 
     def solve(self, G: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Pressures and flows for conductances G.  The first system is factorised (SuperLU);
+        later ones, whose G differ by the iteration's small changes, are solved by
+        conjugate gradients preconditioned with that factorisation (a few iterations to
+        PCG_RTOL), refactorised when that takes more than PCG_MAX."""
         AtG = self.A_free.T.multiply(G).tocsr()  # A_f^T diag(G)
         rhs = self.b[self.free] - AtG @ (self.A_fixed @ self.p_fixed)
+        L = (AtG @ self.A_free).tocsc()
         p = np.zeros(self.net.n_nodes)
         p[self.fixed] = self.p_fixed
-        p[self.free] = spsolve((AtG @ self.A_free).tocsc(), rhs)
+        x = self._pcg(L, rhs) if self.lu is not None else None
+        if x is None:
+            self.lu = splu(L, permc_spec="MMD_AT_PLUS_A")
+            x = self.lu.solve(rhs)
+        self.x = x
+        p[self.free] = x
         return p, G * (self.A @ p)
+
+    def _pcg(self, L, rhs):
+        """Preconditioned conjugate gradients from the last solution; None when it would
+        take more than PCG_MAX iterations."""
+        x = self.x.copy()
+        r = rhs - L @ x
+        stop = PCG_RTOL * np.linalg.norm(rhs)
+        z = self.lu.solve(r)
+        d, rz = z.copy(), r @ z
+        for _ in range(PCG_MAX):
+            if np.linalg.norm(r) <= stop:
+                return x
+            Ld = L @ d
+            alpha = rz / (d @ Ld)
+            x += alpha * d
+            r -= alpha * Ld
+            z = self.lu.solve(r)
+            rz, rz_old = r @ z, rz
+            d = z + (rz / rz_old) * d
+        return x if np.linalg.norm(r) <= stop else None
 
     def node_residual(self, q: np.ndarray) -> float:
         r = self.A.T @ q  # net outflow along segments at each node

@@ -21,15 +21,15 @@ integrated with the robots' uptake E_r' = L k c, the tissue's E_t' = L t(c) and 
 
 a bounded right-hand side however strongly a segment depletes (in c or in G(c) an
 explicit step is bounded by the depletion rate: stiff), and c = c_in e^u > 0 by
-construction.  Without a power cap each segment is solved by separation of variables
-(:mod:`.transit`: Newton on Gauss-Legendre quadrature, its balance to ~1e-15); with one
-(the sink min(k c, cap) has a kink) the step is classical RK4 on all the segments of one
-flow level at once:
+construction.  The step is classical RK4 on all the segments of one flow level at once:
 n and 2n uniform steps, a segment accepted when Richardson's estimate (1/15 of their
 difference) is at most ``rtol`` in u and, relative to the segment's oxygen flux, in the
-uptakes; the rest get twice the steps, up to 64, and beyond that (a sharp front) DOP853
-with its own step control, alone.  So each segment's balance Q (G(c_in) - G(c_out)) =
-E_r + E_t holds to about rtol, and the network's
+uptakes.  Without a power cap, segments that 8 steps do not resolve are solved by
+separation of variables (:mod:`.transit`: Newton on Gauss-Legendre quadrature, its balance
+to ~1e-15, no step count growing with how strongly a segment depletes); with one (the sink
+min(k c, cap) has a kink that quadrature would not resolve) they get twice the steps, up to
+64, and beyond that (a sharp front) DOP853 with its own step control, alone.  So each
+segment's balance Q (G(c_in) - G(c_out)) = E_r + E_t holds to about rtol, and the network's
 
     sum_in Q G(c_in) = sum_out Q G(c_out) + robots + tissue
 
@@ -54,6 +54,7 @@ from .hemodynamics import FlowOrder, FlowSolution
 
 BALANCE_TOL = 1e-10
 RK_START = 2  # steps per segment of the first pass (the check doubles them)
+RK_QUICK = 8  # uncapped: uniform steps up to this, the rest by quadrature
 RK_UNIFORM_MAX = 64  # beyond: that segment alone with DOP853's own step control
 C_FLOOR = 1e-30  # x c_half: plasma c below this is taken as none (a depleted segment)
 SAMPLES = 8  # c is kept at xi = 0, 1/8, ..., 1 of every segment
@@ -223,9 +224,11 @@ def _adaptive(segs: _Segments, i: int, m: OxygenModel):
     return sol.y[:, -1], sol.y[0], sol.nfev
 
 
-def _integrate(segs: _Segments, m: OxygenModel):
+def _integrate(segs: _Segments, m: OxygenModel, most: int = RK_UNIFORM_MAX, rest=None):
     """Every segment of a level to rtol (module docstring): state (u, E_r, E_t, I) at the
-    outlet, u at SAMPLES + 1 points, steps used (or right-hand sides, for DOP853)."""
+    outlet, u at SAMPLES + 1 points, steps used (or right-hand sides, for DOP853).  Uniform
+    steps up to ``most``; the segments they do not resolve go to ``rest`` (all at once),
+    by default DOP853 one by one."""
     k = len(segs.seg)
     out = np.zeros((4, k))
     prof = np.zeros((k, SAMPLES + 1))
@@ -233,7 +236,7 @@ def _integrate(segs: _Segments, m: OxygenModel):
     todo = np.arange(k)
     n = RK_START
     y1, _ = _rk4(segs, n)
-    while todo.size and 2 * n <= RK_UNIFORM_MAX:
+    while todo.size and 2 * n <= most:
         sub = segs.take(todo) if todo.size < k else segs
         y2, u2 = _rk4(sub, 2 * n)
         err = _error(sub, y1, y2)
@@ -252,17 +255,25 @@ def _integrate(segs: _Segments, m: OxygenModel):
                 else prof[done]
         steps[done] = 2 * n
         todo, y1, n = todo[~ok], y2[:, ~ok], 2 * n
-    for i in todo:
-        out[:, i], prof[i], steps[i] = _adaptive(segs, i, m)
+    if todo.size and rest is not None:
+        out[:, todo], prof[todo], steps[todo] = rest(segs.take(todo))
+    else:
+        for i in todo:
+            out[:, i], prof[i], steps[i] = _adaptive(segs, i, m)
     return out, prof, steps
 
 
 def _along(segs: _Segments, m: OxygenModel):
-    """The segments of one level: by quadrature (:mod:`.transit`) unless a power cap makes
-    the sink kink (then RK4); segments without any sink keep their c."""
+    """The segments of one level: RK4 with 4 and 8 steps where that meets rtol (most
+    segments: cheap), the rest by quadrature (:mod:`.transit`: no step count growing with
+    depletion) unless a power cap makes the sink kink (then RK4 to 64 steps and DOP853);
+    segments without any sink keep their c."""
     if segs.cap is not None:
         return _integrate(segs, m)
     from .transit import integrate
+
+    def rest(sub):
+        return integrate(sub, C_FLOOR * m.c_half, SAMPLES)
 
     k = len(segs.seg)
     out, prof, steps = np.zeros((4, k)), np.zeros((k, SAMPLES + 1)), np.zeros(k, np.int64)
@@ -270,7 +281,7 @@ def _along(segs: _Segments, m: OxygenModel):
     sink = np.flatnonzero((segs.robots > 0) | (segs.tissue > 0))
     if sink.size:
         sub = segs.take(sink) if sink.size < k else segs
-        out[:, sink], prof[sink], steps[sink] = integrate(sub, C_FLOOR * m.c_half, SAMPLES)
+        out[:, sink], prof[sink], steps[sink] = _integrate(sub, m, RK_QUICK, rest)
     return out, prof, steps
 
 

@@ -120,4 +120,25 @@ def test_quadrature_and_runge_kutta_agree(root):
     assert a.oxygen.robot_uptake.sum() == pytest.approx(b.oxygen.robot_uptake.sum(), rel=1e-10)
     assert a.oxygen.tissue_uptake.sum() == pytest.approx(b.oxygen.tissue_uptake.sum(),
                                                          rel=1e-10)
-    assert a.oxygen.balance_relative_error < 1e-14  # by quadrature: round-off
+    assert a.oxygen.balance_relative_error < 1e-10
+
+
+def test_the_quadrature_alone_agrees_with_runge_kutta_segment_by_segment(root):
+    """Every segment of the mesentery (Krogh tissue) from its computed inlet: the
+    quadrature of fvsolver.network.transit against RK4/DOP853, and its own balance."""
+    from fvsolver.network import oxygen, transit
+
+    r = run_network(load_network_case(root / "cases/mesentery.toml", {
+        "output.plots": False, "tissue.model": "krogh", "paths.enabled": False}))
+    fl = np.flatnonzero(r.flow.flowing & (r.oxygen.c_in > 1e-20 * r.model.c_half))
+    segs = oxygen._Segments(fl, r.net, r.flow, r.oxygen.robots_per_length, r.model,
+                            r.oxygen.c_in[fl])
+    quad, _, _ = transit.integrate(segs, oxygen.C_FLOOR * r.model.c_half, oxygen.SAMPLES)
+    rk, _, _ = oxygen._integrate(segs, r.model)
+    live = np.isfinite(quad[0]) & np.isfinite(rk[0]) & (rk[0] > -30)
+    assert live.sum() > 0.9 * fl.size
+    assert np.allclose(quad[0][live], rk[0][live], rtol=1e-8, atol=1e-9)
+    for j in (1, 2):
+        assert np.allclose(quad[j], rk[j], rtol=1e-8, atol=1e-9 * segs.scale.max())
+    lost = segs.Q * (segs.blood.G(segs.c0) - segs.blood.G(segs.c0 * np.exp(quad[0])))
+    assert np.allclose(lost, quad[1] + quad[2], rtol=1e-13, atol=1e-13 * segs.scale.max())
