@@ -148,13 +148,12 @@ class PressureSystem:
         return p, G * (self.A @ p)
 
     def _pcg(self, L, rhs):
-        """Preconditioned conjugate gradients from the last solution; None when it would
-        take more than PCG_MAX iterations."""
+        """Preconditioned CG from the last solution; None past PCG_MAX iterations."""
         x = self.x.copy()
         r = rhs - L @ x
         stop = PCG_RTOL * np.linalg.norm(rhs)
-        z = self.lu.solve(r)
-        d, rz = z.copy(), r @ z
+        d = z = self.lu.solve(r)
+        rz = r @ z
         for _ in range(PCG_MAX):
             if np.linalg.norm(r) <= stop:
                 return x
