@@ -9,6 +9,7 @@ import sys
 import numpy as np
 import pytest
 
+pytestmark = pytest.mark.slow  # through the command line: the full suite
 
 @pytest.fixture(scope="module")
 def run_folder(root, tmp_path_factory):

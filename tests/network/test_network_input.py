@@ -6,6 +6,8 @@ import sys
 
 import pytest
 
+pytestmark = pytest.mark.slow  # through the command line: the full suite
+
 SEGMENTS = [(1, 5, 1, 2, 20.0), (2, 5, 2, 3, 14.0), (3, 5, 2, 4, 14.0)]
 NODES = [(1, 0, 0, 0), (2, 500, 0, 0), (3, 900, 300, 0), (4, 900, -300, 0)]
 BOUNDARY = [(1, 2, 10.0, 0.45, 95.0), (3, 0, 20.0, 0.45, 95.0), (4, 0, 20.0, 0.45, 95.0)]

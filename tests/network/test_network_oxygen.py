@@ -36,6 +36,7 @@ def test_the_oxygen_balance_closes_on_the_mesentery(mesentery):
                        atol=1e-10 * o.inflow)
 
 
+@pytest.mark.slow
 def test_the_balance_closes_with_krogh_tissue_that_depletes_segments(root):
     r = run_network(load_network_case(root / "cases/mesentery.toml", {
         "output.plots": False, "tissue.model": "krogh"}))
@@ -106,6 +107,7 @@ def test_a_power_cap_limits_every_robot(y_network, case_of):
     assert capped.oxygen.balance_relative_error < 1e-10
 
 
+@pytest.mark.slow
 def test_quadrature_and_runge_kutta_agree(root):
     """The two integrators of a segment (:mod:`fvsolver.network.transit`'s Newton on
     Gauss-Legendre, and oxygen.py's RK4 with Richardson control, which a power cap selects:
@@ -123,6 +125,7 @@ def test_quadrature_and_runge_kutta_agree(root):
     assert a.oxygen.balance_relative_error < 1e-10
 
 
+@pytest.mark.slow
 def test_the_quadrature_alone_agrees_with_runge_kutta_segment_by_segment(root):
     """Every segment of the mesentery (Krogh tissue) from its computed inlet: the
     quadrature of fvsolver.network.transit against RK4/DOP853, and its own balance."""
