@@ -95,6 +95,7 @@ def test_sweep_writes_csv_and_points(root, tmp_path):
     assert len(list((out / "runs").glob("*/summary.json"))) == 2
 
 
+@pytest.mark.slow  # minutes of the fast tier: the full suite runs it
 def test_bench_only_runs_the_named_workload(tmp_path, capsys):
     assert main(["bench", "--only", "c2_redcell_newton_dx200um", "--repeat", "3",
                  "--out", str(tmp_path), "--quiet"]) == 0

@@ -72,6 +72,7 @@ def _probes(tmp, stl):
     }
 
 
+@pytest.mark.slow  # minutes of the fast tier: the full suite runs it
 def test_probe_battery(root, tmp_path, stl_files):
     rows = []
     for name, (args, key) in _probes(tmp_path, stl_files).items():
@@ -131,6 +132,7 @@ def _listing(folder):
     return sorted(p.relative_to(folder).as_posix() for p in folder.rglob("*") if p.is_file())
 
 
+@pytest.mark.slow  # minutes of the fast tier: the full suite runs it
 def test_a_second_run_replaces_what_the_first_wrote(root, tmp_path):
     out = tmp_path / "run"
     first = _fvsolver(root, *CAPILLARY, *SMALL, "--set", "output.plots=true", "--out",

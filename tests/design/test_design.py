@@ -82,6 +82,7 @@ def test_every_number_of_the_papers_storage_section_is_reproduced(result):
         assert abs(r["relative_difference"]) < (0.2 if loose else 0.05), r
 
 
+@pytest.mark.slow  # minutes of the fast tier: the full suite runs it
 def test_the_design_command_writes_the_contract_and_refuses_bad_keys(root, tmp_path):
     out = tmp_path / "t"
     proc = subprocess.run([sys.executable, "-m", "fvsolver", "design",

@@ -118,6 +118,7 @@ def test_bad_limits_are_refused_naming_the_key(table, key):
     assert err.value.key == key
 
 
+@pytest.mark.slow  # minutes of the fast tier: the full suite runs it
 def test_the_shipped_limits_case_draws_the_papers_figures(tmp_path, root):
     out = tmp_path / "lim"
     r = subprocess.run([sys.executable, "-m", "fvsolver", "loop",

@@ -88,6 +88,7 @@ def test_group_robot_takes_no_more_than_alone(c1):
     assert c1["uptake"][4] <= alone["uptake"][0]
 
 
+@pytest.mark.slow  # minutes of the fast tier: the full suite runs it
 def test_red_cells_with_no_carriage_reproduce_the_linear_solver(c1):
     lin = gallery.capillary_oxygen(0.25e-6, scheme="upwind")
     rc = gallery.capillary_oxygen(0.25e-6, scheme="upwind", red_cells=True, c_max=0.0,
