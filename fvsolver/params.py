@@ -148,3 +148,33 @@ def sweep_points(sweep: tuple) -> list[dict[str, Any]]:
         return []
     keys = [k for k, _ in sweep]
     return [dict(zip(keys, combo)) for combo in itertools.product(*(v for _, v in sweep))]
+
+
+COMMANDS = {"geometry": "run", "loop": "loop", "design": "design", "network": "network"}
+
+
+def command_case(raw: dict, what: str, known: tuple, default_name: str,
+                 oxygen_keys: tuple) -> tuple[str, dict]:
+    """The checks every command's case file shares: a table of another command's case
+    names that command; an unknown top-level key, a bad ``name`` and an ``[oxygen]`` key the
+    model does not use are refused.  ``what`` is this command's table ("loop", "design",
+    "network").  Returns (name, the raw [oxygen] table)."""
+    for key, command in COMMANDS.items():
+        if key != what and key in raw:
+            kind = "vessel" if key == "geometry" else key
+            raise CaseError(key, f"a {what} case has no [{key}]: this is a {kind} case, "
+                            f"run it with `fvsolver {command}`")
+    for key in raw:
+        if key not in known:
+            raise CaseError(key, f"unknown key for a {what} case (known: name, include, "
+                            f"{', '.join(k for k in known if k != 'name')})")
+    name = raw.get("name", default_name)
+    if not isinstance(name, str) or not name or "/" in name:
+        raise CaseError("name", f"must be a non-empty string without '/' (got {name!r})")
+    ox_raw = raw.get("oxygen", {})
+    if isinstance(ox_raw, dict):
+        for key in ox_raw:
+            if key not in oxygen_keys:
+                raise CaseError(f"oxygen.{key}", f"not a key of the {what} model (known: "
+                                f"{', '.join(oxygen_keys)})")
+    return name, ox_raw

@@ -21,7 +21,7 @@ from typing import Any
 
 from ..case import apply_overrides, load_raw
 from ..errors import CaseError
-from ..params import fraction, param, positive, rows, section
+from ..params import command_case, fraction, param, positive, rows, section
 from ..sections import OxygenConfig
 
 OXYGEN_KEYS = ("diffusivity", "energy_per_glucose", "efficiency")
@@ -122,25 +122,8 @@ def design_case_from_dict(raw: dict, overrides: dict[str, Any] | None = None) ->
     raw = copy.deepcopy(raw)
     raw.pop("include", None)
     apply_overrides(raw, overrides)
-    for key, command in (("geometry", "run"), ("loop", "loop"), ("network", "network")):
-        if key in raw:
-            raise CaseError(key, f"a design case has no [{key}]: this is a "
-                            f"{'vessel' if key == 'geometry' else key} case, run it with "
-                            f"`fvsolver {command}`")
-    known = ("name", "oxygen", *SECTIONS)
-    for key in raw:
-        if key not in known:
-            raise CaseError(key, "unknown key for a design case (known: name, include, "
-                            f"{', '.join(known[1:])})")
-    name = raw.get("name", "transport_robots")
-    if not isinstance(name, str) or not name or "/" in name:
-        raise CaseError("name", f"must be a non-empty string without '/' (got {name!r})")
-    ox_raw = raw.get("oxygen", {})
-    if isinstance(ox_raw, dict):
-        for key in ox_raw:
-            if key not in OXYGEN_KEYS:
-                raise CaseError(f"oxygen.{key}", "not a key of the design model (known: "
-                                f"{', '.join(OXYGEN_KEYS)})")
+    name, ox_raw = command_case(raw, "design", ("name", "oxygen", *SECTIONS),
+                                "transport_robots", OXYGEN_KEYS)
     parts = {k: section(k, cls, raw.get(k, {})) for k, cls in SECTIONS.items()}
     case = DesignCase(name, oxygen=section("oxygen", OxygenConfig, ox_raw), **parts)
     p, t = case.pumps, case.transport

@@ -20,6 +20,7 @@ from typing import Any
 from ..case import apply_overrides, load_raw
 from ..errors import CaseError
 from ..params import (
+    command_case,
     fraction,
     nonnegative,
     number_list,
@@ -147,26 +148,9 @@ def loop_case_from_dict(raw: dict, overrides: dict[str, Any] | None = None) -> L
     raw = copy.deepcopy(raw)
     raw.pop("include", None)
     apply_overrides(raw, overrides)
-    if "geometry" in raw:
-        raise CaseError("geometry", "a loop case has no vessel geometry: this is a vessel "
-                        "case, run it with `fvsolver run`")
-    for key in ("design", "network"):
-        if key in raw:
-            raise CaseError(key, f"this is a {key} case: run it with `fvsolver {key}`")
     sweep_raw = raw.pop("sweep", {})
-    for key in raw:
-        if key not in ("name", "loop", "tissue", "oxygen", "markov"):
-            raise CaseError(key, "unknown key for a loop case (known: name, include, loop, "
-                            "tissue, oxygen, markov, sweep)")
-    name = raw.get("name", "circulation")
-    if not isinstance(name, str) or not name or "/" in name:
-        raise CaseError("name", f"must be a non-empty string without '/' (got {name!r})")
-    ox_raw = raw.get("oxygen", {})
-    if isinstance(ox_raw, dict):
-        for key in ox_raw:
-            if key not in OXYGEN_KEYS:
-                raise CaseError(f"oxygen.{key}", "not a key of the loop model (known: "
-                                f"{', '.join(OXYGEN_KEYS)})")
+    name, ox_raw = command_case(raw, "loop", ("name", "loop", "tissue", "oxygen", "markov"),
+                                "circulation", OXYGEN_KEYS)
     loop_raw = raw.get("loop", {})
     limits = ()
     if isinstance(loop_raw, dict) and "limits" in loop_raw:

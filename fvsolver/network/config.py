@@ -25,7 +25,16 @@ from typing import Any
 
 from ..case import apply_overrides, load_raw
 from ..errors import CaseError
-from ..params import fraction, nonnegative, one_of, param, positive, rows, section
+from ..params import (
+    command_case,
+    fraction,
+    nonnegative,
+    one_of,
+    param,
+    positive,
+    rows,
+    section,
+)
 from ..sections import OxygenConfig
 from .formats import FORMATS, LENGTH_UNITS
 
@@ -221,24 +230,8 @@ def network_case_from_dict(raw: dict, overrides: dict[str, Any] | None = None,
     raw = copy.deepcopy(raw)
     raw.pop("include", None)
     apply_overrides(raw, overrides)
-    for key, command in (("geometry", "run"), ("loop", "loop"), ("design", "design")):
-        if key in raw:
-            raise CaseError(key, f"a network case has no [{key}]: run this case with "
-                            f"`fvsolver {command}`")
-    known = ("name", "oxygen", *SECTIONS)
-    for key in raw:
-        if key not in known:
-            raise CaseError(key, "unknown key for a network case (known: name, include, "
-                            f"{', '.join(known[1:])})")
-    name = raw.get("name", "network")
-    if not isinstance(name, str) or not name or "/" in name:
-        raise CaseError("name", f"must be a non-empty string without '/' (got {name!r})")
-    ox_raw = raw.get("oxygen", {})
-    if isinstance(ox_raw, dict):
-        for key in ox_raw:
-            if key not in OXYGEN_KEYS:
-                raise CaseError(f"oxygen.{key}", "not a key of the network model (known: "
-                                f"{', '.join(OXYGEN_KEYS)})")
+    name, ox_raw = command_case(raw, "network", ("name", "oxygen", *SECTIONS), "network",
+                                OXYGEN_KEYS)
     parts = {k: section(k, cls, raw.get(k, {})) for k, cls in SECTIONS.items()}
     case = NetworkCase(name, oxygen=section("oxygen", OxygenConfig, ox_raw), base=base,
                        **parts)

@@ -38,6 +38,7 @@ import numpy as np
 from scipy.sparse.linalg import splu
 
 from ..errors import CaseError, ConvergenceError
+from .anderson import Anderson
 from .graph import FLOW, PRESSURE, Network
 from .rheology import Rheology
 
@@ -46,31 +47,6 @@ NO_FLOW = 1e-12  # |q| / max |q| at or below which a segment carries nothing
 HD_MAX = 0.99  # iterates are kept in [0, HD_MAX]
 PCG_RTOL = 1e-15  # pressure solves after the first: relative residual (a direct solve's)
 PCG_MAX = 25  # iterations before the system is factorised afresh
-
-
-class Anderson:
-    """Anderson acceleration of x <- x + w f(x) (type II, least squares over the last
-    ``depth`` differences): x_new = x + w f - (dX + w dF) gamma, gamma minimising
-    ||f - dF gamma||_2.  Depth 0 is plain relaxation."""
-
-    def __init__(self, depth: int):
-        self.depth = depth
-        self.reset()
-
-    def reset(self):
-        self.x, self.f, self.dX, self.dF = None, None, [], []
-
-    def step(self, x: np.ndarray, f: np.ndarray, w: float) -> np.ndarray:
-        if self.x is not None and self.depth:
-            self.dX.append(x - self.x)
-            self.dF.append(f - self.f)
-            self.dX, self.dF = self.dX[-self.depth:], self.dF[-self.depth:]
-        self.x, self.f = x.copy(), f.copy()
-        if not self.dF:
-            return x + w * f
-        dF, dX = np.column_stack(self.dF), np.column_stack(self.dX)
-        gamma = np.linalg.lstsq(dF, f, rcond=None)[0]
-        return x + w * f - (dX + w * dF) @ gamma
 
 
 @dataclass(frozen=True)
@@ -231,6 +207,20 @@ class FlowOrder:
         self.in_bounds = np.searchsorted(level[self.down][self.in_order], np.arange(k + 1))
         self.out_bounds = np.searchsorted(level[self.up][self.out_order], np.arange(k + 1))
 
+    def by_level(self):
+        """(outflow edges, inflow edges) of each level that has outflows, in flow order."""
+        for k in range(self.levels):
+            o = self.out_order[self.out_bounds[k]:self.out_bounds[k + 1]]
+            if o.size:
+                yield o, self.in_order[self.in_bounds[k]:self.in_bounds[k + 1]]
+
+    def inflow_positions(self, nodes: np.ndarray, i: np.ndarray):
+        """For inflow edges ``i``: the index of their node in the sorted ``nodes`` and which
+        of them end at one of those nodes."""
+        pos = np.searchsorted(nodes, self.down[i])
+        hit = (pos < len(nodes)) & (nodes[np.minimum(pos, len(nodes) - 1)] == self.down[i])
+        return pos[hit], hit
+
 
 def _ranges(counts: np.ndarray) -> np.ndarray:
     """0..c-1 for each c in counts, concatenated."""
@@ -268,19 +258,14 @@ class _Level:
 
 def level_plan(net: Network, order: FlowOrder, bc_hd_of_node: np.ndarray) -> list:
     d_um = net.diameter * 1e6
-    head, tail, up, down = order.head, order.tail, order.up, order.down
+    head, tail, up = order.head, order.tail, order.up
     plan = []
-    for k in range(order.levels):
-        o = order.out_order[order.out_bounds[k]:order.out_bounds[k + 1]]
-        if o.size == 0:
-            continue
-        i = order.in_order[order.in_bounds[k]:order.in_bounds[k + 1]]
+    for o, i in order.by_level():
         out_nodes = up[o]
         first, count = _groups(out_nodes)
         nodes = out_nodes[first]
-        pos = np.searchsorted(nodes, down[i])
-        hit = (pos < len(nodes)) & (nodes[np.minimum(pos, len(nodes) - 1)] == down[i])
-        pos, in_tail, in_head = pos[hit], tail[i[hit]], head[i[hit]]
+        pos, hit = order.inflow_positions(nodes, i)
+        in_tail, in_head = tail[i[hit]], head[i[hit]]
         dmax = np.zeros(len(nodes))
         np.maximum.at(dmax, pos, d_um[in_tail])
         source = np.bincount(pos, minlength=len(nodes)) == 0  # an inflow boundary

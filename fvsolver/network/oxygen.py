@@ -301,23 +301,14 @@ def solve_oxygen(net: Network, flow: FlowSolution, m: OxygenModel) -> OxygenSolu
     bc_c = np.full(net.n_nodes, np.nan)
     bc_c[net.bc_node] = net.bc_po2 / m.henry
     head, up, down = order.head, order.up, order.down
-    for k in range(order.levels):
-        o = order.out_order[order.out_bounds[k]:order.out_bounds[k + 1]]
-        if o.size == 0:
-            continue
-        i = order.in_order[order.in_bounds[k]:order.in_bounds[k + 1]]
+    for o, i in order.by_level():
         seg = head[o]
         nodes, inv = np.unique(up[o], return_inverse=True)
-        total = np.zeros(len(nodes))
-        guess_w = np.zeros(len(nodes))
-        guess = np.zeros(len(nodes))
-        if i.size:
-            pos = np.searchsorted(nodes, down[i])
-            hit = (pos < len(nodes)) & (nodes[np.minimum(pos, len(nodes) - 1)] == down[i])
-            si = head[i[hit]]
-            np.add.at(total, pos[hit], aq[si] * g_out[si])
-            np.add.at(guess, pos[hit], aq[si] * c_out[si])
-            np.add.at(guess_w, pos[hit], aq[si])
+        pos, hit = order.inflow_positions(nodes, i)
+        si = head[i[hit]]
+        total = np.bincount(pos, aq[si] * g_out[si], len(nodes))
+        guess = np.bincount(pos, aq[si] * c_out[si], len(nodes))
+        guess_w = np.bincount(pos, aq[si], len(nodes))
         source = guess_w == 0
         c = np.where(source, bc_c[nodes], 0.0)
         if (~source).any():
