@@ -165,6 +165,7 @@ def test_dispersion_matrix_is_the_radial_shear_diffusion():
     assert -flux_in == pytest.approx(expected, rel=1e-12)
 
 
+@pytest.mark.slow
 def test_vein_study_writes_profiles_and_one_scale_slices(root, tmp_path):
     """The strategies study (axisymmetric, shortened): profiles.csv holds every point's wall
     and cup-mixed samples as in its summary.json, and the figures are written."""

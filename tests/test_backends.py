@@ -55,6 +55,7 @@ def toy():
     unregister_backend("toy")
 
 
+@pytest.mark.slow
 def test_a_registered_toy_backend_runs_a_case_end_to_end(root, toy):
     case = load_case(root / "cases" / "capillary.toml", SMALL)
     ref = run_case(case)

@@ -128,6 +128,7 @@ def test_bench_unknown_workload_exits_2(tmp_path, capsys):
     assert not (tmp_path / "b").exists()
 
 
+@pytest.mark.slow
 def test_backend_and_workers_options_set_their_keys_and_keep_the_hash(root, tmp_path):
     import json
     import subprocess

@@ -281,6 +281,7 @@ def test_a_surface_of_two_separate_bodies_is_refused(tmp_path):
     assert err.value.key == "geometry.path"
 
 
+@pytest.mark.slow
 def test_a_self_intersecting_surface_of_one_body_is_refused(tmp_path):
     """Two overlapping closed tubes sharing a vertex: one body, watertight, but the overlap
     enclosed twice; refused naming geometry.path.  The tubes apart (no overlap) pass."""

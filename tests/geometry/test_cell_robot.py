@@ -80,6 +80,7 @@ def test_cell_robot_refuses_what_it_cannot_take():
         build_geometry(case_from_dict({"geometry": {"kind": "cell_robot", "size": 9e-6}}))
 
 
+@pytest.mark.slow
 def test_cell_robot_study_writes_uptake_against_gap(tmp_path):
     from fvsolver.io.results import read_csv
     from fvsolver.study import run_study

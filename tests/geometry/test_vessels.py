@@ -101,6 +101,7 @@ def test_y_vein_branch_is_its_length_and_hydraulic_diameter_is_the_main_vessel()
     assert set(g.inlet_sections) == {"branch_0", "branch_1"}
 
 
+@pytest.mark.slow
 def test_pries_hematocrit_uses_the_vessel_hydraulic_diameter(tmp_path):
     """"pries" reads the hydraulic diameter of the vessel (4 A / P), whatever the kind: a
     2 mm STL lumen gets pries(2 mm) = 0.45, not the capillary's pries(8 um) = 0.34."""

@@ -38,6 +38,7 @@ def test_plasma_only_robots_decay_exponentially(robots):
     assert np.max(np.abs(tr.c - exact) / exact) < 1e-8
 
 
+@pytest.mark.slow
 def test_depleting_robots_leave_no_negative_concentration(tmp_path, root):
     """1e12 robots or more empty the blood before the lung: every sample c >= 0 and power
     >= 0 (the shipped case wrote 152 negative rows), the balance held, through the command;
@@ -174,6 +175,7 @@ def _cli(*args, cwd):
                           capture_output=True, text=True, timeout=300)
 
 
+@pytest.mark.slow
 def test_loop_command_writes_the_table_and_refuses_bad_input(tmp_path, root):
     case = root / "cases" / "circulation.toml"
     r = _cli("loop", str(case), "--out", str(tmp_path / "loop"), "--quiet", cwd=tmp_path)
@@ -233,6 +235,7 @@ def test_docs_list_every_loop_key(root):
     assert not missing, missing
 
 
+@pytest.mark.slow
 def test_a_loop_sweep_runs_on_the_study_engine_and_resumes(tmp_path):
     from fvsolver.io.results import read_csv
     from fvsolver.loop.study import run_loop_study
@@ -254,6 +257,7 @@ def test_a_loop_sweep_runs_on_the_study_engine_and_resumes(tmp_path):
         loop_case_from_dict({"sweep": {"oxygen.hematocrit_systemic": [0.45, 1.5]}})
 
 
+@pytest.mark.slow
 def test_power_falls_and_heat_grows_with_the_robot_number(tmp_path, root):
     """cases/circulation_robots.toml: each robot's average and minimum power fall as robots
     are added, their total dissipation grows; power_vs_robots.png is written, its legend

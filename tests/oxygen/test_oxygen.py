@@ -82,6 +82,7 @@ def test_capillary_uptake_balance_and_bounds(c1):
     assert ox.robot_power[0] == pytest.approx(0.5 * 4e-18 / 6 * ox.robot_uptake[0] * 7e22)
 
 
+@pytest.mark.slow
 def test_group_robot_takes_no_more_than_alone(c1):
     last = list(c1["geometry"].robots[4].center)
     alone = gallery.capillary_oxygen(0.25e-6, centers=[last])
@@ -198,6 +199,7 @@ def test_apertures_give_the_true_cross_section_and_volume():
     assert mesh.volume.sum() == pytest.approx(math.pi * 16e-12 * 2e-6, rel=3e-4)
 
 
+@pytest.mark.slow
 def test_uptake_in_still_plasma_no_longer_follows_the_staircase():
     """One robot on the capillary's axis, still plasma, supplied by diffusion from the inlet
     plane: with the staircase wall its uptake changed by -0.29 %, -0.73 % between dx = 0.25,
@@ -288,6 +290,7 @@ def test_limited_jacobian_by_blocks_on_merged_cells_matches_finite_differences(m
         assert np.linalg.norm(J @ dc - fd) <= 1e-6 * np.linalg.norm(fd)
 
 
+@pytest.mark.slow
 def test_newton_tail_reaches_the_deferred_correction_solution(root, monkeypatch):
     """Forced to switch at once (as it does when deferred correction stalls), Newton on the
     limited flux converges to the same discrete solution."""
@@ -309,6 +312,7 @@ def test_newton_tail_reaches_the_deferred_correction_solution(root, monkeypatch)
     assert abs(tail.balance_relative_error) < 1e-8
 
 
+@pytest.mark.slow
 def test_smooth_limiter_newton_is_bounded_and_agrees_with_the_tvd_scheme(root):
     """vanalbada_smooth on the half Y-vein's wall_avoid: Newton in <= 20 steps (quadratic at
     the end), the O2 balance to 1e-8, no undershoot below -1e-3 c_in, and uptake and outlet
