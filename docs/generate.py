@@ -383,8 +383,41 @@ def network_peer_table(_scratch: Path) -> str:
     return "\n".join(lines) + "\n"
 
 
+#: docs/networks.md's pieces: (what, segments) of the shipped mesentery
+PIECES = (("straight segment (20 um)", "13"), ("diverging bifurcation (12 um)", "34,35,47"),
+          ("converging bifurcation (14 um)", "1128,778,781"))
+PIECE_GRIDS = (8, 12, 16)  # voxels across the piece's smallest diameter
+
+
+def network_pieces_table(scratch: Path) -> str:
+    """docs/networks.md: pieces of the mesentery in 3-D against the 1-D model of the same
+    piece, on three grids (``fvsolver network --extract``; minutes: --all only)."""
+    from fvsolver.network import load_network_case, run_network
+    from fvsolver.network.extract import check_piece
+
+    r = run_network(load_network_case(ROOT / "cases" / "mesentery.toml",
+                                      {"output.plots": False, "paths.enabled": False}))
+    lines = ["| piece | segments | voxels across | 3-D fluid cells | robot uptake | lumen "
+             "volume | uptake per volume | plasma c drop | branch flow share (network / "
+             "3-D) |", "|---|---|---|---|---|---|---|---|---|"]
+    for what, segments in PIECES:
+        for cells in PIECE_GRIDS:
+            rec = check_piece(r, segments, scratch / "piece", cells=cells).record
+            rows = {row["quantity"].split(" of segment")[0]: row for row in rec["rows"]}
+
+            def d(q):
+                return f"{100 * rows[q]['relative_difference']:+.2f} %"
+            share = rows.get("flow share")
+            split = f"{share['network_1d']:.3f} / {share['piece_3d']:.3f}" if share else "-"
+            lines.append(f"| {what} | {segments.replace(',', ', ')} | {cells} | "
+                         f"{rec['fluid_cells']} | {d('robot uptake')} | {d('lumen volume')} | "
+                         f"{d('robot uptake per volume')} | "
+                         f"{d('plasma c drop across the piece')} | {split} |")
+    return "\n".join(lines) + "\n"
+
+
 #: parts rerun only with --all (minutes of 3-D solves)
-LONG_PARTS = ("storage-3d", "storage-patches")
+LONG_PARTS = ("storage-3d", "storage-patches", "network-pieces")
 #: generated paragraphs: name -> (file, the command whose run it reads or None, the function
 #: making it from the scratch folder)
 PARAGRAPHS = {"capillary": (README, "run cases/capillary.toml", capillary_paragraph),
@@ -396,7 +429,8 @@ PARAGRAPHS = {"capillary": (README, "run cases/capillary.toml", capillary_paragr
               "storage-3d": (ROOT / "docs" / "storage.md", None, storage_3d_tables),
               "storage-patches": (ROOT / "docs" / "storage.md", None, storage_patches_table),
               "mitigation-paper": (ROOT / "docs" / "mitigation.md", None, mitigation_table),
-              "network-peer": (ROOT / "docs" / "networks.md", None, network_peer_table)}
+              "network-peer": (ROOT / "docs" / "networks.md", None, network_peer_table),
+              "network-pieces": (ROOT / "docs" / "networks.md", None, network_pieces_table)}
 FILES = (README, ROOT / "docs" / "loop.md", ROOT / "docs" / "storage.md",
          ROOT / "docs" / "mitigation.md", ROOT / "docs" / "networks.md")
 

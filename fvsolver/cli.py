@@ -26,6 +26,7 @@ from .cli_report import (
     print_loop,
     print_summary,
     say_written,
+    where_raised,
 )
 from .errors import CaseError, ConvergenceError, GeometryError
 from .resources import mpi_launch
@@ -54,6 +55,9 @@ def _parser() -> argparse.ArgumentParser:
                             "paper's storage estimates)")
     network = sub.add_parser("network", help="a microvascular network: flow, hematocrit, "
                              "oxygen and robot power (docs/networks.md)")
+    network.add_argument("--extract", metavar="SEGMENTS", help="one segment or the three of "
+                         "a bifurcation (names, comma-separated): solve it in 3-D beside the "
+                         "1-D model (piece.toml, piece/, piece_check.csv)")
     for sp in (run, opt, loop, design, network):
         sp.add_argument("case", help="case file (TOML)")
         sp.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
@@ -279,8 +283,15 @@ def _one_result(args) -> int:
         from .network import run_network as run
     case = load(args.case, dict(parse_override(s) for s in args.set))
     out = Path(args.out) if args.out else Path("output") / case.name
+    if getattr(args, "extract", None):
+        from .network.extract import check_extract, check_piece, print_check
+
+        check_extract(case, args.extract)  # names a piece of the network (before solving)
     with _writing(out, args.force):  # claimed and checked before computing
         result = run(case)
+        if getattr(args, "extract", None):
+            result = check_piece(result, args.extract, out, force=args.force)
+            show = print_check
         written = result.write(out, force=args.force)
         if not args.quiet:
             show(result)
@@ -300,21 +311,6 @@ class _Terminated(Exception):
 
 def _on_sigterm(signum, frame):
     raise _Terminated()
-
-
-def _where(err: BaseException) -> str:
-    """Where in fvsolver ``err`` was raised: "in <function> (<module>)", from the deepest
-    frame of the package in its traceback (what was being allocated)."""
-    import traceback
-
-    here = str(Path(__file__).resolve().parent)
-    frames = [f for f in traceback.extract_tb(err.__traceback__)
-              if str(Path(f.filename).resolve()).startswith(here)]
-    if not frames:
-        return "(outside fvsolver's code)"
-    f = frames[-1]
-    module = Path(f.filename).resolve().relative_to(Path(here).parent).with_suffix("")
-    return f"in {f.name} ({'.'.join(module.parts)})"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -370,7 +366,7 @@ def main(argv: list[str] | None = None) -> int:
         return 143
     except MemoryError as err:
         progress.done()
-        sys.stderr.write(f"fvsolver: error: out of memory {_where(err)} (the memory "
+        sys.stderr.write(f"fvsolver: error: out of memory {where_raised(err)} (the memory "
                          "estimate fell short); use a coarser grid (grid.spacing) or "
                          "fewer points, or a smaller --max-memory\n")
         return 2

@@ -156,3 +156,19 @@ def print_design(result) -> None:
     d = result.transport
     if d is None:
         print("  no transport robot satisfies the three constraints (design figure)")
+
+
+def where_raised(err: BaseException) -> str:
+    """Where in fvsolver ``err`` was raised: "in <function> (<module>)", from the deepest
+    frame of the package in its traceback (what was being allocated)."""
+    import traceback
+    from pathlib import Path
+
+    here = str(Path(__file__).resolve().parent)
+    frames = [f for f in traceback.extract_tb(err.__traceback__)
+              if str(Path(f.filename).resolve()).startswith(here)]
+    if not frames:
+        return "(outside fvsolver's code)"
+    f = frames[-1]
+    module = Path(f.filename).resolve().relative_to(Path(here).parent).with_suffix("")
+    return f"in {f.name} ({'.'.join(module.parts)})"

@@ -188,7 +188,7 @@ def system_faces(system: StokesSystem, grid, u: np.ndarray) -> list[np.ndarray]:
 def flow_field(geometry, flow_cfg, conds, faces, pressure, pcells, divergence_max, info,
                pressure_drop_empty=None) -> FlowField:
     """The FlowField of solved face velocities and pressures: flow rates through the end
-    planes and the branches' inlet sections, the pressure drop, and the empty-vessel drop
+    planes and the branches' inlet and outlet sections, the pressure drop, and the empty-vessel drop
     (given, or :func:`empty_pressure_drop`)."""
     grid = geometry.grid
     nz = grid.shape[2]
@@ -202,8 +202,9 @@ def flow_field(geometry, flow_cfg, conds, faces, pressure, pcells, divergence_ma
     dp0 = pressure_drop_empty
     if dp0 is None:
         dp0 = empty_pressure_drop(geometry, flow_cfg, q_in) if geometry.robots else dp
-    branches = {name: float(faces[2][:, :, 0][section].sum() * dA)
-                for name, section in geometry.inlet_sections.items()}
+    branches = {name: float(faces[2][:, :, k][section].sum() * dA)
+                for k, sections in ((0, geometry.inlet_sections), (nz, geometry.outlet_sections))
+                for name, section in sections.items()}
     log.info("stokes: %d iterations, residual %.2e, Q = %.4e m^3/s, dp = %.4e Pa",
              info.iterations, info.residual, q_in, dp)
     return FlowField(tuple(faces), pressure, pcells, q_in, q_out, float(dp), float(dp0),

@@ -5,7 +5,7 @@ Importing the package registers the shipped kinds; :func:`build_geometry` voxeli
 
 # registration order is the order of the key table: the paper's cases, then the others
 from . import capillary, straight_vein, y_vein  # noqa: F401, I001
-from . import sphere_in_box, cell_robot, stl  # noqa: F401, I001
+from . import sphere_in_box, cell_robot, stl, junction  # noqa: F401, I001
 from .domain import Geometry, WallLine
 from .robots import Robot, axial_positions
 from .vessel import VESSELS, Vessel, register, unregister, vessel_class

@@ -57,6 +57,7 @@ class Geometry:
     hydraulic_diameter   4 A / P of the vessel (the Pries hematocrit's diameter) [m]
     inlet_sections  {name: bool mask of shape (nx, ny)}: parts of the inlet plane whose flow
                     is reported separately (the branches of a Y-vein)
+    outlet_sections the same on the outlet plane (the branches of a diverging junction)
     wall_line       the wall profile's line, or None
     mirror_y        the grid's low y side (y = origin_y) is a mirror plane of the vessel,
                     not a wall: the grid holds the half y >= origin_y of a vessel symmetric
@@ -69,7 +70,8 @@ class Geometry:
     def __init__(self, vessel, grid: VoxelGrid, lumen, robots: tuple[Robot, ...], *,
                  open_ends: bool, inlet_area: float, outlet_area: float, length: float,
                  hydraulic_diameter: float, dirichlet_box: bool = False,
-                 inlet_sections: dict | None = None, wall_line: WallLine | None = WallLine(),
+                 inlet_sections: dict | None = None, outlet_sections: dict | None = None,
+                 wall_line: WallLine | None = WallLine(),
                  mirror_y: bool = False, box_value=None, box=None):
         self.vessel = vessel
         self.grid = grid
@@ -82,6 +84,7 @@ class Geometry:
         self.length = length
         self.hydraulic_diameter = hydraulic_diameter
         self.inlet_sections = dict(inlet_sections or {})
+        self.outlet_sections = dict(outlet_sections or {})
         self.wall_line = wall_line
         self.mirror_y = mirror_y
         self.box_value = box_value
@@ -114,6 +117,7 @@ class Geometry:
                         inlet_area=self.inlet_area, outlet_area=self.outlet_area,
                         length=self.length, hydraulic_diameter=self.hydraulic_diameter,
                         dirichlet_box=self.dirichlet_box, inlet_sections=self.inlet_sections,
+                        outlet_sections=self.outlet_sections,
                         wall_line=self.wall_line, mirror_y=self.mirror_y,
                         box_value=self.box_value, box=self.box)
 
@@ -123,6 +127,7 @@ class Geometry:
                         inlet_area=self.inlet_area, outlet_area=self.outlet_area,
                         length=self.length, hydraulic_diameter=self.hydraulic_diameter,
                         dirichlet_box=self.dirichlet_box, inlet_sections=self.inlet_sections,
+                        outlet_sections=self.outlet_sections,
                         wall_line=self.wall_line, mirror_y=self.mirror_y,
                         box_value=self.box_value)
 
@@ -313,6 +318,15 @@ def say_fitted() -> None:
         a, used, asked, extent = _UNSAID.pop(0)
         log.info("grid.spacing: %s = %.6g m used (%.6g m does not divide %.6g m into whole "
                  "voxels)", "d" + "xyz"[a], used, asked, extent)
+
+
+def sampled_fluid_fraction(lumen, grid: VoxelGrid, most: int = 64) -> float:
+    """The share of ``grid``'s box inside ``lumen``, from its signed distance at the centres
+    of a lattice of at most ``most`` points per axis over the box (no voxelizing: the memory
+    estimate of a vessel whose box is mostly solid, such as inclined branches)."""
+    axes = [grid.origin[b] + (np.arange(n) + 0.5) * (grid.upper[b] - grid.origin[b]) / n
+            for b, n in enumerate(min(most, m) for m in grid.shape)]
+    return float(np.mean(lumen(*np.meshgrid(*axes, indexing="ij")) < 0))
 
 
 def fitted_grid(lo, hi, spacing, fit=(False, False, True)) -> VoxelGrid:

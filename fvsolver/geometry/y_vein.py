@@ -20,7 +20,7 @@ import numpy as np
 
 from ..errors import CaseError
 from ..params import number_list, param, positive
-from .domain import Geometry, fitted_grid
+from .domain import Geometry, fitted_grid, sampled_fluid_fraction
 from .robots import check_robots, explicit_robots
 from .shapes import Capsule, Union
 from .vessel import BASIC_FIGURES, Vessel, register
@@ -101,12 +101,7 @@ class YVein(Vessel):
         """The share of the box inside the lumen, from the lumen's signed distance at the
         centres of a lattice of at most 64^3 points over the box (the inclined branches
         leave ~5 box cells per fluid cell)."""
-        lumen, _, _, _, _ = self._layout()
-        grid = self.grid(case)
-        axes = [grid.origin[b] + (np.arange(n) + 0.5) * (grid.upper[b] - grid.origin[b]) / n
-                for b, n in enumerate(min(64, m) for m in grid.shape)]
-        x, y, z = np.meshgrid(*axes, indexing="ij")
-        return float(np.mean(lumen(x, y, z) < 0))
+        return sampled_fluid_fraction(self._layout()[0], self.grid(case))
 
     def build(self, case) -> Geometry:
         lumen, _, _, z_in, _ = self._layout()

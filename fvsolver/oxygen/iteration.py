@@ -42,10 +42,12 @@ J_up the Jacobian without the limited part, whose diagonal is each cell's outflo
 (convective and diffusive), so CFL_k is a local pseudo-time step in units of the cells'
 residence times.  CFL_0 = ``PTC_CFL0``; CFL grows by ``PTC_GROW`` after a full step and
 shrinks by ``PTC_SHRINK`` after one the line search cut below 1/4, so the iteration turns
-into Newton's (quadratic) near the solution.  Without it, Newton on the smooth limiter takes
-damped steps down to 1/128: 28 steps on the 100 um half Y-vein's fraction from the uniform
-inlet value, 22 on the 0.3 mm one's wall_avoid from the upwind solution; with it 11 and 8
-(docs/solver-notes.md).
+into Newton's (quadratic) near the solution; a CFL below ``PTC_CFL_MIN`` means every step
+is cut short, and the iteration stops with ConvergenceError (before, the pseudo-time
+term grew until the preconditioner's single-precision levels overflowed).  Without it,
+Newton on the smooth limiter takes damped steps down to 1/128: 28 steps on the 100 um half
+Y-vein's fraction from the uniform inlet value, 22 on the 0.3 mm one's wall_avoid from the
+upwind solution; with it 11 and 8 (docs/solver-notes.md).
 
 The linear solver of the steps has the interface of :class:`LinearSolver`: ``solver(J, rhs,
 changed, rtol)`` for an assembled matrix, and ``solve_preconditioned(J, P, rhs, rtol)`` for
@@ -105,6 +107,7 @@ TAIL_BELOW = 1e-3  # ... once ||R|| / ||b|| is below this (near the solution)
 PTC_CFL0 = 10.0  # the first step's pseudo-time step, in units of each cell's convective time
 PTC_GROW = 4.0  # ... times this after a full step (line-search length 1)
 PTC_SHRINK = 0.5  # ... times this after a step shorter than 1/4
+PTC_CFL_MIN = 1e-6  # below this the steps are stuck (not converging): say so
 
 
 class Anderson:
@@ -233,6 +236,11 @@ def iterate(space, c0: np.ndarray, solver, *, linear: bool, rtol: float, max_ste
             c, r, rn, lam = _line_search(space, c, r, rn, dc)
             cfl *= PTC_GROW if lam == 1.0 else (1.0 if lam >= 0.25 else PTC_SHRINK)
             history.append(rn / bnorm)
+            if cfl < PTC_CFL_MIN:  # every step cut short: the iteration is stuck
+                raise ConvergenceError(f"{label} Newton on the limited flux (its pseudo-time "
+                                       f"step fell below {PTC_CFL_MIN:g} cell residence "
+                                       "times; try oxygen.scheme = 'vanalbada_smooth')",
+                                       it + 1, history[-1], rtol)
             report(it + 1, f"Newton step {it + 1} on the limited flux, step length {lam:.3g}")
             continue
         J, changed = (J_lin, False) if linear else (space.jacobian(c), True)

@@ -4,9 +4,9 @@ Every number of summary.json is a sum, a minimum or a maximum over cells, faces 
 so each rank computes its part on its own x-layers and the parts are reduced over the ranks
 (:func:`~.comm.allgather`, :func:`~.comm.allsum`), with the serial path's formulas:
 
-- flow: the flow rates through the end planes and the branches' inlet sections (sums of
-  u_z dx dy over a plane's own faces), the pressure drop from the end layers' mean pressures
-  (:func:`fvsolver.flow.flow_field`: sums and counts reduced, then divided);
+- flow: the flow rates through the end planes and the branches' inlet and outlet sections
+  (sums of u_z dx dy over a plane's own faces), the pressure drop from the end layers'
+  mean pressures (:func:`fvsolver.flow.flow_field`: sums and counts reduced, then divided);
 - oxygen: the uptakes and boundary fluxes (:func:`oxygen_totals`), c_min and c_max, the
   cup-mixed profile (per z-layer sums of u_z and u_z c, :func:`fvsolver.post.cup_sums`) and
   the wall line (:func:`fvsolver.post.wall_samples` on the rank's layers, the inner
@@ -55,8 +55,11 @@ def flow_totals(geometry, slab, lo: int, x0: int, x1: int, uz, pressure, pcells,
     layers = (0, 1, nz - 1, nz - 2)
     for k in layers:
         parts += [p[:, :, k][cells[:, :, k]].sum(), cells[:, :, k].sum()]
-    names = list(geometry.inlet_sections)
-    parts += [uz[:, :, 0][geometry.inlet_sections[n][x0:x1]].sum() * dA for n in names]
+    ends = [(k, n, m) for k, sections in ((0, geometry.inlet_sections),
+                                          (nz, geometry.outlet_sections))
+            for n, m in sections.items()]
+    names = [n for _, n, _ in ends]
+    parts += [uz[:, :, k][m[x0:x1]].sum() * dA for k, _, m in ends]
     tot = allsum(parts, comm, PETSc)
     mean = {k: tot[2 + 2 * i] / tot[3 + 2 * i] for i, k in enumerate(layers)}
 

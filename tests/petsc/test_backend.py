@@ -102,6 +102,10 @@ FLOW_CASES = {
     # stalled it at the first step)
     "y_vein_redcells_upwind": {"geometry": {"kind": "y_vein", "half_domain": True},
                                "grid": {"spacing": 0.3e-3}, "oxygen": {"scheme": "upwind"}},
+    # a diverging junction: its branches' flows reported from the outlet plane's sections
+    "junction_diverging": {"geometry": {"kind": "junction", "direction": "diverging"},
+                           "grid": {"spacing": 2.5e-6}, "oxygen": {"red_cells": False},
+                           "flow": {"inlet": "profile", "outlet": "pressure"}},
 }
 
 
@@ -130,6 +134,8 @@ def test_petsc_with_flow_equals_scipy(tmp_path, name, ranks):
     assert np.allclose(got, ref.oxygen.robot_uptake, rtol=1e-6, atol=0)
     for key in ("pressure_drop", "pressure_drop_empty", "flow_rate", "outflow_rate"):
         assert d["flow"][key] == pytest.approx(ref_d["flow"][key], rel=1e-6), key
+    assert d["flow"].get("branch_flows", {}).keys() == ref_d["flow"].get("branch_flows",
+                                                                         {}).keys()
     for name, q in ref_d["flow"].get("branch_flows", {}).items():
         assert d["flow"]["branch_flows"][name] == pytest.approx(q, rel=1e-6), name
     # summary.json from the ranks' reductions alone (no output here gathers the fields)
