@@ -215,7 +215,7 @@ def test_more_robots_than_the_vessel_holds_are_refused_before_any_allocation(roo
 
 
 def test_an_out_of_memory_error_names_where_it_was_allocated():
-    from fvsolver.cli import _where
+    from fvsolver.cli_report import where_raised as _where
 
     def allocate():
         raise MemoryError
