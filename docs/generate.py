@@ -416,8 +416,77 @@ def network_pieces_table(scratch: Path) -> str:
     return "\n".join(lines) + "\n"
 
 
+def body_paths_tables(scratch: Path) -> str:
+    """docs/loop.md: cases/body_paths.toml's paths, population and the statements of the
+    paper and its follow-up beside the numbers (--all: ~15 s)."""
+    from fvsolver.loop import load_loop_case, run_loop
+    from fvsolver.loop.body import ML_O2
+
+    case = load_loop_case(ROOT / "cases" / "body_paths.toml")
+    r = run_loop(case)
+    b = r.body
+    d = b.to_dict(case)["body"]
+    thr = case.body.threshold * 1e12
+    pw = lambda v: f"{v * 1e12:.0f} pW"  # noqa: E731
+    lines = ["| robots | mean power | 5 % | median | robots below "
+             f"{thr:g} pW | mixed-venous saturation | path with the lowest mean |",
+             "|---|---|---|---|---|---|---|"]
+    for row, run in zip(d["population"], b.runs[1:]):
+        low = min(run.paths, key=lambda p: p.energy / p.time)
+        pc = row["power_percentiles"]
+        lines.append(f"| {row['robots']:.0e} | {pw(row['mean_power'])} | {pw(pc['p5'])} | "
+                     f"{pw(pc['p50'])} | {100 * row['fraction_below_threshold']:.1f} % | "
+                     f"{row['saturation_mixed_venous']:.3f} | {low.name}, "
+                     f"{pw(low.energy / low.time)} |")
+    mid = b.runs[len(b.runs) // 2]
+    lines += ["", f"Each path with {mid.robots:.0e} robots:", "",
+              "| path | share | circuit | mean power | its own lowest c [1e22/m^3] | where | "
+              "then it joins, after |", "|---|---|---|---|---|---|---|"]
+    for p in mid.paths:
+        m = p.minimum(own=True)
+        lines.append(f"| {p.name} | {100 * p.share:.1f} % | {p.time:.1f} s | "
+                     f"{pw(p.energy / p.time)} | {m['minimum_concentration'] / 1e22:.3f} | "
+                     f"{m['segment']} | {m['merge']}, {m['before_merge']:.1f} s |")
+    none = d["no_robots"]
+    k, o = d["keep_threshold"], d["organ_keep_threshold"][0]
+    big = b.runs[-1]
+    dry = [p.name for p in big.paths
+           if p.minimum(own=True)["minimum_concentration"] < 1e-3 * case.loop.c_lung]
+    small = b.runs[1]
+    q_lung = case.loop.blood_volume / case.loop.period * float(
+        __import__("fvsolver.loop.model", fromlist=["x"]).blood_content(case).F(
+            case.loop.c_lung))
+    lines += ["", "| the paper or its follow-up | computed |", "|---|---|",
+              f"| robot power varies among the paths | with {mid.robots:.0e} robots the mean "
+              f"over a circuit runs from {pw(min(p.energy / p.time for p in mid.paths))} to "
+              f"{pw(max(p.energy / p.time for p in mid.paths))} |",
+              "| oxygen is lowest in veins near the ends of long paths, just before they "
+              "merge | " + "; ".join(f"{p.name}: {p.minimum(own=True)['segment']}, "
+                                     f"{p.minimum(own=True)['before_merge']:.1f} s before "
+                                     f"{p.minimum(own=True)['merge']}" for p in
+                                     sorted(mid.paths, key=lambda p: -p.time)[:3])
+              + f" (the longest; the mixed venous c is {mid.c_mixed_venous / 1e22:.3f}e22) |",
+              f"| tens of billions of robots keep hundreds of pW with little loss of total "
+              f"oxygen | {small.robots:.0e}: every path's mean at least "
+              f"{pw(min(p.energy / p.time for p in small.paths))}; the robots take "
+              f"{100 * small.robot_uptake / q_lung:.1f} % of the oxygen leaving the lung |",
+              f"| a trillion deplete it on long-path regions (legs, liver, slow spleen) | "
+              f"{big.robots:.0e}: plasma below 0.1 % of c_lung before it mixes on "
+              f"{', '.join(dry) or 'no path'} (of {len(big.paths)}) |",
+              f"| (how many robots keep {thr:g} pW on every path) | a mean {thr:g} pW over a "
+              f"circuit on every path up to {k['robots']:.2g} robots |",
+              f"| organ-specific use tolerates more robots than all robots using power | "
+              f"robots using power only in the {o['bed']}: a mean {thr:g} pW there up to "
+              f"{o['robots_paths']:.2g} ({o['robots_paths'] / k['robots']:.1f} x); the single "
+              f"loop's picture of them ({100 * o['time_share']:.1f} % of their time active) "
+              f"says {o['robots_single_loop']:.2g} |",
+              f"| (the resting body) | tissue {none['tissue_uptake'] * 60 / ML_O2:.0f} ml "
+              f"O2/min, mixed-venous saturation {none['saturation_mixed_venous']:.3f} |"]
+    return "\n".join(lines) + "\n"
+
+
 #: parts rerun only with --all (minutes of 3-D solves)
-LONG_PARTS = ("storage-3d", "storage-patches", "network-pieces")
+LONG_PARTS = ("storage-3d", "storage-patches", "network-pieces", "body-paths")
 #: generated paragraphs: name -> (file, the command whose run it reads or None, the function
 #: making it from the scratch folder)
 PARAGRAPHS = {"capillary": (README, "run cases/capillary.toml", capillary_paragraph),
@@ -430,7 +499,8 @@ PARAGRAPHS = {"capillary": (README, "run cases/capillary.toml", capillary_paragr
               "storage-patches": (ROOT / "docs" / "storage.md", None, storage_patches_table),
               "mitigation-paper": (ROOT / "docs" / "mitigation.md", None, mitigation_table),
               "network-peer": (ROOT / "docs" / "networks.md", None, network_peer_table),
-              "network-pieces": (ROOT / "docs" / "networks.md", None, network_pieces_table)}
+              "network-pieces": (ROOT / "docs" / "networks.md", None, network_pieces_table),
+              "body-paths": (ROOT / "docs" / "loop.md", None, body_paths_tables)}
 FILES = (README, ROOT / "docs" / "loop.md", ROOT / "docs" / "storage.md",
          ROOT / "docs" / "mitigation.md", ROOT / "docs" / "networks.md")
 

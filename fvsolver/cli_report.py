@@ -104,6 +104,10 @@ def print_loop(case, result) -> None:
     for r in (x.row(case) for x in result.limited):
         print(f"  {r['limit']['name']:<42} {r['robots']:6.0e}  {pw(r['average_power']):>8}  "
               f"{pw(r['minimum_power']):>8}  {r['dissipation']:5.1f} W  {r['c_end']:9.3e}")
+    if getattr(result, "body", None) is not None:
+        from .loop.body_report import print_body
+
+        print_body(case, result.body)
 
 
 def placement(values: dict) -> str:

@@ -65,6 +65,8 @@ class Segment:
     diameter: float | None = None
     length: float | None = None
     capillary: bool = False  # tissue (Krogh cylinder) around it
+    tissue_scale: float = 1.0  # the tissue's demand over tissue.power_max (a body bed's)
+    bed: str | None = None  # the body bed it belongs to (:mod:`.body`), None: shared
 
     def cell_speed_ratio(self, h_full: float) -> float:
         """rho = v_c / v = h_full / h."""

@@ -110,6 +110,8 @@ class LoopCase:
     sweep: tuple = ()  # ((dotted_key, (values...)), ...): a study, one loop run per point
     limits: tuple = ()  # Limit per [[loop.limits]] table (:mod:`.limits`)
     markov: object = None  # MarkovConfig of a [markov] table (:mod:`.markov`)
+    body: object = None  # BodyConfig of a [body] table: parallel body paths (:mod:`.body`)
+    base: str = "."  # the case file's folder (body.beds is relative to it)
 
     def to_dict(self) -> dict:
         ox = asdict(self.oxygen)
@@ -119,6 +121,8 @@ class LoopCase:
             d["loop"]["limits"] = [asdict(lim) for lim in self.limits]
         if self.markov is not None:
             d["markov"] = asdict(self.markov)
+        if self.body is not None:
+            d["body"] = asdict(self.body)
         if self.sweep:
             d["sweep"] = {k: list(v) for k, v in self.sweep}
         return d
@@ -138,19 +142,20 @@ class LoopCase:
         """The case with dotted-key overrides applied (re-validated), without its sweep."""
         raw = self.to_dict()
         raw.pop("sweep", None)
-        return loop_case_from_dict(raw, overrides)
+        return loop_case_from_dict(raw, overrides, self.base)
 
     def sweep_points(self) -> list[dict[str, Any]]:
         return sweep_points(self.sweep)
 
 
-def loop_case_from_dict(raw: dict, overrides: dict[str, Any] | None = None) -> LoopCase:
+def loop_case_from_dict(raw: dict, overrides: dict[str, Any] | None = None,
+                        base: str = ".") -> LoopCase:
     raw = copy.deepcopy(raw)
     raw.pop("include", None)
     apply_overrides(raw, overrides)
     sweep_raw = raw.pop("sweep", {})
-    name, ox_raw = command_case(raw, "loop", ("name", "loop", "tissue", "oxygen", "markov"),
-                                "circulation", OXYGEN_KEYS)
+    name, ox_raw = command_case(raw, "loop", ("name", "loop", "tissue", "oxygen", "markov",
+                                              "body"), "circulation", OXYGEN_KEYS)
     loop_raw = raw.get("loop", {})
     limits = ()
     if isinstance(loop_raw, dict) and "limits" in loop_raw:
@@ -167,12 +172,22 @@ def loop_case_from_dict(raw: dict, overrides: dict[str, Any] | None = None) -> L
                         f"(got {case.oxygen.hematocrit_systemic})")
     _check_robot_volume(case)
     sweep = parse_sweep(sweep_raw, ("loop", "tissue", "oxygen"), "oxygen.hematocrit_systemic",
-                        lambda key, v: loop_case_from_dict(raw, {key: v}))
+                        lambda key, v: loop_case_from_dict(raw, {key: v}, base))
     markov = None
     if "markov" in raw:
         markov = section("markov", MarkovConfig, raw["markov"])
         markov.check()
-    return replace(case, sweep=sweep, limits=limits, markov=markov)
+    body = None
+    if "body" in raw:
+        from .body import BodyConfig, read_beds
+
+        body = section("body", BodyConfig, raw["body"])
+        names = {b.name for b in read_beds(body.beds, base)}  # a bad table refused here
+        unknown = [n for n in body.active_in if n not in names]
+        if unknown:
+            raise CaseError("body.active_in", f"no bed named {', '.join(unknown)} (the beds: "
+                            f"{', '.join(sorted(names))})")
+    return replace(case, sweep=sweep, limits=limits, markov=markov, body=body, base=base)
 
 
 def _check_robot_volume(case: LoopCase) -> None:
@@ -193,11 +208,13 @@ def _check_robot_volume(case: LoopCase) -> None:
 
 
 def load_loop_case(path: str | Path, overrides: dict[str, Any] | None = None) -> LoopCase:
-    return loop_case_from_dict(load_raw(path), overrides)
+    return loop_case_from_dict(load_raw(path), overrides, str(Path(path).resolve().parent))
 
 
 def loop_parameter_rows() -> list[tuple[str, Any, str]]:
+    from .body import BodyConfig
+
     return rows("loop", LoopConfig) + rows("tissue", TissueConfig) + rows(
-        "markov", MarkovConfig) + [
+        "markov", MarkovConfig) + rows("body", BodyConfig) + [
         r for r in rows("oxygen", OxygenConfig) if r[0].split(".")[1] in OXYGEN_KEYS]
 

@@ -39,9 +39,11 @@ changes, and a thousand times more robots cost no more steps.  Integrated with u
 per-robot uptake
 E = int 4 pi D a c dtau, the tissue uptake per unit blood flow U = int rho beta q_t dtau and
 the capillary's int c / (c_t + c) dtau (the tissue's power relative to unlimited oxygen).
-Each segment is one call of scipy's DOP853 (8th-order Runge-Kutta, dense output) from the
-previous segment's end, so the right-hand side is smooth inside every call (the segment
-boundaries are where it jumps).  The balance
+Each run of consecutive segments with one right-hand side (the same clock ratio, tissue and,
+for a limit, part: the small vessels' orders in blood time) is one call of scipy's DOP853
+(8th-order Runge-Kutta, dense output) from the previous call's end, so the right-hand side is
+smooth inside every call (the calls' boundaries are where it jumps); each segment is sampled
+from the call's dense output.  The balance
 
     Q [G(c_lung) - G(c_end)] = robot uptake rate + tissue uptake rate
 
@@ -97,6 +99,7 @@ class Trajectory:
     robots_held: float = 0.0  # robots in the integrated blood at any time
     robots_in_lung: float = 0.0  # robots in a lung capillary at any time (circulating)
     available: np.ndarray | None = None  # W: a robot's power using all oxygen reaching it
+    names: tuple = ()  # the integrated segments' names (``segment`` indexes them)
 
     def at(self, t: float) -> float:
         """Plasma concentration at time ``t`` (linear between samples)."""
@@ -114,9 +117,13 @@ def _clock_ratio(case, seg, placement: str) -> float:
     return seg.cell_speed_ratio(case.oxygen.hematocrit_systemic)
 
 
-def solve_scenario(case, segments, scenario: Scenario, *, subdivide: int = 1) -> Trajectory:
+def solve_scenario(case, segments, scenario: Scenario, *, subdivide: int = 1,
+                   start: tuple | None = None) -> Trajectory:
     """Integrate the loop (module docstring) for one scenario.  ``subdivide`` splits every
-    segment into that many integration calls (the answer must not depend on it)."""
+    segment into that many integration calls (the answer must not depend on it).
+    ``start`` = (c0, density): integrate ``segments`` alone, a stretch of a circuit, from
+    plasma c0 with ``density`` circulating robots per unit blood volume flowing (the body
+    paths of :mod:`.body`); rates are then per unit of the loop's flow Q through it."""
     lp, ox, tissue = case.loop, case.oxygen, case.tissue
     blood = blood_content(case)
     Q = lp.blood_volume / lp.period
@@ -125,8 +132,10 @@ def solve_scenario(case, segments, scenario: Scenario, *, subdivide: int = 1) ->
     c_t = tissue.c_half
     beta = (tissue.radius / (lp.capillary_diameter / 2)) ** 2 - 1
     on_capillaries = scenario.placement == "capillaries"
-    cap = next(s for s in segments if s.capillary)
-    if on_capillaries:  # robots per unit capillary volume, nu / capillary_fraction
+    cap = next((s for s in segments if s.capillary), None)
+    if start is not None:  # a stretch: its start and robots given
+        run, (c_first, density), period, in_lung = list(segments), start, 0.0, 0.0
+    elif on_capillaries:  # robots per unit capillary volume, nu / capillary_fraction
         run, density = [cap], scenario.robots / (lp.capillary_fraction * lp.blood_volume)
         period, in_lung = cap.blood_time, 0.0
     else:  # robots cross every section at N / T_r: N / (T_r Q) per unit blood volume flowing
@@ -137,23 +146,31 @@ def solve_scenario(case, segments, scenario: Scenario, *, subdivide: int = 1) ->
         period += lung
         density = scenario.robots / (period * Q)
         in_lung = scenario.robots * lung / period  # robots in a lung capillary at any time
-    c0 = lp.c_lung
+    c0 = lp.c_lung if start is None else c_first
     per_molecule = ox.efficiency * ox.energy_per_glucose / 6
     limit = scenario.limit
 
     def robot_q(part, tau, c):  # one robot's uptake [molecules/s]
         return k1 * c if limit is None else limit.uptake(k1, per_molecule, part, tau, c)
-    scale_e = k1 * c0 * lp.period
-    scale_u = float(blood.F(c0))
+    scale_e = k1 * lp.c_lung * lp.period  # (scales of the integrated uptakes)
+    scale_u = float(blood.F(lp.c_lung))
     y = np.array([0.0, 0.0, 0.0, 0.0])  # ln(c / c_lung), E / scale_e, U / scale_u, int P_t/P_max
     ts, cs, segs = [], [], []
     t = 0.0
     span = (0.0, 0.0)
-    for j, seg in enumerate(run):
+    def key(seg):  # segments with one right-hand side (integrated in one call)
         rho = _clock_ratio(case, seg, scenario.placement)
-        w = rho * beta * q_max if seg.capillary else 0.0
+        w = rho * beta * q_max * seg.tissue_scale if seg.capillary else 0.0
+        return rho, w, seg.part if limit is not None else None
 
-        def rhs(tau, v, w=w, part=seg.part):
+    i = 0
+    while i < len(run):
+        rho, w, _ = key(run[i])
+        k = i + 1  # a group: the following segments with the same right-hand side
+        while subdivide == 1 and k < len(run) and key(run[k]) == key(run[i]):
+            k += 1
+
+        def rhs(tau, v, w=w, part=run[i].part):
             c = c0 * math.exp(v[0])
             q = robot_q(part, tau, c)
             # (robots + tissue) uptake per unit c: bounded as c -> 0 (q <= k1 c)
@@ -163,25 +180,35 @@ def solve_scenario(case, segments, scenario: Scenario, *, subdivide: int = 1) ->
             return [-(robots + tissue_c) / float(blood.dF(c)), q / scale_e,
                     tissue_c * c / scale_u, c / (c_t + c) if w else 0.0]
 
-        duration = seg.blood_time / rho
-        if seg.capillary:
-            span = (t, t + duration)
-        edges = np.linspace(t, t + duration, subdivide + 1)
-        jumps = [x for x in (limit.switch_times if limit else ()) if t < x < t + duration]
-        edges = np.unique(np.concatenate([edges, jumps]))
+        bounds = t + np.concatenate([[0.0], np.cumsum([s.blood_time / rho
+                                                       for s in run[i:k]])])
+        if any(s.capillary for s in run[i:k]):
+            j = next(j for j in range(i, k) if run[j].capillary)
+            span = (bounds[j - i], bounds[j - i + 1])
+        end = bounds[-1]
+        edges = np.unique(np.concatenate(  # (a group has one segment unless subdivide is 1)
+            [np.linspace(bounds[0], bounds[-1], subdivide + 1) if k - i == 1 else
+             [bounds[0], bounds[-1]]]
+            + [[x for x in (limit.switch_times if limit else ()) if t < x < end]]))
         for a, b in zip(edges[:-1], edges[1:]):
             sol = solve_ivp(rhs, (a, b), y, method="DOP853", rtol=lp.rtol,
                             atol=lp.rtol * 1e-3, dense_output=True)
             if not sol.success:
-                raise ConvergenceError(f"loop: the ODE solver failed in {seg.name} "
-                                       f"({scenario.label}): {sol.message}")
-            m = max(MIN_SAMPLES // subdivide + 1, math.ceil((b - a) / SAMPLE_DT) + 1)
-            tt = np.linspace(a, b, m)
-            ts.append(tt)
-            cs.append(c0 * np.exp(sol.sol(tt)[0]))
-            segs.append(np.full(m, j))
+                raise ConvergenceError(f"loop ODE (DOP853) in {run[i].name} "
+                                       f"({scenario.label}: {sol.message})", sol.nfev,
+                                       float("nan"), lp.rtol)
+            for j in range(i, k):  # each segment's samples in this call
+                lo, hi = max(a, bounds[j - i]), min(b, bounds[j - i + 1])
+                if hi <= lo:
+                    continue
+                m = max(MIN_SAMPLES // subdivide + 1, math.ceil((hi - lo) / SAMPLE_DT) + 1)
+                tt = np.linspace(lo, hi, m)
+                ts.append(tt)
+                cs.append(c0 * np.exp(sol.sol(tt)[0]))
+                segs.append(np.full(m, j))
             y = sol.y[:, -1]
-        t += duration
+        t = end
+        i = k
     t_all, c_all, seg_all = np.concatenate(ts), np.concatenate(cs), np.concatenate(segs)
     c_end = c0 * math.exp(y[0])
     E, U = y[1] * scale_e, y[2] * scale_u
@@ -200,17 +227,21 @@ def solve_scenario(case, segments, scenario: Scenario, *, subdivide: int = 1) ->
     held = density * Q * t
     heat = ox.energy_per_glucose / 6 * (robot_rate + in_lung * robot_q(run[0].part, 0.0, c0))
     lost = Q * float(blood.F(c0) - blood.F(c_end))
-    err = abs(lost - robot_rate - tissue_rate) / max(lost, 1e-300)
+    # relative to what the blood lost; a stretch (start given) relative to the oxygen the
+    # lung sends out, Q G(c_lung): one that starts nearly depleted loses almost nothing, and
+    # the integration's absolute tolerance is set on that scale
+    scale = lost if start is None else Q * scale_u
+    err = abs(lost - robot_rate - tissue_rate) / max(scale, 1e-300)
     if lost > 0 and err > max(1e-8, 1e3 * lp.rtol):
-        raise ConvergenceError(f"loop: oxygen balance off by {err:.1e} (relative) in "
-                               f"{scenario.label}; tighten loop.rtol")
+        raise ConvergenceError(f"loop oxygen balance in {scenario.label} (tighten loop.rtol)",
+                               0, err, max(1e-8, 1e3 * lp.rtol))
     if scenario.robots > 0:
         avg = per_molecule * E / t  # t: the time integrated, every part of it with robots
         minimum = float(np.min(power))
     else:
         avg = minimum = None
-    tissue_rel = float(y[3] / (span[1] - span[0]))
+    tissue_rel = float(y[3] / (span[1] - span[0])) if span[1] > span[0] else 0.0
     return Trajectory(scenario, t_all, c_all, blood.saturation(c_all), power, seg_all,
                       avg, minimum, heat, robot_rate, tissue_rate, tissue_rel, lost, err, span,
-                      held, in_lung, available)
+                      held, in_lung, available, tuple(s.name for s in run))
 

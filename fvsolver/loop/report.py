@@ -40,6 +40,7 @@ class LoopResult:
     seconds: float
     limited: list = ()  # LimitedRun per [[loop.limits]] and robot number (:mod:`.limits`)
     markov: object = None  # MarkovResult of the case's [markov] table (:mod:`.markov`)
+    body: object = None  # BodyResult of the case's [body] table (:mod:`.body_report`)
 
     def scenario_rows(self) -> list[dict]:
         """Table "power": one row per robot number (circulating robots)."""
@@ -59,10 +60,16 @@ class LoopResult:
                          "robot_spacing": spacing_table(self.case),
                          "vein_inlet": self.vein_inlet(),
                          "circuit": [_segment_row(self.case, s) for s in self.segments],
-                         "period": lp.period, "transit": lp.transit},
+                         "period": lp.period, "transit": lp.transit,
+                         **({} if self.body is None else
+                            {"paths": self.body.path_table()})},
                 **({} if self.markov is None else
                    {"markov": self.markov.to_dict(max(self.case.loop.robots))}),
-                "timing": {"total": self.seconds}}
+                "timing": {"total": self.seconds}} | self._body_tables()
+
+    def _body_tables(self) -> dict:
+        """loop.paths and the body table of a [body] case (merged in by to_dict)."""
+        return {} if self.body is None else {"body": self.body.to_dict(self.case)["body"]}
 
     def vein_inlet(self) -> list[dict]:
         """Plasma concentration where the systemic veins reach ``loop.vein_diameter`` (the
@@ -96,10 +103,16 @@ class LoopResult:
                        write_csv(staging / "circuit.csv", d["loop"]["circuit"])]
             if self.limited:
                 written.append(write_csv(staging / "limits.csv", self.limit_rows()))
+            if self.body is not None:
+                written.append(write_csv(staging / "paths.csv", self.body.sample_rows()))
             if plots:
                 from . import figures
 
                 written += figures.all_figures(self, staging)
+                if self.body is not None:
+                    from .body_figures import all_figures as body_figures
+
+                    written += body_figures(self.body, self.case, staging)
                 if self.markov is not None:
                     written.append(markov_figure(self.markov, staging / "markov.png"))
             return written
@@ -222,5 +235,10 @@ def run_loop(case) -> LoopResult:
     else:
         case_run = case
     limited = run_limits(case_run, segments, solve_scenario, **kw)
+    body = None
+    if case.body is not None:
+        from .body_report import run_body
+
+        body = run_body(case, segments)
     return LoopResult(case, segments, circulating, capillaries, time.perf_counter() - t0,
-                      limited, markov)
+                      limited, markov, body)
