@@ -19,6 +19,7 @@ from .body import BALANCE_TOL, ML_O2, VEINS, Body, mix
 from .model import Scenario, _clock_ratio, blood_content, solve_scenario
 
 CALIBRATE_STEPS = 60
+CALIBRATE_TOL = 1e-10  # relative: each bed takes its demand to this
 
 
 @dataclass
@@ -108,7 +109,7 @@ def calibrate(case, body: Body) -> dict:
             for _ in range(CALIBRATE_STEPS):
                 tr = _stretch(case, _with_scale(body.proper[b.name], s), 0.0, 0.0, c_in)
                 took = body.flow[b.name] * tr.tissue_uptake
-                if took <= 0 or abs(took / target - 1) <= 1e-12:
+                if took <= 0 or abs(took / target - 1) <= CALIBRATE_TOL:
                     break
                 # secant on the uptake against the scale (the first step proportional)
                 if prev is None or took == prev[1]:
@@ -119,7 +120,7 @@ def calibrate(case, body: Body) -> dict:
             else:
                 raise ConvergenceError(f"body: bed {b.name}'s tissue demand ({b.o2_ml_min:g} "
                                        "ml O2/min; its blood cannot supply it at any scale)",
-                                       CALIBRATE_STEPS, abs(took / target - 1), 1e-12)
+                                       CALIBRATE_STEPS, abs(took / target - 1), CALIBRATE_TOL)
         scales[b.name] = s
         tr = _stretch(case, _with_scale(body.proper[b.name], s), 0.0, 0.0, c_in)
         out[b.name] = _end(tr, c_in)
