@@ -60,6 +60,14 @@ def _names(key, value) -> tuple:
     return tuple(seq)
 
 
+def _caps(key, value) -> tuple:
+    if not isinstance(value, dict) or not all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) and v > 0
+            for v in value.values()):
+        raise CaseError(key, f"must be a table of bed = power cap in W > 0 (got {value!r})")
+    return tuple((str(k), float(v)) for k, v in value.items())
+
+
 @dataclass(frozen=True)
 class BodyConfig:
     beds: str = param("reference", None, "the organ beds: 'reference' (the shipped table, "
@@ -73,6 +81,8 @@ class BodyConfig:
                              "the robot number keeping it on every path")
     active_in: tuple = param((), None, "bed names: for each, robots using power only in that "
                              "bed (its approach and bed proper)", parse=_names)
+    caps: tuple = param((), None, "a table bed = W: robots everywhere, their power capped in "
+                        "those beds (one more scenario per robot number)", parse=_caps)
 
 
 @dataclass(frozen=True)

@@ -46,6 +46,7 @@ class BodyResult:
     body: object  # Body
     runs: list  # BodyRun: no robots, then each robot number (robots everywhere)
     organ: list  # BodyRun per (bed, robot number) of body.active_in
+    capped: list  # BodyRun per robot number with body.caps (robots everywhere)
     keep: dict  # robots keeping the threshold on every path
     organ_keep: list  # per bed of active_in: paths against the single loop
     seconds: float
@@ -66,7 +67,13 @@ class BodyResult:
             "organ": [dict(_totals(case, r), active_in=r.active_in,
                            paths=[dict(name=p.name, **p.minimum()) for p in r.paths])
                       for r in self.organ],
-            "organ_keep_threshold": self.organ_keep, "seconds": self.seconds}}
+            "organ_keep_threshold": self.organ_keep,
+            "capped": [dict(_totals(case, r), caps=r.caps,
+                            **population(r, case.body.threshold),
+                            paths=[dict(name=p.name, mean_power=p.energy / p.time,
+                                        **p.minimum(own=True)) for p in r.paths])
+                       for r in self.capped],
+            "seconds": self.seconds}}
 
     def path_table(self) -> list[dict]:
         """summary.json loop.paths: per path its name, flow fraction, circuit time and per
@@ -253,7 +260,10 @@ def run_body(case, segments) -> BodyResult:
     keep = _keep_all(case, body, runs)
     organ_keep = [_organ_keep(case, body, segments, b, [r for r in organ if r.active_in == b])
                   for b in case.body.active_in]
-    return BodyResult(body, runs, organ, keep, organ_keep, time.perf_counter() - t0)
+    caps = dict(case.body.caps)
+    capped = [solve_body(case, body, n, caps=caps) for n in case.loop.robots] if caps else []
+    return BodyResult(body, runs, organ, capped, keep, organ_keep,
+                      time.perf_counter() - t0)
 
 
 def print_body(case, result: BodyResult) -> None:
@@ -284,6 +294,20 @@ def print_body(case, result: BodyResult) -> None:
         print(f"  robots using power only in the {o['bed']} ({100 * o['time_share']:.1f} % of "
               f"their time): a mean {thr:g} pW there up to {_n(a)} robots{times} (the single "
               f"loop's picture of them: {_n(b)})")
+    if result.capped:
+        _print_capped(case, result)
+
+
+def _print_capped(case, result) -> None:
+    caps = ", ".join(f"{b} {w * 1e12:g} pW" for b, w in case.body.caps)
+    for r, free in zip(result.capped, result.runs[1:]):
+        p, p0 = population(r, case.body.threshold), population(free, case.body.threshold)
+        low = min(r.paths, key=lambda q: q.energy / q.time)
+        print(f"  {r.robots:8.0e} capped ({caps}): mean {p['mean_power'] * 1e12:.0f} pW "
+              f"(uncapped {p0['mean_power'] * 1e12:.0f}), lowest path {low.name} "
+              f"{low.energy / low.time * 1e12:.0f} pW, below threshold "
+              f"{100 * p['fraction_below_threshold']:.1f} % "
+              f"({100 * p0['fraction_below_threshold']:.1f} %)")
 
 
 def _n(v):

@@ -16,6 +16,7 @@ import numpy as np
 
 from ..errors import ConvergenceError
 from .body import BALANCE_TOL, ML_O2, VEINS, Body, mix
+from .limits import Limit
 from .model import Scenario, _clock_ratio, blood_content, solve_scenario
 
 CALIBRATE_STEPS = 60
@@ -74,15 +75,17 @@ class BodyRun:
     lung_power: float  # W per robot in the lung capillary (c_lung)
     lung_time: float  # s of a circuit there
     bed_inflow: dict = field(default_factory=dict)  # bed -> plasma c at its capillary entry
+    caps: dict = field(default_factory=dict)  # bed -> the robots' power cap there [W]
 
 
-def _stretch(case, segments, robots, density, c0, on=True):
-    """One stretch from plasma c0 (None: no segments, c passes through)."""
+def _stretch(case, segments, robots, density, c0, on=True, cap=None):
+    """One stretch from plasma c0 (None: no segments, c passes through); ``cap``: the
+    robots' power cap there [W] (None: none)."""
     if not segments:
         return None
-    return solve_scenario(case, segments, Scenario("stretch", robots), start=(c0, density
-                                                                                if on else 0.0),
-                          subdivide=case.loop.subdivide)
+    limit = None if cap is None else Limit(name="bed cap", power_cap=cap)
+    return solve_scenario(case, segments, Scenario("stretch", robots, limit=limit),
+                          start=(c0, density if on else 0.0), subdivide=case.loop.subdivide)
 
 
 def _end(tr, c0):
@@ -127,12 +130,12 @@ def calibrate(case, body: Body) -> dict:
     return scales
 
 
-def _bed_inflow(case, body, b, c_art, out, robots, density, on=True, keep=None):
+def _bed_inflow(case, body, b, c_art, out, robots, density, on=True, keep=None, cap=None):
     """The plasma c entering bed b's capillary: its arterial approach's outflow mixed with
     the beds draining into it."""
     parts = []
     if b.name in body.approach:
-        tr = _stretch(case, body.approach[b.name], robots, density, c_art, on)
+        tr = _stretch(case, body.approach[b.name], robots, density, c_art, on, cap)
         if keep is not None:
             keep[("approach", b.name)] = tr
         parts.append((b.arterial_fraction, _end(tr, c_art)))
@@ -153,9 +156,12 @@ def robot_period(case, body: Body) -> float:
     return total
 
 
-def solve_body(case, body: Body, robots: float, active_in: str | None = None) -> BodyRun:
+def solve_body(case, body: Body, robots: float, active_in: str | None = None,
+               caps: dict | None = None) -> BodyRun:
     """Every stretch for ``robots`` circulating robots (using power only in bed
-    ``active_in``, if given), the paths and the balance (module docstrings)."""
+    ``active_in``, if given; with their power capped in the beds of ``caps``, bed -> W),
+    the paths and the balance (module docstrings)."""
+    caps = caps or {}
     lp, ox = case.loop, case.oxygen
     Q = lp.blood_volume / lp.period
     density = robots / (robot_period(case, body) * Q)
@@ -168,8 +174,10 @@ def solve_body(case, body: Body, robots: float, active_in: str | None = None) ->
     out, inflow = {}, {}
     for b in body.beds:
         on = active_in in (None, b.name)
-        inflow[b.name] = _bed_inflow(case, body, b, c_art, out, robots, density, on, keep)
-        tr = _stretch(case, proper[b.name], robots, density, inflow[b.name], on)
+        cap = caps.get(b.name)
+        inflow[b.name] = _bed_inflow(case, body, b, c_art, out, robots, density, on, keep,
+                                     cap)
+        tr = _stretch(case, proper[b.name], robots, density, inflow[b.name], on, cap)
         keep[("proper", b.name)] = tr
         out[b.name] = _end(tr, inflow[b.name])
     c_vein = {}
@@ -203,7 +211,7 @@ def solve_body(case, body: Body, robots: float, active_in: str | None = None) ->
     paths = [_path_run(case, body, p, art, keep, common, lung_power, active_in)
              for p in body.paths]
     return BodyRun(robots, active_in, paths, c_art, c_heart, c_return, robot_rate,
-                   tissue_rate, lost, err, lung_power, body.lung_time, inflow)
+                   tissue_rate, lost, err, lung_power, body.lung_time, inflow, dict(caps))
 
 
 def _path_run(case, body, p, art, keep, common, lung_power, active_in) -> PathRun:

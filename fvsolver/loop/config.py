@@ -183,10 +183,12 @@ def loop_case_from_dict(raw: dict, overrides: dict[str, Any] | None = None,
 
         body = section("body", BodyConfig, raw["body"])
         names = {b.name for b in read_beds(body.beds, base)}  # a bad table refused here
-        unknown = [n for n in body.active_in if n not in names]
-        if unknown:
-            raise CaseError("body.active_in", f"no bed named {', '.join(unknown)} (the beds: "
-                            f"{', '.join(sorted(names))})")
+        for key, given in (("active_in", body.active_in),
+                           ("caps", tuple(b for b, _ in body.caps))):
+            unknown = [n for n in given if n not in names]
+            if unknown:
+                raise CaseError(f"body.{key}", f"no bed named {', '.join(unknown)} (the "
+                                f"beds: {', '.join(sorted(names))})")
     return replace(case, sweep=sweep, limits=limits, markov=markov, body=body, base=base)
 
 

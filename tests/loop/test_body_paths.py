@@ -5,6 +5,7 @@ import json
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from fvsolver.errors import CaseError
@@ -137,3 +138,25 @@ def test_run_loop_carries_the_body_tables(tmp_path):
     assert len(d["loop"]["paths"]) == 10
     assert d["body"]["keep_threshold"]["robots"] is not None
     assert d["body"]["organ_keep_threshold"][0]["bed"] == "brain"
+
+
+def test_power_caps_by_organ_hold_there_and_nowhere_else(tmp_path):
+    """Robots everywhere with their power capped in the muscle: at most the cap there, the
+    paths not through the muscle unchanged until their blood mixes, the balance closed."""
+    case = _case(tmp_path, caps={"muscle": 50e-12})
+    body, _ = _body(case)
+    free = solve_body(case, body, 3e11)
+    capped = solve_body(case, body, 3e11, caps=dict(case.body.caps))
+    assert abs(capped.balance_relative_error) < 1e-10
+    for p, p0 in zip(capped.paths, free.paths):
+        mask = np.array([s.startswith(("muscle ", "muscle:")) for s in p.segment])
+        if p.name == "muscle":
+            assert mask.any() and p.power[mask].max() <= 50e-12 * (1 + 1e-12)
+            assert p0.power[mask].max() > 50e-12
+        else:
+            assert not mask.any()
+            before = slice(0, p.merges[0][2])
+            assert np.allclose(p.c[before], p0.c[before], rtol=1e-12, atol=0)
+    with pytest.raises(CaseError) as err:
+        _case(tmp_path, caps={"muscles": 50e-12})
+    assert "body.caps" in str(err.value)
