@@ -64,6 +64,9 @@ from ..oxygen.blood import RedCells
 
 SAMPLE_DT = 0.02  # s: output sampling inside a segment (figures and loop.csv) ...
 MIN_SAMPLES = 101  # ... and at least this many samples per segment
+# a stretch of the body paths (start given): every 0.1 s, at least 11 per segment (its ends
+# among them, where a path's c is lowest; energies come from the integrals, not the samples)
+STRETCH_DT, STRETCH_SAMPLES = 0.1, 11
 
 
 @dataclass(frozen=True)
@@ -158,6 +161,8 @@ def solve_scenario(case, segments, scenario: Scenario, *, subdivide: int = 1,
     ts, cs, segs = [], [], []
     t = 0.0
     span = (0.0, 0.0)
+    dt, fewest = (SAMPLE_DT, MIN_SAMPLES) if start is None else (STRETCH_DT, STRETCH_SAMPLES)
+
     def key(seg):  # segments with one right-hand side (integrated in one call)
         rho = _clock_ratio(case, seg, scenario.placement)
         w = rho * beta * q_max * seg.tissue_scale if seg.capillary else 0.0
@@ -201,7 +206,7 @@ def solve_scenario(case, segments, scenario: Scenario, *, subdivide: int = 1,
                 lo, hi = max(a, bounds[j - i]), min(b, bounds[j - i + 1])
                 if hi <= lo:
                     continue
-                m = max(MIN_SAMPLES // subdivide + 1, math.ceil((hi - lo) / SAMPLE_DT) + 1)
+                m = max(fewest // subdivide + 1, math.ceil((hi - lo) / dt) + 1)
                 tt = np.linspace(lo, hi, m)
                 ts.append(tt)
                 cs.append(c0 * np.exp(sol.sol(tt)[0]))
