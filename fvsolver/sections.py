@@ -51,6 +51,13 @@ def _gaps(key, value):
     return v
 
 
+def _values(key, value):
+    v = number_list(key, value) if value != [] and value != () else ()
+    if min(v, default=0.0) < 0:
+        raise CaseError(key, f"every surface value must be >= 0 (got {list(v)})")
+    return v
+
+
 def _hematocrit(key, v):
     if isinstance(v, str):
         if v != "pries":
@@ -82,6 +89,9 @@ class RobotsConfig:
                          "its surface reflecting; 0: all of it absorbs")
     patch_fraction: float = param(0.05, _open_unit, "patches: the share of the surface they "
                                   "cover (spherical caps at Fibonacci-sphere points)")
+    values: tuple = param((), None, "surface concentration of each resolved robot relative "
+                          "to oxygen.inlet (empty: every robot absorbs, 0; > 0: a source "
+                          "that holds its surface there and releases oxygen)", parse=_values)
 
 
 @dataclass(frozen=True)

@@ -163,3 +163,39 @@ def robot_group_in_flow(k: int, mean_speed: float, dx: float, *, a: float = 1e-6
             "peclet": mean_speed * a / case.oxygen.diffusivity,
             "balance": d["oxygen"]["balance_relative_error"],
             "cells": d["grid"]["fluid_cells"], "seconds": time.perf_counter() - t0}
+
+
+def release_share_in_flow(d: float, dx: float, *, red_cells: bool, mean_speed: float = 1e-3,
+                          value: float = 2.0, a: float = 1e-6, diameter: float = 8e-6,
+                          length: float = 34e-6, upstream: float = 8e-6) -> dict:
+    """A source robot in a capillary (the C1 tube, ``diameter``), its surface held at
+    ``value`` times the inflow's plasma c (``robots.values``), and an absorbing robot d
+    downstream on the axis, in Stokes flow of ``mean_speed`` with or without red cells (the
+    Pries hematocrit): of the oxygen the source gives out over being an absorber like the
+    other, the share the other robot gains,
+
+        s = (J_1(source) - J_1(absorber)) / (J_0(absorber) - J_0(source)).
+
+    With plasma alone the problem is linear and s is the released oxygen's share exactly
+    (superposition; independent of ``value``); with red cells, which bind what is released,
+    it is the share at that value."""
+    from ..case import case_from_dict
+    from ..pipeline import run_case
+
+    t0 = time.perf_counter()
+    out = []
+    for values in ([0.0, 0.0], [value, 0.0]):
+        case = case_from_dict({
+            "geometry": {"kind": "capillary", "diameter": diameter, "length": length},
+            "robots": {"count": 2, "layout": "explicit", "radius": a, "values": values,
+                       "centers": [[0.0, 0.0, upstream], [0.0, 0.0, upstream + d]]},
+            "flow": {"mean_speed": mean_speed}, "grid": {"spacing": dx},
+            "oxygen": {"red_cells": red_cells, "inlet": 3.5e22 if red_cells else 1.0},
+            "output": {"vtk": False, "plots": False}})
+        s = run_case(case).to_dict()["oxygen"]
+        out.append(([r["uptake"] for r in s["robots"]], s["balance_relative_error"]))
+    (off, b0), (on, b1) = out
+    return {"d": d, "dx": dx, "red_cells": red_cells, "mean_speed": mean_speed,
+            "value": value, "share": (on[1] - off[1]) / (off[0] - on[0]),
+            "released": -on[0], "balance": max(abs(b0), abs(b1)),
+            "seconds": time.perf_counter() - t0}

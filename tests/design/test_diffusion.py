@@ -101,3 +101,33 @@ def test_flow_through_a_group_softens_its_sharing():
     still = robot_group(2, 0.25e-6)["per_robot"]
     assert still < share < 1.0, (share, still)
     assert abs(eight["balance"]) < 1e-8 and abs(one["balance"]) < 1e-8
+
+
+@pytest.mark.slow
+def test_a_source_robot_in_a_flowing_capillary_gives_a_share_red_cells_cut():
+    """A robot held above the plasma (robots.values) 3 radii upstream of an absorbing one,
+    in the capillary's flow: with plasma alone the share is the same at any source value
+    (the problem is linear: superposition), and red cells, binding the released oxygen,
+    cut the share the absorber gains."""
+    from fvsolver.design.diffusion import release_share_in_flow
+
+    one, two = (release_share_in_flow(3e-6, 0.25e-6, red_cells=False, value=v)
+                for v in (1.0, 2.0))
+    assert one["share"] == pytest.approx(two["share"], rel=1e-6)
+    assert 0.3 < two["share"] < 1.0 and two["released"] > 0
+    red = release_share_in_flow(3e-6, 0.25e-6, red_cells=True)
+    assert red["share"] < 0.6 * two["share"]
+    assert max(one["balance"], two["balance"], red["balance"]) < 1e-8
+
+
+@pytest.mark.parametrize("values, words", [([1.0], "1 values for 2 robots"),
+                                           ([1.0, -1.0], "must be >= 0")])
+def test_bad_robot_values_are_refused_naming_the_key(values, words):
+    from fvsolver.case import case_from_dict
+    from fvsolver.errors import CaseError
+    from fvsolver.geometry import build_geometry
+
+    with pytest.raises(CaseError) as err:
+        case = case_from_dict({"robots": {"count": 2, "values": values}})
+        build_geometry(case)
+    assert "robots.values" in str(err.value) and words in str(err.value)
