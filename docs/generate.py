@@ -421,6 +421,7 @@ def body_paths_tables(scratch: Path) -> str:
     paper and its follow-up beside the numbers (--all: ~15 s)."""
     from fvsolver.loop import load_loop_case, run_loop
     from fvsolver.loop.body import ML_O2
+    from fvsolver.loop.model import blood_content
 
     case = load_loop_case(ROOT / "cases" / "body_paths.toml")
     r = run_loop(case)
@@ -454,8 +455,7 @@ def body_paths_tables(scratch: Path) -> str:
            if p.minimum(own=True)["minimum_concentration"] < 1e-3 * case.loop.c_lung]
     small = b.runs[1]
     q_lung = case.loop.blood_volume / case.loop.period * float(
-        __import__("fvsolver.loop.model", fromlist=["x"]).blood_content(case).F(
-            case.loop.c_lung))
+        blood_content(case).F(case.loop.c_lung))
     lines += ["", "| the paper or its follow-up | computed |", "|---|---|",
               f"| robot power varies among the paths | with {mid.robots:.0e} robots the mean "
               f"over a circuit runs from {pw(min(p.energy / p.time for p in mid.paths))} to "

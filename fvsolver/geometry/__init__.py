@@ -17,19 +17,10 @@ def build_geometry(case) -> Geometry:
 
     geometry = case.geometry.build(case)
     if case.robots.values:  # sources among the robots
-        from dataclasses import replace
+        from .robots import with_values
 
-        from ..errors import CaseError
-
-        values = case.robots.values
-        if len(values) != len(geometry.robots):
-            raise CaseError("robots.values", f"{len(values)} values for "
-                            f"{len(geometry.robots)} robots: give one per robot")
-        if case.robots.patches:
-            raise CaseError("robots.values", "a robot with patches absorbs on them: give "
-                            "sources without robots.patches")
-        geometry.robots = tuple(replace(rb, value=float(v))
-                                for rb, v in zip(geometry.robots, values))
+        geometry.robots = with_values(geometry.robots, case.robots.values,
+                                      case.robots.patches)
     if case.robots.patches:  # pumps on part of each robot's surface, the rest reflecting
         from .robots import with_patches
 

@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ..errors import GeometryError
+from ..errors import CaseError, GeometryError
 from .shapes import Sphere
 
 #: Minimum number of voxels per robot radius for the absorbing surface to be resolved.
@@ -54,13 +54,24 @@ def patch_directions(n: int) -> np.ndarray:
     return np.column_stack([r * np.cos(phi), r * np.sin(phi), z])
 
 
+def with_values(robots: tuple, values: tuple, patches: int) -> tuple:
+    """The robots with their surfaces held at ``values`` (robots.values, relative to
+    oxygen.inlet: 0 absorbs, more is a source), one per robot; refused with patches (a
+    patched robot absorbs on its caps)."""
+    if len(values) != len(robots):
+        raise CaseError("robots.values", f"{len(values)} values for {len(robots)} robots: "
+                        "give one per robot")
+    if patches:
+        raise CaseError("robots.values", "a robot with patches absorbs on them: give "
+                        "sources without robots.patches")
+    return tuple(replace(rb, value=float(v)) for rb, v in zip(robots, values))
+
+
 def with_patches(robots: tuple, count: int, fraction: float, spacing: float) -> tuple:
     """The absorbing robots (value 0) with ``count`` caps covering ``fraction`` of the
     surface: each cap's share is fraction / count, so 1 - cos(alpha) = 2 fraction / count.
     Refused when caps would overlap (alpha above half the least angle between centres) or
     a cap's radius a sin(alpha) is under one voxel."""
-    from dataclasses import replace
-
     if count == 0:
         return robots
     cos_a = 1 - 2 * fraction / count

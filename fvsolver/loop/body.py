@@ -190,7 +190,6 @@ class Body:
     common: list
     paths: list  # BodyPath
     lung_time: float
-    shared_time: float  # the large vessels' shared blood time, arterial + venous
     scales: dict  # bed -> tissue demand over tissue.power_max
 
 
@@ -247,7 +246,7 @@ def build_body(case, segments: list[Segment], beds: list[Bed]) -> Body:
     return Body(order, flow, _nonzero(part[PARTS[0]] + [Segment(PARTS[1], PARTS[1], arterial,
                                                                 h)]),
                 approach, proper, veins, vein_flow, common, paths, lp.lung_capillary_time,
-                shared, {b.name: 1.0 for b in beds})
+                {b.name: 1.0 for b in beds})
 
 
 def _nonzero(segments):
@@ -256,17 +255,10 @@ def _nonzero(segments):
 
 def mix(case, parts) -> float:
     """The plasma c of blood mixed from ``parts`` = [(flow, c), ...]: sum q G(c_i) =
-    (sum q) G(c), by bisection on the monotone G (to round-off)."""
+    (sum q) G(c), G the loop's carriage (:meth:`~fvsolver.oxygen.blood.RedCells.plasma`)."""
     parts = [(q, c) for q, c in parts if q > 0]
     if len(parts) == 1:
         return parts[0][1]
-    G = blood_content(case).F
+    blood = blood_content(case)
     total = sum(q for q, _ in parts)
-    target = sum(q * float(G(c)) for q, c in parts) / total
-    lo, hi = min(c for _, c in parts), max(c for _, c in parts)
-    for _ in range(200):
-        mid = 0.5 * (lo + hi)
-        if mid in (lo, hi):
-            break
-        lo, hi = (mid, hi) if float(G(mid)) < target else (lo, mid)
-    return 0.5 * (lo + hi)
+    return blood.plasma(sum(q * float(blood.F(c)) for q, c in parts) / total)

@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .body import ML_O2, build_body, read_beds
-from .body_solve import calibrate, robot_period, solve_body
+from .body_solve import calibrate, path_robot_time, robot_period, solve_body
 from .model import Scenario, blood_content, solve_scenario
 
 ROOT_STEPS = 40  # regula falsi steps (the bracket reaches ROOT_TOL in ~5)
@@ -222,11 +222,8 @@ def _organ_keep(case, body, segments, bed: str, runs=()) -> dict:
     lowest power falls to the threshold, in the paths and in the single loop (module
     docstring)."""
     thr = case.body.threshold
-    T_r = robot_period(case, body)
-    through = [p for p in body.paths if bed in p.beds]
-    t_in = sum(p.share * sum(s.blood_time for s in body.approach.get(bed, []) +
-                             body.proper[bed]) for p in through)
-    a = t_in / T_r
+    a = sum(p.share * path_robot_time(case, body, p, bed) for p in body.paths
+            if bed in p.beds) / robot_period(case, body)
 
     def lowest(r):
         return min(p.mean_power_in(bed) for p in r.paths if bed in p.name.split(" > "))

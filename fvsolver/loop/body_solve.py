@@ -74,7 +74,6 @@ class BodyRun:
     balance_relative_error: float
     lung_power: float  # W per robot in the lung capillary (c_lung)
     lung_time: float  # s of a circuit there
-    bed_inflow: dict = field(default_factory=dict)  # bed -> plasma c at its capillary entry
     caps: dict = field(default_factory=dict)  # bed -> the robots' power cap there [W]
 
 
@@ -143,17 +142,27 @@ def _bed_inflow(case, body, b, c_art, out, robots, density, on=True, keep=None, 
     return mix(case, parts)
 
 
+def robot_time(case, segments) -> float:
+    """A robot's time through ``segments`` (its clock: blood or cells, loop.transit)."""
+    return sum(s.blood_time / _clock_ratio(case, s, "circulating") for s in segments)
+
+
+def path_robot_time(case, body: Body, path, bed: str | None = None) -> float:
+    """A robot's time on ``path`` outside the shared circuit, or (``bed``) in that bed's
+    own stretches: its arterial approach when the path starts there, and the bed proper."""
+    beds = path.beds if bed is None else [b for b in path.beds if b == bed]
+    first = path.beds[0] in beds
+    return (robot_time(case, body.approach[path.beds[0]]) if first else 0.0) + sum(
+        robot_time(case, body.proper[b]) for b in beds) + (
+        robot_time(case, body.veins[path.vein]) if bed is None else 0.0)
+
+
 def robot_period(case, body: Body) -> float:
     """T_r: a robot's mean circuit time, the paths weighted by their shares (lung included)."""
-    def t(segs):
-        return sum(s.blood_time / _clock_ratio(case, s, "circulating") for s in segs)
     cap = body.proper[body.beds[0].name][0]
     lung = body.lung_time / _clock_ratio(case, cap, "circulating")
-    total = t(body.shared_arterial) + t(body.common) + lung
-    for p in body.paths:
-        total += p.share * (t(body.approach[p.beds[0]]) + sum(t(body.proper[b]) for b in p.beds)
-                            + t(body.veins[p.vein]))
-    return total
+    return robot_time(case, body.shared_arterial) + robot_time(case, body.common) + lung + \
+        sum(p.share * path_robot_time(case, body, p) for p in body.paths)
 
 
 def solve_body(case, body: Body, robots: float, active_in: str | None = None,
@@ -171,15 +180,14 @@ def solve_body(case, body: Body, robots: float, active_in: str | None = None,
     keep = {}
     art = _stretch(case, body.shared_arterial, robots, density, lp.c_lung, active_in is None)
     c_art = _end(art, lp.c_lung)
-    out, inflow = {}, {}
+    out = {}
     for b in body.beds:
         on = active_in in (None, b.name)
         cap = caps.get(b.name)
-        inflow[b.name] = _bed_inflow(case, body, b, c_art, out, robots, density, on, keep,
-                                     cap)
-        tr = _stretch(case, proper[b.name], robots, density, inflow[b.name], on, cap)
+        c_in = _bed_inflow(case, body, b, c_art, out, robots, density, on, keep, cap)
+        tr = _stretch(case, proper[b.name], robots, density, c_in, on, cap)
         keep[("proper", b.name)] = tr
-        out[b.name] = _end(tr, inflow[b.name])
+        out[b.name] = _end(tr, c_in)
     c_vein = {}
     for v in VEINS:
         members = [(body.flow[b.name], out[b.name]) for b in body.beds
@@ -211,7 +219,7 @@ def solve_body(case, body: Body, robots: float, active_in: str | None = None,
     paths = [_path_run(case, body, p, art, keep, common, lung_power, active_in)
              for p in body.paths]
     return BodyRun(robots, active_in, paths, c_art, c_heart, c_return, robot_rate,
-                   tissue_rate, lost, err, lung_power, body.lung_time, inflow, dict(caps))
+                   tissue_rate, lost, err, lung_power, body.lung_time, dict(caps))
 
 
 def _path_run(case, body, p, art, keep, common, lung_power, active_in) -> PathRun:

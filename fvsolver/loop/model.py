@@ -170,9 +170,10 @@ def solve_scenario(case, segments, scenario: Scenario, *, subdivide: int = 1,
 
     i = 0
     while i < len(run):
-        rho, w, _ = key(run[i])
+        first = key(run[i])
+        rho, w, _ = first
         k = i + 1  # a group: the following segments with the same right-hand side
-        while subdivide == 1 and k < len(run) and key(run[k]) == key(run[i]):
+        while subdivide == 1 and k < len(run) and key(run[k]) == first:
             k += 1
 
         def rhs(tau, v, w=w, part=run[i].part):

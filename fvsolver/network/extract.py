@@ -39,9 +39,10 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import CaseError
+from ..oxygen.blood import RedCells
 from .graph import PRESSURE, Network
 from .hemodynamics import FlowSolution
-from .oxygen import Blood, OxygenModel, solve_oxygen
+from .oxygen import OxygenModel, solve_oxygen
 
 CELLS_PER_DIAMETER = 12  # grid spacing of the piece: the smallest diameter / this
 KEY = "--extract"
@@ -263,17 +264,8 @@ def _piece_model(m: OxygenModel, piece: Piece) -> OxygenModel:
 
 
 def cup_mixed_c(g: float, h: float, m: OxygenModel) -> float:
-    """The plasma c whose carriage G(c) = (1 - h) c + h C_max S(c) is ``g`` (bisection on
-    the monotone G; G(c) >= (1 - h) c bounds it)."""
-    blood = Blood(np.array([h]), m)
-    lo, hi = 0.0, g / (1 - h) if h < 1 else 1e30
-    for _ in range(200):
-        mid = 0.5 * (lo + hi)
-        if blood.G(np.array([mid]))[0] < g:
-            lo = mid
-        else:
-            hi = mid
-    return 0.5 * (lo + hi)
+    """The plasma c whose carriage G(c) = (1 - h) c + h C_max S(c) is ``g``."""
+    return RedCells(h, m.c_max, m.c_half, m.hill_n).plasma(g)
 
 
 @dataclass
@@ -287,23 +279,29 @@ class PieceCheck:
     record: dict  # piece_check.json
 
     def write(self, out: Path, *, force: bool = False) -> list[Path]:
-        """piece.toml (the 3-D case), piece/ (its run), piece_check.json and .csv."""
-        import json
+        """piece.toml (the 3-D case), piece/ (its run), piece_check.json and .csv, published
+        together into the output folder ``out`` (:mod:`fvsolver.io.outdir`)."""
+        from ..io.outdir import OutputFolder
+        from ..io.results import write_csv, write_json
 
-        out = Path(out)
-        written = self.summary.write(out / "piece", force=force)
         names = ", ".join(self.record["segments"])
-        written.append(write_toml(self.tables, out / "piece.toml", f"the {self.piece.kind} "
-                                  f"piece (segments {names}) of {self.network.case.name}, "
-                                  "extracted by fvsolver network --extract\nrun it with: "
-                                  "fvsolver run piece.toml"))
-        (out / "piece_check.json").write_text(json.dumps(self.record, indent=2) + "\n")
-        cols = ("quantity", "unit", "network_1d", "piece_1d", "piece_3d",
-                "relative_difference")
-        lines = [",".join(cols)] + [",".join("" if r[k] is None else str(r[k]) for k in cols)
-                                    for r in self.record["rows"]]
-        (out / "piece_check.csv").write_text("\n".join(lines) + "\n")
-        return written + [out / "piece_check.json", out / "piece_check.csv"]
+
+        def files(staging: Path) -> list[Path]:
+            (staging / "piece").mkdir()
+            return self.summary.write_files(staging / "piece") + [
+                write_toml(self.tables, staging / "piece.toml", f"the {self.piece.kind} "
+                           f"piece (segments {names}) of {self.network.case.name}, "
+                           "extracted by fvsolver network --extract\nrun it with: "
+                           "fvsolver run piece.toml"),
+                write_json(staging / "piece_check.json", self.record),
+                write_csv(staging / "piece_check.csv", [
+                    {k: r[k] for k in ("quantity", "unit", "network_1d", "piece_1d",
+                                       "piece_3d", "relative_difference")}
+                    for r in self.record["rows"]])]
+
+        return OutputFolder(out, force=force).publish(
+            {"network": self.network.case.to_dict(), "extract": self.record["segments"]},
+            files)
 
 
 def check_piece(result, text: str, out: Path, *, force: bool = False,

@@ -16,6 +16,9 @@ def pries_hematocrit(diameter: float, h_full: float = 0.45) -> float:
                                               - 0.6 * math.exp(-0.01 * d)))
 
 
+PLASMA_STEPS = 200  # :meth:`RedCells.plasma`: Newton or bisection steps (~10 reach round-off)
+
+
 @dataclass(frozen=True)
 class RedCells:
     """F(c) = (1 - h) c + h C_max S(c / C_half),  S(x) = x^n / (1 + x^n)."""
@@ -39,6 +42,25 @@ class RedCells:
         xn1 = x ** (self.n - 1)
         return (1 - self.h) + self.h * self.c_max * self.n * xn1 / (
             self.c_half * (1 + x * xn1) ** 2)
+
+
+    def plasma(self, carriage):
+        """The plasma c that carries ``carriage`` (F(c) = carriage; scalar or array), by
+        safeguarded Newton: F increases and F(c) >= (1 - h) c, so the root stays in the
+        bracket [0, carriage / (1 - h)], bisected where a Newton step would leave it; to
+        round-off (the cup-mixed c of blood, and blood mixed from several streams)."""
+        g = np.asarray(carriage, dtype=float)
+        lo, hi = np.zeros_like(g), g / (1 - self.h)
+        c = 0.5 * hi
+        for _ in range(PLASMA_STEPS):
+            r = self.F(c) - g
+            lo, hi = np.where(r <= 0, c, lo), np.where(r > 0, c, hi)
+            step = c - r / self.dF(c)
+            new = np.where((step > lo) & (step < hi), step, 0.5 * (lo + hi))
+            if np.all(np.abs(new - c) <= 1e-15 * np.maximum(np.abs(new), 1e-300)):
+                return new if new.ndim else float(new)
+            c = new
+        return c if c.ndim else float(c)
 
 
 class Plasma:

@@ -160,3 +160,23 @@ def test_power_caps_by_organ_hold_there_and_nowhere_else(tmp_path):
     with pytest.raises(CaseError) as err:
         _case(tmp_path, caps={"muscles": 50e-12})
     assert "body.caps" in str(err.value)
+
+
+def test_the_organ_time_share_is_the_robots_time_in_that_organ(tmp_path):
+    """The single loop's picture of one-organ robots uses their share of time in the bed:
+    the paths' own time in its segments (the portal paths enter the liver past its
+    arterial approach), weighted by the paths' shares, over the robots' circuit."""
+    from fvsolver.loop.body_solve import path_robot_time, robot_period
+
+    case = _case(tmp_path)
+    body, _ = _body(case)
+    r = solve_body(case, body, 1e11)
+    T_r = robot_period(case, body)
+    from_samples = 0.0
+    for p in r.paths:
+        mask = np.array([s.startswith(("liver ", "liver:")) for s in p.segment])
+        if mask.any():
+            from_samples += p.share * (p.t[mask][-1] - p.t[mask][0])
+    share = sum(p.share * path_robot_time(case, body, p, "liver") for p in body.paths
+                if "liver" in p.beds) / T_r
+    assert share == pytest.approx(from_samples / T_r, rel=1e-9)
