@@ -25,6 +25,6 @@ class Anderson:
         self.x, self.f = x.copy(), f.copy()
         if not self.dF:
             return x + w * f
-        dF, dX = np.column_stack(self.dF), np.column_stack(self.dX)
-        gamma = np.linalg.lstsq(dF, f, rcond=None)[0]
-        return x + w * f - (dX + w * dF) @ gamma
+        dF, dX = np.stack(self.dF), np.stack(self.dX)  # (k, m): dF.T is column-major
+        gamma = np.linalg.lstsq(dF.T, f, rcond=None)[0]
+        return x + w * f - gamma @ (dX + w * dF)

@@ -6,8 +6,11 @@ apparent viscosity).  Mass conservation at every free node i,
     sum_s A_si q_s = b_i    (A the signed incidence; b_i the inflow of a flow-condition node),
 
 is the graph Laplacian A^T diag(G) A p = b with the pressure-condition nodes eliminated: an
-SPD system, factorised once (SuperLU, minimum-degree ordering) and then, as the iteration
-changes G a little, solved by conjugate gradients preconditioned with that factorisation
+SPD system, factorised once (SuperLU in symmetric mode: a minimum-degree ordering of
+L + L^T applied to rows and columns alike, no pivoting, which an SPD matrix does not need;
+a quarter of the factorisation time and a fifth of the solve time of partial pivoting on
+a cortical network's 4099 free nodes) and then, as the iteration changes G a little,
+solved by conjugate gradients preconditioned with that factorisation
 (:meth:`PressureSystem.solve`); checked by the node residual.
 
 **Hematocrit.**  Pressure falls along every flowing segment, so the flow has no directed
@@ -117,7 +120,8 @@ class PressureSystem:
         p[self.fixed] = self.p_fixed
         x = self._pcg(L, rhs) if self.lu is not None else None
         if x is None:
-            self.lu = splu(L, permc_spec="MMD_AT_PLUS_A")
+            self.lu = splu(L, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                           options={"SymmetricMode": True})
             x = self.lu.solve(rhs)
         self.x = x
         p[self.free] = x
@@ -251,12 +255,13 @@ class _Level:
     src_hd: np.ndarray  # ... and the boundary's HD
     one_seg: np.ndarray  # single outflows of mixing nodes ...
     one_node: np.ndarray  # ... and their node
-    steps: list  # per bifurcation step: (act nodes, seg1, seg2, last)
+    steps: list  # per bifurcation step: (act nodes, seg1, seg2, last, 1 / D_F, asymmetry)
     multi_seg: np.ndarray  # outflows of dividing nodes (for "no phase separation") ...
     multi_node: np.ndarray
 
 
-def level_plan(net: Network, order: FlowOrder, bc_hd_of_node: np.ndarray) -> list:
+def level_plan(net: Network, order: FlowOrder, bc_hd_of_node: np.ndarray,
+               rheo: Rheology) -> list:
     d_um = net.diameter * 1e6
     head, tail, up = order.head, order.tail, order.up
     plan = []
@@ -276,10 +281,13 @@ def level_plan(net: Network, order: FlowOrder, bc_hd_of_node: np.ndarray) -> lis
         multi = ~source & (count > 1)
         steps = []
         if multi.any():
+            d_parent = dmax.copy()
             for step in range(int(count[multi].max()) - 1):
                 act = np.flatnonzero(multi & (count > step + 1))
-                steps.append((act, out_seg[first[act] + step], out_seg[first[act] + step + 1],
-                              count[act] == step + 2))
+                s1, s2 = out_seg[first[act] + step], out_seg[first[act] + step + 1]
+                steps.append((act, s1, s2, count[act] == step + 2,
+                              *rheo.bifurcation_geometry(d_parent[act], d_um[s1], d_um[s2])))
+                d_parent[act] = d_um[s2]
         m = multi[node_of]
         plan.append(_Level(len(nodes), pos, in_tail, in_head, dmax, out_seg[s],
                            bc_hd_of_node[nodes[node_of[s]]], out_seg[one], node_of[one],
@@ -292,7 +300,6 @@ def hematocrit(net: Network, order: FlowOrder, q: np.ndarray, rheo: Rheology,
     """Discharge hematocrit of every flowing segment from the flows (module docstring),
     level by level of ``plan`` (:func:`level_plan`)."""
     hd = np.full(net.n_segments, np.nan)
-    d_um = net.diameter * 1e6
     aq = np.abs(q)
     for lv in plan:
         hd[lv.src_seg] = lv.src_hd
@@ -306,15 +313,14 @@ def hematocrit(net: Network, order: FlowOrder, q: np.ndarray, rheo: Rheology,
         if not separation:
             hd[lv.multi_seg] = mean[lv.multi_node]
             continue
-        flow_rem, hq_rem, d_rem = flowsum.copy(), hq.copy(), lv.dmax.copy()
-        for act, s1, s2, last in lv.steps:
-            fqe = rheo.cell_fraction(aq[s1] / flow_rem[act], hq_rem[act] / flow_rem[act],
-                                     d_rem[act], d_um[s1], d_um[s2])
-            hd[s1] = fqe * hq_rem[act] / aq[s1]
-            hd[s2[last]] = ((1 - fqe) * hq_rem[act] / aq[s2])[last]
-            flow_rem[act] -= aq[s1]
-            hq_rem[act] *= 1 - fqe
-            d_rem[act] = d_um[s2]
+        flow_rem, hq_rem = flowsum, hq
+        for act, s1, s2, last, inv_d, asym in lv.steps:
+            f_act, h_act = flow_rem[act], hq_rem[act]
+            fqe = rheo.cell_fraction_at(aq[s1] / f_act, h_act / f_act, inv_d, asym)
+            hd[s1] = fqe * h_act / aq[s1]
+            hd[s2[last]] = ((1 - fqe) * h_act / aq[s2])[last]
+            flow_rem[act] = f_act - aq[s1]
+            hq_rem[act] = h_act * (1 - fqe)
     hd[order.segs] = hd[order.segs[order.root]]  # along each chain
     return hd
 
@@ -340,8 +346,9 @@ def solve_flow(net: Network, rheo: Rheology, settings: FlowSettings) -> FlowSolu
     accel = Anderson(settings.anderson)
     w, q_prev, dq, best, prev, stalls = 1.0, None, np.inf, np.inf, np.inf, 0
     order, last_pattern = None, b""
+    viscosity = rheo.viscosity_at(d_um)
     for it in range(1, settings.max_iterations + 1):
-        mu = rheo.viscosity_of(d_um, np.nan_to_num(hd, nan=start_hd))
+        mu = viscosity(np.nan_to_num(hd, nan=start_hd))
         p, q = system.solve(conductance(net, mu))
         if q_prev is not None:
             dq = float(np.max(np.abs(q - q_prev)) / np.max(np.abs(q)))
@@ -349,7 +356,7 @@ def solve_flow(net: Network, rheo: Rheology, settings: FlowSettings) -> FlowSolu
         pattern = np.sign(q).astype(np.int8).tobytes()
         if order is None or pattern != last_pattern:  # the flow's directions changed
             order, last_pattern = FlowOrder(net, q), pattern
-            plan = None if constant else level_plan(net, order, bc_hd)
+            plan = None if constant else level_plan(net, order, bc_hd, rheo)
         if constant:  # HD fixed: one solve is the solution
             dhd = dq = 0.0
             break

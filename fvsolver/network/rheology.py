@@ -64,20 +64,30 @@ class Rheology:
 
     def viscosity_of(self, d_um: np.ndarray, hd: np.ndarray) -> np.ndarray:
         """Apparent viscosity [Pa s] (module docstring)."""
+        return self.viscosity_at(d_um)(hd)
+
+    def viscosity_at(self, d_um: np.ndarray):
+        """The apparent viscosity of vessels of these diameters as a function of HD: the
+        law's diameter-only parts (C, eta45, k^2) computed once, for an iteration that
+        changes only the hematocrits."""
         if self.viscosity == "constant":
-            return np.full_like(np.asarray(d_um, float), self.constant_viscosity)
+            mu = np.full_like(np.asarray(d_um, float), self.constant_viscosity)
+            return lambda hd: mu
         dc = np.asarray(d_um, float) * self.mcv_factor
         c1, c2, c3, c4 = self.cpar
         s = 1 / (1 + 10.0 ** c3 * dc ** c4)
         c = (c1 + np.exp(c2 * dc)) * (s - 1) + s
-        f = ((1 - hd) ** c - 1) / ((1 - HD_REF) ** c - 1)
+        scale = 1 / ((1 - HD_REF) ** c - 1)
         v1, v2, v3, v4, v5, v6 = self.viscpar
+        mu_p = self.plasma_viscosity
         if self.viscosity == "vitro":
-            eta45 = 220 * np.exp(-1.3 * dc) + 3.2 - 2.44 * np.exp(-0.06 * dc ** 0.645)
-            return (1 + (eta45 - 1) * f) * self.plasma_viscosity
+            excess = (220 * np.exp(-1.3 * dc) + 3.2 - 2.44 * np.exp(-0.06 * dc ** 0.645)
+                      - 1) * scale
+            return lambda hd: (1 + excess * ((1 - hd) ** c - 1)) * mu_p
         eta45 = v1 * np.exp(v2 * dc) + v3 + v4 * np.exp(v5 * dc ** v6)
         k2 = (dc / (dc - self.esl_width)) ** 2
-        return (1 + (eta45 - 1) * f * k2) * k2 * self.plasma_viscosity
+        excess = (eta45 - 1) * scale * k2
+        return lambda hd: (1 + excess * ((1 - hd) ** c - 1)) * k2 * mu_p
 
     def smallest_diameter(self) -> float:
         """um: below twice the surface layer the in-vivo law has no meaning."""
@@ -89,14 +99,25 @@ class Rheology:
 
     def cell_fraction(self, fqb, hd_parent, d_parent, d_a, d_b):
         """FQE, the red-cell fraction daughter alpha takes (module docstring); arrays."""
-        b1, b2, b3 = self.bifpar
-        hdd = (1 - hd_parent) / d_parent
-        ratio = (d_a / d_b) ** 2
-        a = b3 * (ratio - 1) / (ratio + 1) * hdd
-        b = 1 + b2 * hdd
+        inv_d, asym = self.bifurcation_geometry(d_parent, d_a, d_b)
+        return self.cell_fraction_at(np.asarray(fqb, float), np.asarray(hd_parent, float),
+                                     inv_d, asym)
+
+    def bifurcation_geometry(self, d_parent, d_a, d_b):
+        """The parts of the bifurcation law that depend on the diameters only:
+        1 / D_F and b3 (D_alpha^2 / D_beta^2 - 1) / (D_alpha^2 / D_beta^2 + 1)."""
+        ratio = (np.asarray(d_a, float) / d_b) ** 2
+        return 1.0 / np.asarray(d_parent, float), self.bifpar[2] * (ratio - 1) / (ratio + 1)
+
+    def cell_fraction_at(self, fqb, hd_parent, inv_d, asym):
+        """FQE from the flow fraction and parent hematocrit, with the diameters' parts
+        precomputed (:meth:`bifurcation_geometry`); the law of the module docstring."""
+        b1, b2, _ = self.bifpar
+        hdd = (1 - hd_parent) * inv_d
         x0 = b1 * hdd
         q = (fqb - x0) / (1 - 2 * x0)
-        inside = (q > 0) & (q < 1)
         qs = np.clip(q, 1e-300, 1 - 1e-16)
-        fqe = expit(a + b * np.log(qs / (1 - qs)))
-        return np.where(inside, fqe, np.where(q >= 1, 1.0, 0.0))
+        fqe = np.atleast_1d(expit(asym * hdd + (1 + b2 * hdd) * np.log(qs / (1 - qs))))
+        fqe[np.atleast_1d(q <= 0)] = 0.0
+        fqe[np.atleast_1d(q >= 1)] = 1.0
+        return fqe.reshape(np.shape(q))

@@ -19,6 +19,17 @@ Q (G(c_in) - G(c_out)) = E_r + E_t holds to ~1e-15 and no step count grows with 
 strongly a segment depletes.  A segment whose c would fall below ``floor`` before its end is
 depleted: c = 0 beyond that point (what it carries there is below 1e-30 c_half).
 
+The profile (u at x = j L / 8, for the trips' energies, time below a threshold and the
+figures) does not need the integrand again for every Newton step: on each panel, mapped to
+t in [-1, 1], the 16 values f_i = (Q G' / r)(t_i) at the Gauss nodes define the degree-15
+interpolant sum_k a_k P_k(t), a_k = (2k + 1) / 2 sum_i W_i P_k(t_i) f_i (Legendre
+polynomials P_k, Gauss weights W_i: discrete orthogonality), and its antiderivative from
+t = -1 is again a Legendre series (17 terms, exact).  So x at the panel ends is a running
+sum, and x(u_j) = x_j is solved by safeguarded Newton on the panel's polynomials alone
+(F(t) = tau, F' the interpolant, > 0): no exponentials, one evaluation of the integrand per
+node instead of one per node and Newton step and sample.  The interpolant agrees with the
+integrand to ~1e-12 on panels of one unit of u (test), far below what the samples feed.
+
 A power cap makes the robots' sink min(k c, cap): a kink the quadrature would not resolve;
 capped runs keep the RK4 path of :mod:`.oxygen`.
 """
@@ -26,8 +37,13 @@ capped runs keep the RK4 path of :mod:`.oxygen`.
 from __future__ import annotations
 
 import numpy as np
+from numpy.polynomial import legendre
 
-GL_T, GL_W = np.polynomial.legendre.leggauss(16)
+GL_T, GL_W = legendre.leggauss(16)
+# the Legendre coefficients of the interpolant through the 16 nodes' values, and of its
+# antiderivative from t = -1 (module docstring): coefficient arrays = f @ matrix.T
+_ANALYSIS = (np.arange(16) + 0.5)[:, None] * (legendre.legvander(GL_T, 15) * GL_W[:, None]).T
+_ANTIDERIVATIVE = legendre.legint(np.eye(16), lbnd=-1, axis=0) @ _ANALYSIS
 PANEL = 1.0  # widest panel in u
 MAX_PANELS = 128
 NEWTON = 200  # bisection halves the bracket: ~45 steps reach round-off from any start
@@ -103,6 +119,71 @@ def solve_u(segs, idx, target, floor_u, guess=None, reaches=None):
     return u, depleted
 
 
+_RECUR = [((2 * k + 1) / (k + 1), k / (k + 1)) for k in range(17)]
+
+
+def _legendre_sums(t, a, b):
+    """sum_k a_k P_k(t) and sum_k b_k P_k(t) for coefficient rows a (17, n), b (16, n)
+    (Bonnet's recurrence (k + 1) P_{k+1} = (2k + 1) t P_k - k P_{k-1})."""
+    p_prev, p = np.ones_like(t), t
+    fa = a[0] + a[1] * t
+    fb = b[0] + b[1] * t
+    for k in range(1, len(a) - 1):
+        c1, c2 = _RECUR[k]
+        p_prev, p = p, c1 * t * p - c2 * p_prev
+        fa += a[k + 1] * p
+        if k + 1 < len(b):
+            fb += b[k + 1] * p
+    return fa, fb
+
+
+def profile(segs, idx, ends, xi):
+    """u at x = xi L (xi in (0, 1)) of each problem, from u = 0 down to ``ends`` (the outlet,
+    or the floor of a depleted segment: -inf beyond it), by the panels' Legendre series
+    (module docstring)."""
+    out = np.empty((len(idx), len(xi)))
+    P = _panels(ends)
+    for p in np.unique(P):
+        g = np.flatnonzero(P == p)
+        frac = (np.arange(p)[:, None] + (GL_T[None, :] + 1) / 2) / p
+        u = (ends[g, None, None] * frac[None]).reshape(len(g), -1)
+        f = _integrands(segs, idx[g], u)[0].reshape(len(g), p, 16)
+        half = -ends[g] / (2 * p)  # dx = half f dt on every panel
+        anti, interp = f @ _ANTIDERIVATIVE.T, f @ _ANALYSIS.T  # (n, p, 17), (n, p, 16)
+        x_end = np.cumsum(half[:, None] * anti.sum(axis=2), axis=1)  # P_k(1) = 1
+        x_start = np.column_stack([np.zeros(len(g)), x_end[:, :-1]])
+        n, J = len(g), len(xi)
+        target = (segs.L[idx[g]][:, None] * np.asarray(xi)[None, :]).ravel()  # (n J,)
+        rows = np.repeat(np.arange(n), J)
+        panel = np.minimum((x_end[rows] < target[:, None]).sum(axis=1), p - 1)
+        a = np.ascontiguousarray(anti[rows, panel].T)  # (17, n J): rows contiguous
+        b = np.ascontiguousarray(interp[rows, panel].T)
+        tau = (target - x_start[rows, panel]) / half[rows]  # F(t) = tau on that panel
+        total = a.sum(axis=0)
+        reach = tau < total * (1 + 1e-12)  # beyond: the segment depleted before
+        t = np.clip(2 * tau / total - 1, -1.0, 1.0)
+        lo, hi = np.full(n * J, -1.0), np.ones(n * J)
+        live = np.flatnonzero(reach)
+        for it in range(NEWTON):
+            if live.size == 0:
+                break
+            whole = live.size == n * J  # no gathers while every problem is live
+            F, dF = _legendre_sums(t if whole else t[live], a if whole else a[:, live],
+                                   b if whole else b[:, live])
+            r = F - tau[live]
+            hi[live] = np.where(r > 0, t[live], hi[live])
+            lo[live] = np.where(r < 0, t[live], lo[live])
+            step = t[live] - r / dF
+            inside = (step > lo[live]) & (step < hi[live])
+            done = np.abs(r) <= 1e-14 * np.maximum(np.abs(tau[live]), total[live] * 1e-3)
+            t[live] = np.where(done, t[live],
+                               np.where(inside, step, 0.5 * (lo[live] + hi[live])))
+            live = live[~done]
+        u_j = ends[g][rows] * (panel + (t + 1) / 2) / p
+        out[g] = np.where(reach, u_j, -np.inf).reshape(n, J)
+    return out
+
+
 def integrate(segs, floor: float, samples: int):
     """Every segment of ``segs``: (u_out, E_r, E_t, I) and u at ``samples`` + 1 points."""
     k = len(segs.c0)
@@ -112,10 +193,6 @@ def integrate(segs, floor: float, samples: int):
     ends = np.where(depleted, floor_u, u1)
     x, e_r, e_t, cx = integrals(segs, idx, ends)
     out = np.stack([u1, e_r, e_t, cx / segs.L])
-    xi = np.arange(1, samples) / samples
-    rep = np.repeat(idx, samples - 1)
-    lowest = np.maximum(np.where(depleted, floor_u, u1), floor_u)  # the profile's bracket
-    uj, _ = solve_u(segs, rep, (segs.L[:, None] * xi[None, :]).ravel(), lowest[rep],
-                    guess=(lowest[:, None] * xi[None, :]).ravel(), reaches=~depleted[rep])
-    prof = np.column_stack([np.zeros(k), uj.reshape(k, samples - 1), u1])
+    uj = profile(segs, idx, ends, np.arange(1, samples) / samples)
+    prof = np.column_stack([np.zeros(k), uj, u1])
     return out, prof, np.full(k, 16 * _panels(ends))

@@ -155,3 +155,35 @@ def test_a_network_written_in_the_secomb_format_reads_back(tmp_path):
     a = solve_flow(net, Rheology(), FlowSettings())
     b = solve_flow(back, Rheology(), FlowSettings())
     assert np.allclose(a.q, b.q, rtol=1e-5)
+
+
+def test_a_flowestimate_network_becomes_flow_conditions_with_one_pressure_per_piece(tmp_path):
+    """fvsolver.network.flowestimate: a solved tree written as FlowEstimate writes its
+    output (every boundary's inflow, a class code as bctype) runs again, to the same flows."""
+    from fvsolver.network.flowestimate import to_netflow
+    from fvsolver.network.formats import write_secomb
+    from fvsolver.network.graph import FLOW
+    from fvsolver.network.synthetic import murray_tree
+
+    net = murray_tree(5)
+    net.node_names, net.seg_names = net.node_names + 1, net.seg_names + 1
+    a = solve_flow(net, Rheology(), FlowSettings())
+    seg_of = {int(n): i for i, n in enumerate(net.start)} | {int(n): i for i, n in
+                                                              enumerate(net.end)}
+    inflow = []
+    for n in net.bc_node:  # flow into the network at each boundary node
+        s = seg_of[int(n)]
+        inflow.append(a.q[s] if net.start[s] == n else -a.q[s])
+    net.bc_kind, net.bc_value = np.full(net.bc_node.size, FLOW), np.array(inflow)
+    text = write_secomb(net, tmp_path / "estimated.dat").read_text().splitlines()
+    i = next(k for k, line in enumerate(text) if "boundary nodes" in line)
+    for k in range(net.bc_node.size):  # FlowEstimate's class codes in the bctype column
+        f = text[i + 2 + k].split()
+        text[i + 2 + k] = " ".join([f[0], "9" if float(f[2]) > 0 else "4", *f[2:]])
+    (tmp_path / "estimated.dat").write_text("\n".join(text) + "\n")
+    back = read_secomb(to_netflow(tmp_path / "estimated.dat", tmp_path / "net.dat"), 1e-6)
+    check_network(back)
+    assert (back.bc_kind != FLOW).sum() == 1
+    b = solve_flow(back, Rheology(), FlowSettings())
+    assert np.allclose(b.q, a.q, rtol=1e-5, atol=1e-6 * np.abs(a.q).max())
+    assert np.nanmax(np.abs(b.hd - a.hd)) < 1e-5

@@ -145,3 +145,32 @@ def test_the_quadrature_alone_agrees_with_runge_kutta_segment_by_segment(root):
         assert np.allclose(quad[j], rk[j], rtol=1e-8, atol=1e-9 * segs.scale.max())
     lost = segs.Q * (segs.blood.G(segs.c0) - segs.blood.G(segs.c0 * np.exp(quad[0])))
     assert np.allclose(lost, quad[1] + quad[2], rtol=1e-13, atol=1e-13 * segs.scale.max())
+
+
+def test_the_profile_from_legendre_series_matches_newton_on_the_integrand(root):
+    """transit.profile (Newton on each panel's Legendre series) against Newton on the exact
+    quadrature (transit.solve_u) at the same points, on every mesentery segment with Krogh
+    tissue (some deplete: -inf beyond their floor in both)."""
+    from fvsolver.network import oxygen, transit
+
+    r = run_network(load_network_case(root / "cases/mesentery.toml", {
+        "output.plots": False, "tissue.model": "krogh", "paths.enabled": False,
+        "robots.count": 3e12}))
+    fl = np.flatnonzero(r.flow.flowing & (r.oxygen.c_in > 1e-20 * r.model.c_half))
+    segs = oxygen._Segments(fl, r.net, r.flow, r.oxygen.robots_per_length, r.model,
+                            r.oxygen.c_in[fl])
+    _, prof, _ = transit.integrate(segs, oxygen.C_FLOOR * r.model.c_half, oxygen.SAMPLES)
+    idx = np.arange(fl.size)
+    floor_u = np.log(oxygen.C_FLOOR * r.model.c_half / segs.c0)
+    u1, depleted = transit.solve_u(segs, idx, segs.L.copy(), floor_u)
+    assert depleted.any() and (transit._panels(u1[~depleted]) > 1).any()
+    xi = np.arange(1, oxygen.SAMPLES) / oxygen.SAMPLES
+    rep = np.repeat(idx, xi.size)
+    lowest = np.where(depleted, floor_u, u1)
+    exact, _ = transit.solve_u(segs, rep, (segs.L[:, None] * xi).ravel(), lowest[rep],
+                               reaches=~depleted[rep])
+    exact = exact.reshape(-1, xi.size)
+    new = prof[:, 1:-1]
+    assert np.array_equal(np.isinf(exact), np.isinf(new))
+    fin = np.isfinite(exact)
+    assert np.abs(new[fin] - exact[fin]).max() < 1e-10
