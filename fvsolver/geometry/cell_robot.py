@@ -30,7 +30,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import brentq, minimize_scalar
 
 from ..errors import CaseError, GeometryError
 from ..params import one_of, param, positive
@@ -66,6 +65,8 @@ class Biconcave:
 
     def distance_from_axis_point(self, zc: float) -> float:
         """Smallest distance from (0, 0, zc) (above the cell) to its surface."""
+        from scipy.optimize import minimize_scalar  # (imported here: 0.6 s at every start)
+
         R = 0.5 * self.diameter
         f = lambda r: np.hypot(r, zc - self.half_thickness(r))  # noqa: E731
         rs = np.linspace(0, R, 801)
@@ -116,6 +117,8 @@ class CellRobot(Vessel):
         if self.cell == "sphere" or self.side == "rim":
             d = R + self.gap + a
             return (d, 0.0, 0.0) if self.side == "rim" else (0.0, 0.0, d)
+        from scipy.optimize import brentq
+
         body = Biconcave((0.0, 0.0, 0.0), self.cell_diameter)
         zc = brentq(lambda z: body.distance_from_axis_point(z) - a - self.gap,
                     a, R + a + self.gap, xtol=1e-15)

@@ -40,14 +40,16 @@ def write_json(path: str | Path, data: dict) -> Path:
 def write_csv(path: str | Path, rows: list[dict]) -> Path:
     """Write rows (dicts with the same keys, in order) as CSV."""
     path = Path(path)
-    keys: list[str] = []
-    for r in rows:
-        keys += [k for k in r if k not in keys]
+    keys = list(dict.fromkeys(k for r in rows for k in r))  # first-seen order
+
+    def cell(v):
+        if isinstance(v, float):  # the common case, without _clean's type ladder
+            return v if math.isfinite(v) else None
+        return _clean(v)
     with open(path, "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=keys)
-        w.writeheader()
-        for r in rows:
-            w.writerow({k: _clean(v) for k, v in r.items()})
+        w = csv.writer(fh)
+        w.writerow(keys)
+        w.writerows([cell(r.get(k, "")) if k in r else "" for k in keys] for r in rows)
     return path
 
 

@@ -69,8 +69,14 @@ def population_figure(result, case, path: Path) -> Path:
     return _save(plt, fig, path)
 
 
-def all_figures(result, case, staging: Path) -> list[Path]:
-    out = [paths_figure(result, case, staging / "paths.png")]
+def figure_tasks(result, case, staging: Path) -> list:
+    """The body paths' figures as zero-argument callables (as
+    :func:`fvsolver.loop.figures.figure_tasks`)."""
+    out = [lambda: paths_figure(result, case, staging / "paths.png")]
     if len(result.runs) > 1:
-        out.append(population_figure(result, case, staging / "population.png"))
+        out.append(lambda: population_figure(result, case, staging / "population.png"))
     return out
+
+
+def all_figures(result, case, staging: Path) -> list[Path]:
+    return [t() for t in figure_tasks(result, case, staging)]

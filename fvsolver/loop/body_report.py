@@ -28,9 +28,11 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
+from functools import partial
 
 import numpy as np
 
+from ..forked import forked_map
 from .body import ML_O2, build_body, read_beds
 from .body_solve import calibrate, path_robot_time, robot_period, solve_body
 from .model import Scenario, blood_content, solve_scenario
@@ -250,15 +252,21 @@ def run_body(case, segments) -> BodyResult:
     t0 = time.perf_counter()
     body = build_body(case, segments, read_beds(case.body.beds, case.base))
     body.scales = calibrate(case, body)
-    runs = [solve_body(case, body, 0.0)] + [solve_body(case, body, n)
-                                           for n in case.loop.robots]
-    organ = [solve_body(case, body, n, active_in=b) for b in case.body.active_in
-             for n in case.loop.robots]
-    keep = _keep_all(case, body, runs)
-    organ_keep = [_organ_keep(case, body, segments, b, [r for r in organ if r.active_in == b])
-                  for b in case.body.active_in]
-    caps = dict(case.body.caps)
-    capped = [solve_body(case, body, n, caps=caps) for n in case.loop.robots] if caps else []
+    robots, beds, caps = list(case.loop.robots), list(case.body.active_in), dict(case.body.caps)
+    # the scenarios are independent: solved on both cores (fvsolver.forked), then the
+    # threshold searches, each sequential in itself, side by side
+    solved = forked_map([partial(solve_body, case, body, n) for n in [0.0] + robots]
+                        + [partial(solve_body, case, body, n, active_in=b)
+                           for b in beds for n in robots]
+                        + ([partial(solve_body, case, body, n, caps=caps) for n in robots]
+                           if caps else []))
+    runs = solved[:1 + len(robots)]
+    organ = solved[1 + len(robots):1 + len(robots) * (1 + len(beds))]
+    capped = solved[1 + len(robots) * (1 + len(beds)):]
+    searches = forked_map([partial(_keep_all, case, body, runs)] + [
+        partial(_organ_keep, case, body, segments, b, [r for r in organ if r.active_in == b])
+        for b in beds])
+    keep, organ_keep = searches[0], searches[1:]
     return BodyResult(body, runs, organ, capped, keep, organ_keep,
                       time.perf_counter() - t0)
 

@@ -230,21 +230,28 @@ def duty_figure(result, path) -> Path:
     return _save(plt, fig, path)
 
 
-def all_figures(result, folder: Path) -> list[Path]:
-    out = [power_figure(result, folder / "power.png"),
-           oxygen_figure(result, folder / "oxygen.png"),
-           tissue_figure(result, folder / "tissue.png"),
-           diameters_figure(result, folder / "diameters.png")]
+def figure_tasks(result, folder: Path) -> list:
+    """The loop's figures as zero-argument callables, each drawing one PNG into ``folder``
+    and returning its path (:func:`all_figures` draws them here; the loop command shares
+    them out over both cores)."""
+    def task(fn, name):
+        return lambda: fn(result, folder / name)
+    out = [task(power_figure, "power.png"), task(oxygen_figure, "oxygen.png"),
+           task(tissue_figure, "tissue.png"), task(diameters_figure, "diameters.png")]
     if result.capillaries:
-        out.append(capillary_figure(result, folder / "capillary.png"))
+        out.append(task(capillary_figure, "capillary.png"))
     if len(result.circulating) > 2:  # two robot numbers or more
-        out.append(robots_figure(result, folder / "power_vs_robots.png"))
+        out.append(task(robots_figure, "power_vs_robots.png"))
     if any(r.limit.duty_every == 1 for r in result.limited):
-        out += [limited_power_figure(result, folder / "limited_power.png"),
-                limited_oxygen_figure(result, folder / "limited_oxygen.png")]
+        out += [task(limited_power_figure, "limited_power.png"),
+                task(limited_oxygen_figure, "limited_oxygen.png")]
         if any(r.limit.duty_every > 1 for r in result.limited):
-            out.append(duty_figure(result, folder / "duty.png"))
+            out.append(task(duty_figure, "duty.png"))
     return out
+
+
+def all_figures(result, folder: Path) -> list[Path]:
+    return [t() for t in figure_tasks(result, folder)]
 
 
 def sweep_figure(rows: list[dict], key: str, path) -> Path:

@@ -116,15 +116,18 @@ class LoopResult:
             if self.body is not None:
                 written.append(write_csv(staging / "paths.csv", self.body.sample_rows()))
             if plots:
+                from ..forked import forked_map
                 from . import figures
 
-                written += figures.all_figures(self, staging)
+                tasks = figures.figure_tasks(self, staging)
                 if self.body is not None:
-                    from .body_figures import all_figures as body_figures
+                    from .body_figures import figure_tasks as body_tasks
 
-                    written += body_figures(self.body, self.case, staging)
+                    tasks += body_tasks(self.body, self.case, staging)
                 if self.markov is not None:
-                    written.append(markov_figure(self.markov, staging / "markov.png"))
+                    tasks.append(lambda: markov_figure(self.markov, staging / "markov.png"))
+                # a body run draws ~7 figures: on both cores (single-threaded Agg each)
+                written += forked_map(tasks) if self.body is not None else [t() for t in tasks]
             return written
 
         return folder.publish(self.case.to_dict(), files)
