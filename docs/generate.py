@@ -516,6 +516,7 @@ def body_paths_tables(scratch: Path) -> str:
     none = d["no_robots"]
     k, o = d["keep_threshold"], d["organ_keep_threshold"][0]
     big = b.runs[-1]
+    single = next(t for t in r.circulating if t.scenario.robots == big.robots)
     dry = [p.name for p in big.paths
            if p.minimum(own=True)["minimum_concentration"] < 1e-3 * case.loop.c_lung]
     small = b.runs[1]
@@ -540,6 +541,14 @@ def body_paths_tables(scratch: Path) -> str:
               f"{', '.join(dry) or 'no path'} (of {len(big.paths)}) |",
               f"| (how many robots keep {thr:g} pW on every path) | a mean {thr:g} pW over a "
               f"circuit on every path up to {k['robots']:.2g} robots |",
+              f"| venous mixing lets more robots run than the single loop predicts | not "
+              f"here: the single loop's mean over its circuit falls to {thr:g} pW at "
+              f"{k['robots_single_loop']:.2g} robots, the paths' lowest mean at "
+              f"{k['robots']:.2g} ({k['robots'] / k['robots_single_loop']:.2f} x); at "
+              f"{big.robots:.0e} the robots' mean power is {pw(d['population'][-1]['mean_power'])}"
+              f", the single loop's {pw(single.average_power)}. The mixing restores oxygen "
+              f"where the short paths' veins join, after the long paths' robots have spent "
+              f"their extra time in depleted veins |",
               f"| organ-specific use tolerates more robots than all robots using power | "
               f"robots using power only in the {o['bed']}: a mean {thr:g} pW there up to "
               f"{o['robots_paths']:.2g} ({o['robots_paths'] / k['robots']:.1f} x); the single "

@@ -203,9 +203,10 @@ def _bracket(f, ns: list, thr: float) -> tuple[float, float]:
     return (lo if lo is not None else ns[0] / 1e6), (hi if hi is not None else ns[-1] * 1e6)
 
 
-def _keep_all(case, body, runs) -> dict:
+def _keep_all(case, body, segments, runs) -> dict:
     """The robot number at which the robots' mean power over a circuit falls to
-    body.threshold on the path where it is lowest (robots everywhere)."""
+    body.threshold on the path where it is lowest (robots everywhere), and the number at
+    which the single loop's mean power over its circuit does."""
     thr = case.body.threshold
     known = {r.robots: _path_means(r) for r in runs if r.robots}
 
@@ -213,10 +214,14 @@ def _keep_all(case, body, runs) -> dict:
         if n not in known:
             known[n] = _path_means(solve_body(case, body, n))
         return known[n]
+
+    def loop(n):
+        return solve_scenario(case, segments, Scenario("single loop", n)).average_power
     lo, hi = _bracket(f, sorted(known), thr)
     n = _threshold_robots(f, lo, hi, thr)
     return {"threshold": thr, "criterion": "mean power over a circuit, on every path",
-            "robots": n, "bracket": [lo, hi]}
+            "robots": n, "bracket": [lo, hi],
+            "robots_single_loop": _threshold_robots(loop, 1e6, 1e16, thr)}
 
 
 def _organ_keep(case, body, segments, bed: str, runs=()) -> dict:
@@ -263,7 +268,7 @@ def run_body(case, segments) -> BodyResult:
     runs = solved[:1 + len(robots)]
     organ = solved[1 + len(robots):1 + len(robots) * (1 + len(beds))]
     capped = solved[1 + len(robots) * (1 + len(beds)):]
-    searches = forked_map([partial(_keep_all, case, body, runs)] + [
+    searches = forked_map([partial(_keep_all, case, body, segments, runs)] + [
         partial(_organ_keep, case, body, segments, b, [r for r in organ if r.active_in == b])
         for b in beds])
     keep, organ_keep = searches[0], searches[1:]
@@ -292,7 +297,8 @@ def print_body(case, result: BodyResult) -> None:
               f"{low.energy / low.time * 1e12:.0f} pW")
     k = d["keep_threshold"]
     n = "none" if k["robots"] is None else f"{k['robots']:.3g}"
-    print(f"  every path keeps a mean {thr:g} pW up to {n} robots")
+    print(f"  every path keeps a mean {thr:g} pW up to {n} robots (the single loop's mean: "
+          f"up to {_n(k['robots_single_loop'])})")
     for o in d["organ_keep_threshold"]:
         a, b = o["robots_paths"], o["robots_single_loop"]
         times = f", {a / k['robots']:.1f} x as many" if a and k["robots"] else ""
