@@ -26,7 +26,8 @@ STAGES = [
     # the backends beside the stages they implement
     "serial", "petsc_backend",
     # the forward pass, and what drives it
-    "pipeline", "study_files", "cluster", "study", "placement", "optimize", "loop", "gallery",
+    "pipeline", "study_files", "cluster", "forked", "study", "placement", "optimize", "loop",
+    "gallery",
     "design", "network",
     "validate", "bench", "cli_report", "cli"]
 PKG = pathlib.Path(fvsolver.__file__).parent

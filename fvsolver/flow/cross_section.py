@@ -107,10 +107,27 @@ def _plane_solutions(system: StokesSystem, nz: int) -> np.ndarray:
     return phi
 
 
-#: in-plane (x, y) 4-neighbour connectivity for labelling the pieces of one z-layer
-_IN_PLANE = np.zeros((3, 3, 3), bool)
-_IN_PLANE[1, 1, 1] = _IN_PLANE[0, 1, 1] = _IN_PLANE[2, 1, 1] = True
-_IN_PLANE[1, 0, 1] = _IN_PLANE[1, 2, 1] = True
+def label_in_plane(mask: np.ndarray) -> tuple[np.ndarray, int]:
+    """The pieces of each z-layer of a 3-D ``mask``: connected under in-plane (x, y)
+    4-neighbour connectivity, numbered 1..n in the raster order of their first voxel, 0 off
+    the mask, and n; what ``scipy.ndimage.label`` gives with that structure (tests), from
+    scipy.sparse.csgraph (importing scipy.ndimage costs 0.6 s at every start)."""
+    from scipy.sparse.csgraph import connected_components
+
+    where = np.flatnonzero(mask)
+    number = np.full(mask.size, -1, np.int64)
+    number[where] = np.arange(where.size)
+    number = number.reshape(mask.shape)
+    pairs = [(number[:-1][mask[:-1] & mask[1:]], number[1:][mask[:-1] & mask[1:]]),
+             (number[:, :-1][mask[:, :-1] & mask[:, 1:]],
+              number[:, 1:][mask[:, :-1] & mask[:, 1:]])]
+    a = np.concatenate([p[0] for p in pairs])
+    b = np.concatenate([p[1] for p in pairs])
+    graph = sp.coo_matrix((np.ones(a.size), (a, b)), shape=(where.size, where.size))
+    n, comp = connected_components(graph, directed=False)  # numbered by first node
+    labels = np.zeros(mask.shape, np.int32)
+    labels.flat[where] = comp + 1
+    return labels, int(n)
 
 
 def axial_coarse_space(geometry, system: StokesSystem, inlet: EndCondition,
@@ -139,16 +156,14 @@ def axial_coarse_space(geometry, system: StokesSystem, inlet: EndCondition,
     preceded GMRES needed 101 iterations instead of 118 with whole layers.  Returns (Z, T)
     in physical units.
     """
-    from scipy import ndimage
-
     grid = geometry.grid
     nz = grid.shape[2]
     h = grid.spacing
     pcell = np.zeros(grid.shape, bool)
     pcell.flat[system.cell_index] = True
-    cell_piece, n_pieces = ndimage.label(pcell, structure=_IN_PLANE)
+    cell_piece, n_pieces = label_in_plane(pcell)
     faces = geometry.fluid_mask(2)
-    face_piece, n_face_pieces = ndimage.label(faces, structure=_IN_PLANE)
+    face_piece, n_face_pieces = label_in_plane(faces)
     phi = _plane_solutions(system, nz)
     cond = np.bincount(face_piece.flat[system.face_index[2]], phi, n_face_pieces + 1)
     for k, end in ((0, inlet), (nz, outlet)):

@@ -8,8 +8,8 @@ operator T joins the pieces of neighbouring layers through the pieces of the z-f
 between them, with the conductances of the plane's fully developed flow.
 
 On the ranks a layer is cut into x-slabs, so a piece may span several.  Each rank labels
-the pieces of its own x-layers (``scipy.ndimage.label`` with the in-plane 4-neighbour
-structure), numbers them after the pieces of the ranks before it, and publishes the labels
+the pieces of its own x-layers (:func:`fvsolver.flow.cross_section.label_in_plane`,
+in-plane 4-neighbour structure), numbers them after the pieces of the ranks before it, and publishes the labels
 of its first and last x-layer (:func:`~.comm.allgather`); two labels meet where the
 last layer of rank r and the first of rank r + 1 are both fluid at the same (y, z), and the
 connected components of that graph of labels (``scipy.sparse.csgraph``), computed the same
@@ -32,12 +32,11 @@ from .comm import allgather, allsum
 def _label(mask: np.ndarray, comm, PETSc) -> tuple[np.ndarray, int]:
     """Global piece numbers (-1 off ``mask``) of this rank's own x-layers ``mask`` (shape
     (own layers, ny, nz')) and the number of global pieces (module docstring)."""
-    from scipy import ndimage
     from scipy.sparse.csgraph import connected_components
 
-    from ..flow.cross_section import _IN_PLANE
+    from ..flow.cross_section import label_in_plane
 
-    local, n = ndimage.label(mask, structure=_IN_PLANE)
+    local, n = label_in_plane(mask)
     counts = allgather([n], comm, PETSc)[:, 0].astype(np.int64)
     me = comm.getRank()
     offset = int(counts[:me].sum())

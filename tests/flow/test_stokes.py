@@ -189,3 +189,27 @@ def test_coarse_space_splits_the_branches_of_the_y_vein():
     assert np.all(row_sums[inlet_pieces] > 0)
     others = np.setdiff1d(np.arange(T.shape[0]), inlet_pieces)
     assert np.abs(row_sums[others]).max() <= 1e-10 * np.abs(T.diagonal()).max()
+
+
+def test_the_in_plane_labels_are_those_of_scipy_ndimage():
+    """flow.cross_section.label_in_plane against scipy.ndimage.label with the in-plane
+    4-neighbour structure: random masks of several densities and a Y-vein's fluid faces."""
+    from scipy import ndimage
+
+    from fvsolver.flow.cross_section import label_in_plane
+
+    structure = np.zeros((3, 3, 3), bool)
+    structure[1, 1, 1] = structure[0, 1, 1] = structure[2, 1, 1] = True
+    structure[1, 0, 1] = structure[1, 2, 1] = True
+    rng = np.random.default_rng(3)
+    masks = [rng.random((9, 11, 5)) < p for p in (0.2, 0.5, 0.7)]
+    masks.append(np.zeros((3, 3, 3), bool))
+    y = build_geometry(case_from_dict({"geometry": {"kind": "y_vein"},
+                                       "grid": {"spacing": 0.25e-3}}))
+    masks.append(y.fluid_mask(2))  # two branches: two pieces per layer below the junction
+    for mask in masks:
+        got, n = label_in_plane(mask)
+        want, m = ndimage.label(mask, structure=structure)
+        assert n == m
+        assert np.array_equal(got, want)
+    assert m > masks[-1].shape[2] + 1
