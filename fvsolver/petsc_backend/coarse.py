@@ -7,13 +7,13 @@ the Y-vein's junction, where the branches carry different pressures at the same 
 operator T joins the pieces of neighbouring layers through the pieces of the z-face plane
 between them, with the conductances of the plane's fully developed flow.
 
-On the ranks a layer is cut into x-slabs, so a piece may span several.  Each rank labels
-the pieces of its own x-layers (:func:`fvsolver.flow.cross_section.label_in_plane`,
-in-plane 4-neighbour structure), numbers them after the pieces of the ranks before it, and
-publishes the labels of its first and last x-layer (:func:`~.comm.allgather`); two labels meet where the
-last layer of rank r and the first of rank r + 1 are both fluid at the same (y, z), and the
-connected components of that graph of labels (``scipy.sparse.csgraph``), computed the same
-way on every rank, are the global pieces.  The same is done for the z-face planes.  Every
+On the ranks a layer is cut into x-slabs, so a piece may span several. Each rank labels the
+pieces of its own x-layers (:func:`fvsolver.flow.cross_section.label_in_plane`, in-plane
+4-neighbour structure), numbers them after the pieces of the ranks before it, and publishes
+the labels of its first and last x-layer (:func:`~.comm.allgather`); two labels meet where
+the last layer of rank r and the first of rank r + 1 are both fluid at the same (y, z), and
+the connected components of that graph of labels (``scipy.sparse.csgraph``), computed the
+same way on every rank, are the global pieces.  The same is done for the z-face planes.  Every
 rank then sums its faces' plane solutions per face piece, tells for each face piece which
 cell pieces lie below and above it, and the sums and the links are reduced over the ranks,
 so that every rank holds the same T (pieces x pieces) and its LU, as the scipy path holds
