@@ -182,3 +182,22 @@ def ruge_stuben_levels(A: sp.csr_matrix, coarsening: str = "RS", coarse_dtype=np
         A = sp.csr_matrix(coarse)
         A.sort_indices()
     return levels, A.astype(coarse_dtype, copy=False) if levels else A
+
+
+def galerkin_levels(A: sp.csr_matrix, prolongations: list, coarse_dtype=np.float64):
+    """Levels for A on the coarse spaces of an earlier hierarchy: its prolongations P_l
+    kept (the C/F splittings and interpolation weights of the matrix it was built for),
+    only the coarse operators A_{l+1} = P_l^T A_l P_l formed again for A.  The same return
+    as :func:`ruge_stuben_levels`; the Galerkin products are about half a build's time."""
+    A = sp.csr_matrix(A)
+    A.sort_indices()
+    levels = []
+    for P in prolongations:
+        P = P.astype(A.dtype, copy=False)
+        coarse = P.T.tocsr() @ A @ P
+        if levels:
+            A, P = A.astype(coarse_dtype, copy=False), P.astype(coarse_dtype, copy=False)
+        levels.append((A, P, None))
+        A = sp.csr_matrix(coarse)
+        A.sort_indices()
+    return levels, A.astype(coarse_dtype, copy=False) if levels else A

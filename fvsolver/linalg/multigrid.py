@@ -38,7 +38,7 @@ import numpy as np
 import scipy.linalg as sla
 import scipy.sparse as sp
 
-from .classical import ruge_stuben_levels
+from .classical import galerkin_levels, ruge_stuben_levels
 
 #: Gauss-Seidel sweeps (before, after) the coarse correction, per smoothing name
 SWEEPS = {"forward-backward": (("forward",), ("backward",)),
@@ -182,7 +182,7 @@ def geometric_hierarchy(A: sp.csr_matrix, active: np.ndarray, *, max_coarse: int
 
 def amg_hierarchy(A: sp.csr_matrix, active: np.ndarray | None = None, *,
                   smoothing: str = "forward-backward", coarsening: str = "RS",
-                  coarse_dtype=np.float64):
+                  coarse_dtype=np.float64, prolongations: list | None = None):
     """Multigrid V-cycle (:class:`VCycle`) for a block: geometric Galerkin multigrid when
     the block's point-grid mask ``active`` is known, else the levels of classical
     Ruge-Stueben AMG (:mod:`.classical`).  ``smoothing``: see
@@ -191,8 +191,12 @@ def amg_hierarchy(A: sp.csr_matrix, active: np.ndarray | None = None, *,
     diffusion-dominated oxygen solves (docs/solver-notes.md).  ``coarsening``: the C/F
     splitting of :func:`.classical.ruge_stuben_levels`, "RS" (classical Ruge-Stueben) or
     "PMIS" (fewer coarse points, smaller coarse operators; the Newton steps on the limited
-    flux); ``coarse_dtype``: the AMG levels' precision below the finest."""
+    flux); ``coarse_dtype``: the AMG levels' precision below the finest; ``prolongations``:
+    the P_l of an earlier classical hierarchy, kept (:func:`.classical.galerkin_levels`)."""
     if active is not None:
         return geometric_hierarchy(A, active, smoothing=smoothing)
-    levels, coarse = ruge_stuben_levels(A, coarsening, coarse_dtype)
+    if prolongations is not None:  # an earlier hierarchy's coarse spaces, A's operators
+        levels, coarse = galerkin_levels(A, prolongations, coarse_dtype)
+    else:
+        levels, coarse = ruge_stuben_levels(A, coarsening, coarse_dtype)
     return VCycle(levels, coarse, smoothing)

@@ -49,6 +49,18 @@ class LinearSolver:
     the tolerance in 25 iterations where a new one needed 2-3; in the last steps the
     diagonal moves by < 1 % and the kept one needs a few (docs/solver-notes.md).
 
+    A classical (Ruge-Stueben) hierarchy keeps more than its operators: its coarse spaces.
+    When J has moved past ``REUSE_CHANGE``, its prolongations P_l are kept and only the
+    coarse operators P_l^T J_l P_l are formed again (:func:`fvsolver.linalg.classical.
+    galerkin_levels`: the Galerkin products, about half a build; the strength, C/F
+    splitting and interpolation of a build are skipped), tried like a kept hierarchy, and
+    a fresh build follows only if that does not reach the tolerance.  The C/F splitting
+    and the interpolation follow the convection and diffusion couplings, which the Newton
+    steps do not change; F'(c) moves the diagonal.  Measured on the straight vein with red
+    cells (50 um): the builds after the first 0.70-0.83 s instead of 1.23-1.52 s, the same
+    GMRES iterations in every step (2, 2, 2, 3, then 5 and 3 with the kept hierarchy) and
+    the same Newton residuals to 1 %; the stage 15 % faster, side by side.
+
     Newton steps on the limited flux (:meth:`solve_preconditioned`) use BiCGStab
     (:func:`fvsolver.linalg.krylov.bicgstab`: 4 vectors besides the right-hand side and up
     to 3 transient ones), against GMRES(30)'s 31 basis vectors, which were the oxygen
@@ -105,18 +117,25 @@ class LinearSolver:
         self.rtol = rtol
         self.M = None
         self._built_diagonal = None  # the diagonal of the J the kept hierarchy was built for
+        self._prolongations = None  # the kept classical hierarchy's P_l
+        self.regalerkins = 0
         self.iterations = []
         self.builds = 0
         self.fallbacks = 0
 
     def _preconditioner(self, A: sp.csr_matrix, coarsening: str = "RS",
-                        coarse_dtype=np.float64):
+                        coarse_dtype=np.float64, prolongations=None):
         """One V-cycle of a new hierarchy for A (geometric with symmetric sweeps where the
-        mask is known, else Ruge-Stueben levels with forward-backward sweeps)."""
+        mask is known, else Ruge-Stueben levels with forward-backward sweeps, on the coarse
+        spaces ``prolongations`` where given).  The cycle's prolongations are kept in
+        ``self._prolongations`` (classical levels only)."""
         smoothing = "symmetric" if self.mask is not None else "forward-backward"
-        self.builds += 1
-        return amg_hierarchy(A, self.mask, smoothing=smoothing, coarsening=coarsening,
-                             coarse_dtype=coarse_dtype).aspreconditioner()
+        self.builds += prolongations is None
+        cycle = amg_hierarchy(A, self.mask, smoothing=smoothing, coarsening=coarsening,
+                              coarse_dtype=coarse_dtype, prolongations=prolongations)
+        self._prolongations = ([P for _, P, _ in cycle.levels] if self.mask is None
+                               else None)
+        return cycle.aspreconditioner()
 
     def _bicgstab(self, J, rhs, M, rtol: float, budget: int):
         """BiCGStab to ``rtol`` in ``budget`` / 2 iterations; if short of it, GMRES with the
@@ -146,7 +165,19 @@ class LinearSolver:
         if self.M is not None and changed:
             change = float(np.max(np.abs(diagonal - self._built_diagonal)
                                   / np.abs(self._built_diagonal), initial=0.0))
-            if change > self.REUSE_CHANGE:
+            if change > self.REUSE_CHANGE and self._prolongations is not None:
+                # J has moved too far for the kept operators, but not for its coarse
+                # spaces: the Galerkin products of J on them, tried as the kept one is
+                self.M = self._preconditioner(J, prolongations=self._prolongations)
+                self._built_diagonal = diagonal
+                self.regalerkins += 1
+                res = krylov_solve(J, rhs, self.M, method="gmres_right", rtol=rtol,
+                                   maxiter=self.REBUILD_AFTER, restart=self.RESTART)
+                if res.residual <= rtol:
+                    self.iterations.append(res.iterations)
+                    return res.x
+                self.M = None
+            elif change > self.REUSE_CHANGE:
                 self.M = None  # J has moved too far: the kept hierarchy would cost more
             else:  # try it for a short while; rebuild if that is not enough
                 res = krylov_solve(J, rhs, self.M, method="gmres_right", rtol=rtol,

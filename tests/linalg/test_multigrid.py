@@ -180,3 +180,30 @@ def test_ruge_stuben_levels_are_pyamgs_and_the_same_in_every_run(coarsening, mat
     assert abs(coarse - ml.levels[-1].A).max() <= 1e-12 * abs(ml.levels[-1].A).max()
     assert np.array_equal(outputs[0], outputs[1])
     assert np.abs(outputs[0] - ref).max() <= 1e-12 * np.abs(ref).max()
+
+
+def test_galerkin_levels_on_kept_coarse_spaces():
+    """classical.galerkin_levels: on the matrix the prolongations were built for it gives
+    that hierarchy's operators; for the matrix with its diagonal moved (as F'(c) moves the
+    oxygen Jacobian's) its Galerkin operators, and a V-cycle that still preconditions."""
+    from fvsolver.linalg.classical import galerkin_levels, ruge_stuben_levels
+    from fvsolver.linalg.krylov import krylov_solve
+
+    A = _convection_diffusion(24)
+    levels, coarse = ruge_stuben_levels(A)
+    Ps = [P for _, P, _ in levels]
+    again, coarse2 = galerkin_levels(A, Ps)
+    assert len(again) == len(levels)
+    for (A1, P1, _), (A2, P2, _) in zip(levels, again):
+        assert P1 is P2 or abs(P1 - P2).max() == 0.0
+        assert abs(A1 - A2).max() <= 1e-14 * abs(A1).max()
+    assert abs(coarse - coarse2).max() <= 1e-14 * abs(coarse).max()
+    rng = np.random.default_rng(5)
+    B = (A + sp.diags(rng.uniform(0.0, 3.0, A.shape[0]))).tocsr()  # the diagonal up to 2x
+    moved, coarse_b = galerkin_levels(B, Ps)
+    P0 = Ps[0]
+    assert abs(moved[1][0] - (P0.T @ B @ P0)).max() <= 1e-13 * abs(moved[1][0]).max()
+    b = rng.random(A.shape[0])
+    res = krylov_solve(B, b, VCycle(moved, coarse_b).aspreconditioner(),
+                       method="gmres_right", rtol=1e-8, maxiter=30, restart=30)
+    assert res.residual <= 1e-8 and res.iterations <= 12
