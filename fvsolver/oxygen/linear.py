@@ -127,15 +127,14 @@ class LinearSolver:
                         coarse_dtype=np.float64, prolongations=None):
         """One V-cycle of a new hierarchy for A (geometric with symmetric sweeps where the
         mask is known, else Ruge-Stueben levels with forward-backward sweeps, on the coarse
-        spaces ``prolongations`` where given).  The cycle's prolongations are kept in
-        ``self._prolongations`` (classical levels only)."""
+        spaces ``prolongations`` where given), and its prolongations (classical levels;
+        else None)."""
         smoothing = "symmetric" if self.mask is not None else "forward-backward"
         self.builds += prolongations is None
         cycle = amg_hierarchy(A, self.mask, smoothing=smoothing, coarsening=coarsening,
                               coarse_dtype=coarse_dtype, prolongations=prolongations)
-        self._prolongations = ([P for _, P, _ in cycle.levels] if self.mask is None
-                               else None)
-        return cycle.aspreconditioner()
+        kept = [P for _, P, _ in cycle.levels] if self.mask is None else None
+        return cycle.aspreconditioner(), kept
 
     def _bicgstab(self, J, rhs, M, rtol: float, budget: int):
         """BiCGStab to ``rtol`` in ``budget`` / 2 iterations; if short of it, GMRES with the
@@ -168,7 +167,7 @@ class LinearSolver:
             if change > self.REUSE_CHANGE and self._prolongations is not None:
                 # J has moved too far for the kept operators, but not for its coarse
                 # spaces: the Galerkin products of J on them, tried as the kept one is
-                self.M = self._preconditioner(J, prolongations=self._prolongations)
+                self.M, _ = self._preconditioner(J, prolongations=self._prolongations)
                 self._built_diagonal = diagonal
                 self.regalerkins += 1
                 res = krylov_solve(J, rhs, self.M, method="gmres_right", rtol=rtol,
@@ -187,7 +186,7 @@ class LinearSolver:
                     return res.x
                 self.M = None
         if self.M is None:
-            self.M = self._preconditioner(J)
+            self.M, self._prolongations = self._preconditioner(J)
             self._built_diagonal = diagonal
         res = krylov_solve(J, rhs, self.M, method="gmres_right", rtol=rtol,
                            maxiter=self.MAXITER, restart=self.RESTART)
@@ -200,7 +199,7 @@ class LinearSolver:
                              rtol: float) -> np.ndarray:
         """Solve J x = rhs to ``rtol``, preconditioned by one V-cycle of a hierarchy built
         for P (a fresh one per call: the Newton steps on the limited flux change P)."""
-        M = self._preconditioner(P, self.NEWTON_COARSENING, self.NEWTON_COARSE_DTYPE)
+        M, _ = self._preconditioner(P, self.NEWTON_COARSENING, self.NEWTON_COARSE_DTYPE)
         res, its = self._bicgstab(J, rhs, M, rtol, self.NEWTON_MAXITER)
         self.iterations.append(its)
         # a step short of rtol is still taken while it lowers the linearised residual by
