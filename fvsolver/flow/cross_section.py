@@ -118,11 +118,9 @@ def label_in_plane(mask: np.ndarray) -> tuple[np.ndarray, int]:
     number = np.full(mask.size, -1, np.int64)
     number[where] = np.arange(where.size)
     number = number.reshape(mask.shape)
-    pairs = [(number[:-1][mask[:-1] & mask[1:]], number[1:][mask[:-1] & mask[1:]]),
-             (number[:, :-1][mask[:, :-1] & mask[:, 1:]],
-              number[:, 1:][mask[:, :-1] & mask[:, 1:]])]
-    a = np.concatenate([p[0] for p in pairs])
-    b = np.concatenate([p[1] for p in pairs])
+    both_x, both_y = mask[:-1] & mask[1:], mask[:, :-1] & mask[:, 1:]  # neighbour pairs
+    a = np.concatenate([number[:-1][both_x], number[:, :-1][both_y]])
+    b = np.concatenate([number[1:][both_x], number[:, 1:][both_y]])
     graph = sp.coo_matrix((np.ones(a.size), (a, b)), shape=(where.size, where.size))
     n, comp = connected_components(graph, directed=False)  # numbered by first node
     labels = np.zeros(mask.shape, np.int32)

@@ -49,7 +49,7 @@ def write_csv(path: str | Path, rows: list[dict]) -> Path:
     with open(path, "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(keys)
-        w.writerows([cell(r.get(k, "")) if k in r else "" for k in keys] for r in rows)
+        w.writerows([cell(r[k]) if k in r else "" for k in keys] for r in rows)
     return path
 
 

@@ -175,13 +175,20 @@ def ruge_stuben_levels(A: sp.csr_matrix, coarsening: str = "RS", coarse_dtype=np
             break
         P = interpolation(A, S, splitting)
         del S, splitting
-        coarse = P.T.tocsr() @ A @ P
-        if levels:  # below the finest level: A_l and P_l in coarse_dtype
-            A, P = A.astype(coarse_dtype, copy=False), P.astype(coarse_dtype, copy=False)
-        levels.append((A, P, None))
-        A = sp.csr_matrix(coarse)
-        A.sort_indices()
+        A = _add_level(levels, A, P, coarse_dtype)
     return levels, A.astype(coarse_dtype, copy=False) if levels else A
+
+
+def _add_level(levels: list, A: sp.csr_matrix, P: sp.csr_matrix, coarse_dtype):
+    """Append the level (A, P) (below the finest one in ``coarse_dtype``) and return the
+    next level's operator P^T A P (CSR, sorted indices)."""
+    coarse = P.T.tocsr() @ A @ P
+    if levels:  # below the finest level: A_l and P_l in coarse_dtype
+        A, P = A.astype(coarse_dtype, copy=False), P.astype(coarse_dtype, copy=False)
+    levels.append((A, P, None))
+    coarse = sp.csr_matrix(coarse)
+    coarse.sort_indices()
+    return coarse
 
 
 def galerkin_levels(A: sp.csr_matrix, prolongations: list, coarse_dtype=np.float64):
@@ -193,11 +200,5 @@ def galerkin_levels(A: sp.csr_matrix, prolongations: list, coarse_dtype=np.float
     A.sort_indices()
     levels = []
     for P in prolongations:
-        P = P.astype(A.dtype, copy=False)
-        coarse = P.T.tocsr() @ A @ P
-        if levels:
-            A, P = A.astype(coarse_dtype, copy=False), P.astype(coarse_dtype, copy=False)
-        levels.append((A, P, None))
-        A = sp.csr_matrix(coarse)
-        A.sort_indices()
+        A = _add_level(levels, A, P.astype(A.dtype, copy=False), coarse_dtype)
     return levels, A.astype(coarse_dtype, copy=False) if levels else A

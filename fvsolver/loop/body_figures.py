@@ -76,7 +76,3 @@ def figure_tasks(result, case, staging: Path) -> list:
     if len(result.runs) > 1:
         out.append(lambda: population_figure(result, case, staging / "population.png"))
     return out
-
-
-def all_figures(result, case, staging: Path) -> list[Path]:
-    return [t() for t in figure_tasks(result, case, staging)]

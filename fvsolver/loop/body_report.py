@@ -260,14 +260,11 @@ def run_body(case, segments) -> BodyResult:
     robots, beds, caps = list(case.loop.robots), list(case.body.active_in), dict(case.body.caps)
     # the scenarios are independent: solved on both cores (fvsolver.forked), then the
     # threshold searches, each sequential in itself, side by side
-    solved = forked_map([partial(solve_body, case, body, n) for n in [0.0] + robots]
-                        + [partial(solve_body, case, body, n, active_in=b)
-                           for b in beds for n in robots]
-                        + ([partial(solve_body, case, body, n, caps=caps) for n in robots]
-                           if caps else []))
-    runs = solved[:1 + len(robots)]
-    organ = solved[1 + len(robots):1 + len(robots) * (1 + len(beds))]
-    capped = solved[1 + len(robots) * (1 + len(beds)):]
+    kinds = [[partial(solve_body, case, body, n) for n in [0.0] + robots],
+             [partial(solve_body, case, body, n, active_in=b) for b in beds for n in robots],
+             [partial(solve_body, case, body, n, caps=caps) for n in robots] if caps else []]
+    solved = iter(forked_map([t for kind in kinds for t in kind]))
+    runs, organ, capped = ([next(solved) for _ in kind] for kind in kinds)
     searches = forked_map([partial(_keep_all, case, body, segments, runs)] + [
         partial(_organ_keep, case, body, segments, b, [r for r in organ if r.active_in == b])
         for b in beds])

@@ -232,8 +232,7 @@ def duty_figure(result, path) -> Path:
 
 def figure_tasks(result, folder: Path) -> list:
     """The loop's figures as zero-argument callables, each drawing one PNG into ``folder``
-    and returning its path (:func:`all_figures` draws them here; the loop command shares
-    them out over both cores)."""
+    and returning its path (the loop command shares them out over both cores)."""
     def task(fn, name):
         return lambda: fn(result, folder / name)
     out = [task(power_figure, "power.png"), task(oxygen_figure, "oxygen.png"),
@@ -248,10 +247,6 @@ def figure_tasks(result, folder: Path) -> list:
         if any(r.limit.duty_every > 1 for r in result.limited):
             out.append(task(duty_figure, "duty.png"))
     return out
-
-
-def all_figures(result, folder: Path) -> list[Path]:
-    return [t() for t in figure_tasks(result, folder)]
 
 
 def sweep_figure(rows: list[dict], key: str, path) -> Path:

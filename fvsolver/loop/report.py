@@ -126,8 +126,7 @@ class LoopResult:
                     tasks += body_tasks(self.body, self.case, staging)
                 if self.markov is not None:
                     tasks.append(lambda: markov_figure(self.markov, staging / "markov.png"))
-                # a body run draws ~7 figures: on both cores (single-threaded Agg each)
-                written += forked_map(tasks) if self.body is not None else [t() for t in tasks]
+                written += forked_map(tasks)  # on both cores (single-threaded Agg each)
             return written
 
         return folder.publish(self.case.to_dict(), files)

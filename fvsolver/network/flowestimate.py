@@ -23,29 +23,24 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
-from ..errors import CaseError
-
-
-def _section(lines: list[str], marker: str, path: Path) -> tuple[int, int]:
-    """(index of the count line containing ``marker``, the count)."""
-    for i, line in enumerate(lines):
-        if marker in line.lower():
-            return i, int(line.split()[0])
-    raise CaseError("network.path", f"{path.name}: no line with '{marker}' (not a "
-                    "Secomb-format network)")
+from .formats import _count, _fields
 
 
 def to_netflow(src: Path, dst: Path, pressure: float = 10.0) -> Path:
     """Write ``dst``, the FlowEstimate output ``src`` with NetFlow boundary conditions
-    (module docstring); ``pressure`` in mmHg."""
+    (module docstring); ``pressure`` in mmHg.  The sections are found as
+    :func:`.formats.read_secomb` finds them (the same count lines and errors)."""
     src, dst = Path(src), Path(dst)
     lines = src.read_text().splitlines()
-    i_seg, n_seg = _section(lines, "total number of segments", src)
-    i_nod, n_nod = _section(lines, "number of nodes", src)
-    i_bc, n_bc = _section(lines, "boundary nodes", src)
-    segs = [lines[i_seg + 2 + k].split() for k in range(n_seg)]
-    index = {lines[i_nod + 2 + k].split()[0]: k for k in range(n_nod)}
-    bcs = [lines[i_bc + 2 + k].split() for k in range(n_bc)]
+    i_seg = 6
+    n_seg = _count(lines, i_seg, "segment", src.name)
+    i_nod = i_seg + 2 + n_seg
+    n_nod = _count(lines, i_nod, "node", src.name)
+    i_bc = i_nod + 2 + n_nod
+    n_bc = _count(lines, i_bc, "boundary node", src.name)
+    segs = [_fields(lines[i_seg + 2 + k]) for k in range(n_seg)]
+    index = {_fields(lines[i_nod + 2 + k])[0]: k for k in range(n_nod)}
+    bcs = [_fields(lines[i_bc + 2 + k]) for k in range(n_bc)]
     a = np.array([index[s[2]] for s in segs])
     b = np.array([index[s[3]] for s in segs])
     graph = sp.coo_matrix((np.ones(n_seg), (a, b)), shape=(n_nod, n_nod))

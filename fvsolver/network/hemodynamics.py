@@ -250,7 +250,6 @@ class _Level:
     pos: np.ndarray  # per inflow edge: its node's index among them
     in_tail: np.ndarray  # the inflow edges' last segments (their flow and diameter)
     in_head: np.ndarray  # and first segments (their hematocrit)
-    dmax: np.ndarray  # per node: the widest inflow diameter [um]
     src_seg: np.ndarray  # outflows of inflow boundaries ...
     src_hd: np.ndarray  # ... and the boundary's HD
     one_seg: np.ndarray  # single outflows of mixing nodes ...
@@ -271,8 +270,8 @@ def level_plan(net: Network, order: FlowOrder, bc_hd_of_node: np.ndarray,
         nodes = out_nodes[first]
         pos, hit = order.inflow_positions(nodes, i)
         in_tail, in_head = tail[i[hit]], head[i[hit]]
-        dmax = np.zeros(len(nodes))
-        np.maximum.at(dmax, pos, d_um[in_tail])
+        d_parent = np.zeros(len(nodes))  # D_F: the widest inflow, then each step's rest
+        np.maximum.at(d_parent, pos, d_um[in_tail])
         source = np.bincount(pos, minlength=len(nodes)) == 0  # an inflow boundary
         node_of = np.repeat(np.arange(len(nodes)), count)
         out_seg = head[o]
@@ -281,7 +280,6 @@ def level_plan(net: Network, order: FlowOrder, bc_hd_of_node: np.ndarray,
         multi = ~source & (count > 1)
         steps = []
         if multi.any():
-            d_parent = dmax.copy()
             for step in range(int(count[multi].max()) - 1):
                 act = np.flatnonzero(multi & (count > step + 1))
                 s1, s2 = out_seg[first[act] + step], out_seg[first[act] + step + 1]
@@ -289,7 +287,7 @@ def level_plan(net: Network, order: FlowOrder, bc_hd_of_node: np.ndarray,
                               *rheo.bifurcation_geometry(d_parent[act], d_um[s1], d_um[s2])))
                 d_parent[act] = d_um[s2]
         m = multi[node_of]
-        plan.append(_Level(len(nodes), pos, in_tail, in_head, dmax, out_seg[s],
+        plan.append(_Level(len(nodes), pos, in_tail, in_head, out_seg[s],
                            bc_hd_of_node[nodes[node_of[s]]], out_seg[one], node_of[one],
                            steps, out_seg[m], node_of[m]))
     return plan
@@ -313,14 +311,13 @@ def hematocrit(net: Network, order: FlowOrder, q: np.ndarray, rheo: Rheology,
         if not separation:
             hd[lv.multi_seg] = mean[lv.multi_node]
             continue
-        flow_rem, hq_rem = flowsum, hq
-        for act, s1, s2, last, inv_d, asym in lv.steps:
-            f_act, h_act = flow_rem[act], hq_rem[act]
+        for act, s1, s2, last, inv_d, asym in lv.steps:  # flowsum, hq: what is left
+            f_act, h_act = flowsum[act], hq[act]
             fqe = rheo.cell_fraction_at(aq[s1] / f_act, h_act / f_act, inv_d, asym)
             hd[s1] = fqe * h_act / aq[s1]
             hd[s2[last]] = ((1 - fqe) * h_act / aq[s2])[last]
-            flow_rem[act] = f_act - aq[s1]
-            hq_rem[act] = h_act * (1 - fqe)
+            flowsum[act] = f_act - aq[s1]
+            hq[act] = h_act * (1 - fqe)
     hd[order.segs] = hd[order.segs[order.root]]  # along each chain
     return hd
 

@@ -100,8 +100,7 @@ class Rheology:
     def cell_fraction(self, fqb, hd_parent, d_parent, d_a, d_b):
         """FQE, the red-cell fraction daughter alpha takes (module docstring); arrays."""
         inv_d, asym = self.bifurcation_geometry(d_parent, d_a, d_b)
-        return self.cell_fraction_at(np.asarray(fqb, float), np.asarray(hd_parent, float),
-                                     inv_d, asym)
+        return self.cell_fraction_at(fqb, hd_parent, inv_d, asym)
 
     def bifurcation_geometry(self, d_parent, d_a, d_b):
         """The parts of the bifurcation law that depend on the diameters only:
@@ -117,7 +116,5 @@ class Rheology:
         x0 = b1 * hdd
         q = (fqb - x0) / (1 - 2 * x0)
         qs = np.clip(q, 1e-300, 1 - 1e-16)
-        fqe = np.atleast_1d(expit(asym * hdd + (1 + b2 * hdd) * np.log(qs / (1 - qs))))
-        fqe[np.atleast_1d(q <= 0)] = 0.0
-        fqe[np.atleast_1d(q >= 1)] = 1.0
-        return fqe.reshape(np.shape(q))
+        fqe = expit(asym * hdd + (1 + b2 * hdd) * np.log(qs / (1 - qs)))
+        return np.where(q <= 0, 0.0, np.where(q >= 1, 1.0, fqe))

@@ -26,9 +26,10 @@ interpolant sum_k a_k P_k(t), a_k = (2k + 1) / 2 sum_i W_i P_k(t_i) f_i (Legendr
 polynomials P_k, Gauss weights W_i: discrete orthogonality), and its antiderivative from
 t = -1 is again a Legendre series (17 terms, exact).  So x at the panel ends is a running
 sum, and x(u_j) = x_j is solved by safeguarded Newton on the panel's polynomials alone
-(F(t) = tau, F' the interpolant, > 0): no exponentials, one evaluation of the integrand per
-node instead of one per node and Newton step and sample.  The interpolant agrees with the
-integrand to ~1e-12 on panels of one unit of u (test), far below what the samples feed.
+(F(t) = tau, F' the interpolant, > 0): no exponentials, and no evaluation of the integrand
+beyond the one the segment's own integrals take at its outlet.  The interpolant agrees with
+the integrand to ~1e-12 on panels of one unit of u (test), far below what the samples
+feed.
 
 A power cap makes the robots' sink min(k c, cap): a kink the quadrature would not resolve;
 capped runs keep the RK4 path of :mod:`.oxygen`.
@@ -68,19 +69,25 @@ def _panels(u: np.ndarray) -> np.ndarray:
     return np.clip(np.ceil(np.abs(u) / PANEL), 1, MAX_PANELS).astype(int)
 
 
-def integrals(segs, idx, u1):
+def integrals(segs, idx, u1, xi=None):
     """(x, E_r, E_t, int c dx) from u = 0 down to u1 (per problem), by panels of 16-point
-    Gauss-Legendre."""
+    Gauss-Legendre; with ``xi`` (fractions in (0, 1)) also u at x = xi L from the same
+    nodes' values (:func:`_profile`; -inf beyond a depleted segment's end u1)."""
     out = np.zeros((4, len(idx)))
+    prof = None if xi is None else np.empty((len(idx), len(xi)))
     P = _panels(u1)
     for p in np.unique(P):
         k = np.flatnonzero(P == p)
         frac = ((np.arange(p)[:, None] + (GL_T[None, :] + 1) / 2) / p).ravel()
         u = u1[k, None] * frac[None, :]
         w = np.tile(GL_W / 2, p)[None, :] / p * (-u1[k])[:, None]
-        for j, v in enumerate(_integrands(segs, idx[k], u)):
+        values = _integrands(segs, idx[k], u)
+        for j, v in enumerate(values):
             out[j, k] = (v * w).sum(axis=1)
-    return out
+        if xi is not None:
+            prof[k] = _profile(values[0].reshape(len(k), p, 16), u1[k],
+                               segs.L[idx[k]], xi)
+    return out if xi is None else (out, prof)
 
 
 def solve_u(segs, idx, target, floor_u, guess=None, reaches=None):
@@ -137,51 +144,42 @@ def _legendre_sums(t, a, b):
     return fa, fb
 
 
-def profile(segs, idx, ends, xi):
-    """u at x = xi L (xi in (0, 1)) of each problem, from u = 0 down to ``ends`` (the outlet,
-    or the floor of a depleted segment: -inf beyond it), by the panels' Legendre series
-    (module docstring)."""
-    out = np.empty((len(idx), len(xi)))
-    P = _panels(ends)
-    for p in np.unique(P):
-        g = np.flatnonzero(P == p)
-        frac = (np.arange(p)[:, None] + (GL_T[None, :] + 1) / 2) / p
-        u = (ends[g, None, None] * frac[None]).reshape(len(g), -1)
-        f = _integrands(segs, idx[g], u)[0].reshape(len(g), p, 16)
-        half = -ends[g] / (2 * p)  # dx = half f dt on every panel
-        anti, interp = f @ _ANTIDERIVATIVE.T, f @ _ANALYSIS.T  # (n, p, 17), (n, p, 16)
-        x_end = np.cumsum(half[:, None] * anti.sum(axis=2), axis=1)  # P_k(1) = 1
-        x_start = np.column_stack([np.zeros(len(g)), x_end[:, :-1]])
-        n, J = len(g), len(xi)
-        target = (segs.L[idx[g]][:, None] * np.asarray(xi)[None, :]).ravel()  # (n J,)
-        rows = np.repeat(np.arange(n), J)
-        panel = np.minimum((x_end[rows] < target[:, None]).sum(axis=1), p - 1)
-        a = np.ascontiguousarray(anti[rows, panel].T)  # (17, n J): rows contiguous
-        b = np.ascontiguousarray(interp[rows, panel].T)
-        tau = (target - x_start[rows, panel]) / half[rows]  # F(t) = tau on that panel
-        total = a.sum(axis=0)
-        reach = tau < total * (1 + 1e-12)  # beyond: the segment depleted before
-        t = np.clip(2 * tau / total - 1, -1.0, 1.0)
-        lo, hi = np.full(n * J, -1.0), np.ones(n * J)
-        live = np.flatnonzero(reach)
-        for it in range(NEWTON):
-            if live.size == 0:
-                break
-            whole = live.size == n * J  # no gathers while every problem is live
-            F, dF = _legendre_sums(t if whole else t[live], a if whole else a[:, live],
-                                   b if whole else b[:, live])
-            r = F - tau[live]
-            hi[live] = np.where(r > 0, t[live], hi[live])
-            lo[live] = np.where(r < 0, t[live], lo[live])
-            step = t[live] - r / dF
-            inside = (step > lo[live]) & (step < hi[live])
-            done = np.abs(r) <= 1e-14 * np.maximum(np.abs(tau[live]), total[live] * 1e-3)
-            t[live] = np.where(done, t[live],
-                               np.where(inside, step, 0.5 * (lo[live] + hi[live])))
-            live = live[~done]
-        u_j = ends[g][rows] * (panel + (t + 1) / 2) / p
-        out[g] = np.where(reach, u_j, -np.inf).reshape(n, J)
-    return out
+def _profile(f, ends, L, xi):
+    """u at x = xi L for problems with one panel count p, from the integrand Q G'/r at the
+    panels' Gauss nodes ``f`` (n, p, 16) down to ``ends``, by the panels' Legendre series
+    (module docstring); -inf beyond the end (a depleted segment)."""
+    n, p, J = f.shape[0], f.shape[1], len(xi)
+    half = -ends / (2 * p)  # dx = half f dt on every panel
+    anti, interp = f @ _ANTIDERIVATIVE.T, f @ _ANALYSIS.T  # (n, p, 17), (n, p, 16)
+    x_end = np.cumsum(half[:, None] * anti.sum(axis=2), axis=1)  # P_k(1) = 1
+    x_start = np.column_stack([np.zeros(n), x_end[:, :-1]])
+    target = (L[:, None] * np.asarray(xi)[None, :]).ravel()  # (n J,)
+    rows = np.repeat(np.arange(n), J)
+    panel = np.minimum((x_end[rows] < target[:, None]).sum(axis=1), p - 1)
+    a = np.ascontiguousarray(anti[rows, panel].T)  # (17, n J): rows contiguous
+    b = np.ascontiguousarray(interp[rows, panel].T)
+    tau = (target - x_start[rows, panel]) / half[rows]  # F(t) = tau on that panel
+    total = a.sum(axis=0)
+    reach = tau < total * (1 + 1e-12)  # beyond: the segment depleted before
+    t = np.clip(2 * tau / total - 1, -1.0, 1.0)
+    lo, hi = np.full(n * J, -1.0), np.ones(n * J)
+    live = np.flatnonzero(reach)
+    for _ in range(NEWTON):
+        if live.size == 0:
+            break
+        whole = live.size == n * J  # no gathers while every problem is live
+        F, dF = _legendre_sums(t if whole else t[live], a if whole else a[:, live],
+                               b if whole else b[:, live])
+        r = F - tau[live]
+        hi[live] = np.where(r > 0, t[live], hi[live])
+        lo[live] = np.where(r < 0, t[live], lo[live])
+        step = t[live] - r / dF
+        inside = (step > lo[live]) & (step < hi[live])
+        done = np.abs(r) <= 1e-14 * np.maximum(np.abs(tau[live]), total[live] * 1e-3)
+        t[live] = np.where(done, t[live], np.where(inside, step, 0.5 * (lo[live] + hi[live])))
+        live = live[~done]
+    u_j = ends[rows] * (panel + (t + 1) / 2) / p
+    return np.where(reach, u_j, -np.inf).reshape(n, J)
 
 
 def integrate(segs, floor: float, samples: int):
@@ -191,8 +189,7 @@ def integrate(segs, floor: float, samples: int):
     floor_u = np.log(floor / segs.c0)
     u1, depleted = solve_u(segs, idx, segs.L.copy(), floor_u)
     ends = np.where(depleted, floor_u, u1)
-    x, e_r, e_t, cx = integrals(segs, idx, ends)
+    (x, e_r, e_t, cx), uj = integrals(segs, idx, ends, np.arange(1, samples) / samples)
     out = np.stack([u1, e_r, e_t, cx / segs.L])
-    uj = profile(segs, idx, ends, np.arange(1, samples) / samples)
     prof = np.column_stack([np.zeros(k), uj, u1])
     return out, prof, np.full(k, 16 * _panels(ends))

@@ -118,7 +118,6 @@ class LinearSolver:
         self.M = None
         self._built_diagonal = None  # the diagonal of the J the kept hierarchy was built for
         self._prolongations = None  # the kept classical hierarchy's P_l
-        self.regalerkins = 0
         self.iterations = []
         self.builds = 0
         self.fallbacks = 0
@@ -164,21 +163,12 @@ class LinearSolver:
         if self.M is not None and changed:
             change = float(np.max(np.abs(diagonal - self._built_diagonal)
                                   / np.abs(self._built_diagonal), initial=0.0))
-            if change > self.REUSE_CHANGE and self._prolongations is not None:
-                # J has moved too far for the kept operators, but not for its coarse
-                # spaces: the Galerkin products of J on them, tried as the kept one is
-                self.M, _ = self._preconditioner(J, prolongations=self._prolongations)
-                self._built_diagonal = diagonal
-                self.regalerkins += 1
-                res = krylov_solve(J, rhs, self.M, method="gmres_right", rtol=rtol,
-                                   maxiter=self.REBUILD_AFTER, restart=self.RESTART)
-                if res.residual <= rtol:
-                    self.iterations.append(res.iterations)
-                    return res.x
+            if change > self.REUSE_CHANGE:  # too far for the kept operators ...
                 self.M = None
-            elif change > self.REUSE_CHANGE:
-                self.M = None  # J has moved too far: the kept hierarchy would cost more
-            else:  # try it for a short while; rebuild if that is not enough
+                if self._prolongations is not None:  # ... not for their coarse spaces
+                    self.M, _ = self._preconditioner(J, prolongations=self._prolongations)
+                    self._built_diagonal = diagonal
+            if self.M is not None:  # try it for a short while; rebuild if not enough
                 res = krylov_solve(J, rhs, self.M, method="gmres_right", rtol=rtol,
                                    maxiter=self.REBUILD_AFTER, restart=self.RESTART)
                 if res.residual <= rtol:
